@@ -56,6 +56,9 @@ def _root(
 
 
 # ---------------------------------------------------------------------------- evaluation
+#: ``partminer eval ...``: the paper's experiments (``eval analysis``, ``eval segmentation``)
+eval_app = typer.Typer(help="Run the paper's experiments (Sec. 6) on a workspace.", no_args_is_help=True)
+app.add_typer(eval_app, name="eval")
 
 
 # ---------------------------------------------------------------------------- demo
