@@ -1,0 +1,378 @@
+"""Read a model file into a :class:`~partminer.scene.Shape`: one importer (assimp) for every format.
+
+assimp (through ``assimp_py``) is the one maintained importer that reads glTF/GLB, FBX (binary
+and ASCII), OBJ groups, COLLADA, AC3D, OFF, PLY and STL *and keeps the node tree and the node
+names*. (trimesh drops OBJ group names unless asked, flattens COLLADA and renames glTF
+multi-primitive nodes.) This module turns assimp's scene into partminer's containers:
+
+1. :func:`partminer.io.formats.precheck` validates the file's header first (truncation, Draco,
+   glTF trees), so malformed input gets a clear :class:`~partminer.errors.IngestError`.
+2. The node tree is walked depth-first (children in file order): every node's world transform
+   is the product of its ancestors' transforms; FBX pivot helpers assimp invents
+   (``Name_$AssimpFbx$_Translation`` ...) are folded into their child.
+3. Per node, each of its meshes (a node holding several meshes -- material splits -- owns all
+   their faces) is transformed to the file's world frame; polygons were triangulated by assimp,
+   point and line primitives are skipped (counted in ``meta["skipped_primitives"]``).
+4. Vertices at exactly the same position are merged; degenerate faces (repeated vertex or zero
+   area) and duplicate faces (same three positions, in any order, within one node) are dropped
+   and counted in ``meta["dropped_faces"]``.
+5. Nodes with no faces in their subtree (cameras, lights, empty helpers) are dropped; wrapper
+   nodes with geometry below them are kept. An importer-invented root (FBX ``RootNode``, the
+   OBJ file name, glTF's ``ROOT`` above several scene roots) gets the name ``None``; when it
+   owns no faces and has one child, the child becomes the root.
+6. The canonical frame (:mod:`partminer.geometry`): the file's up axis is rotated onto +Y, then
+   the bounding box is centred and scaled to a unit diagonal. ``meta["to_file"]`` is the 4x4
+   matrix mapping canonical coordinates back to the file's world coordinates.
+
+Up axis per format: glTF is +Y by specification; FBX and COLLADA state theirs in the header
+(FBX ``GlobalSettings.UpAxis``/``UpAxisSign``, COLLADA ``<up_axis>``), which assimp turns into the
+root node's transform -- that rotation is the file-to-+Y rotation used here; OBJ, OFF, PLY, STL
+and AC3D do not state one and are taken as +Y. ``IngestConfig.up_axis`` overrides it (the file's
+up axis in its own world coordinates, e.g. ``"+z"``).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import re
+from pathlib import Path
+
+import numpy as np
+
+from ..config import IngestConfig
+from ..errors import (
+    CorruptFileError,
+    IngestError,
+    InvalidGeometryError,
+    MissingFileError,
+    NoGeometryError,
+    UnsupportedFormatError,
+)
+from ..geometry import normalization_matrix
+from ..scene import Mesh, SceneGraph, Shape
+from .formats import SUPPORTED_EXTENSIONS, format_of, precheck
+
+log = logging.getLogger(__name__)
+
+__all__ = ["read", "SUPPORTED_EXTENSIONS", "up_rotation"]
+
+_FBX_HELPER = "_$AssimpFbx$_"
+_GLTF_UNNAMED = re.compile(r"^nodes\[\d+\]$")
+
+#: rotation taking the file's signed up axis to +Y (right-handed)
+_UP_ROT = {
+    "+y": np.eye(3),
+    "-y": np.array([[1, 0, 0], [0, -1, 0], [0, 0, -1]], float),
+    "+z": np.array([[1, 0, 0], [0, 0, 1], [0, -1, 0]], float),
+    "-z": np.array([[1, 0, 0], [0, 0, -1], [0, 1, 0]], float),
+    "+x": np.array([[0, -1, 0], [1, 0, 0], [0, 0, 1]], float),
+    "-x": np.array([[0, 1, 0], [-1, 0, 0], [0, 0, 1]], float),
+}
+
+
+def up_rotation(axis: str) -> np.ndarray:
+    """4x4 rotation taking the signed file axis ``axis`` (``"+z"``, ...) onto +Y."""
+    m = np.eye(4)
+    m[:3, :3] = _UP_ROT[axis]
+    return m
+
+
+def _axis_name(v: np.ndarray) -> str | list[float]:
+    """Signed axis name of an (almost) axis-aligned unit vector, else the rounded vector."""
+    i = int(np.argmax(np.abs(v)))
+    if abs(abs(v[i]) - 1) < 1e-6:
+        return ("+" if v[i] > 0 else "-") + "xyz"[i]
+    return [round(float(x), 6) for x in v]
+
+
+def _normalizer():
+    try:
+        from ..tags import normalize_name
+    except ImportError:  # pragma: no cover - tags is part of the package
+
+        def normalize_name(name):
+            return " ".join(re.sub(r"[^0-9a-zA-Z]+", " ", name or "").lower().split())
+
+    return normalize_name
+
+
+def _import(path: Path, fmt: str):
+    """Run assimp; any failure becomes a CorruptFileError naming the file."""
+    import assimp_py
+
+    flags = assimp_py.Process_Triangulate | assimp_py.Process_SortByPType
+    try:
+        scene = assimp_py.import_file(str(path), flags)
+    except Exception as e:  # assimp raises RuntimeError/ValueError with its own message
+        msg = str(e).strip() or type(e).__name__
+        raise CorruptFileError(path, f"the {fmt} importer could not read it: {msg}") from None
+    if scene is None or scene.root_node is None:
+        raise CorruptFileError(path, f"the {fmt} importer returned no scene")
+    return scene
+
+
+def _walk(root):
+    """Depth-first walk of assimp's nodes (children in file order).
+
+    Returns
+    -------
+    parent : list of int
+    names : list of str
+    local : list of (4, 4) float
+        Each node's transform relative to its kept parent (helpers folded in).
+    mesh_ids : list of tuple of int
+    """
+    parent, names, local, mesh_ids = [], [], [], []
+    stack = [(root, -1, np.eye(4))]
+    while stack:
+        node, p, pre = stack.pop()
+        t = pre @ np.asarray(node.transformation, dtype=np.float64)
+        name = node.name
+        kids = list(node.children)
+        if _FBX_HELPER in name and not node.mesh_indices and len(kids) == 1:
+            # assimp's FBX pivot helper chain: fold its transform into the one child
+            stack.append((kids[0], p, t))
+            continue
+        idx = len(parent)
+        parent.append(p)
+        names.append(name)
+        local.append(t)
+        mesh_ids.append(tuple(node.mesh_indices))
+        for c in reversed(kids):
+            stack.append((c, idx, np.eye(4)))
+    return parent, names, local, mesh_ids
+
+
+def _unique_rows_first(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Exact duplicate rows of ``v`` merged; ids numbered by first occurrence.
+
+    Returns
+    -------
+    uniq : (u, 3) float
+    inv : (n,) int
+        ``v[i] == uniq[inv[i]]``.
+    """
+    v = v + 0.0  # -0.0 -> 0.0 so that both weld
+    rows = np.ascontiguousarray(v).view(np.dtype((np.void, v.dtype.itemsize * 3))).ravel()
+    _, first, inv = np.unique(rows, return_index=True, return_inverse=True)
+    rank = np.empty(len(first), dtype=np.int64)
+    rank[np.argsort(first, kind="stable")] = np.arange(len(first))
+    inv = rank[inv.ravel()]
+    uniq = np.empty((len(first), 3), dtype=v.dtype)
+    uniq[inv] = v
+    return uniq, inv
+
+
+def read(path: str | Path, config: IngestConfig | None = None, category: str | None = None) -> Shape:
+    """Read a model file into a :class:`~partminer.scene.Shape` in the canonical frame.
+
+    Parameters
+    ----------
+    path : str or Path
+        A glTF/GLB, FBX (binary or ASCII), OBJ, COLLADA (.dae), AC3D (.ac), OFF, PLY or STL file.
+    config : IngestConfig, optional
+        ``up_axis`` overrides the file's up axis; ``max_faces`` refuses huge files.
+    category : str, optional
+        Stored as ``shape.category``.
+
+    Returns
+    -------
+    Shape
+        ``id`` = first 16 hex digits of the SHA-1 of the file's bytes. Faces ordered by node
+        (depth-first, children in file order), then by mesh within a node, then file order.
+        ``meta``: ``format``, ``to_file`` (4x4 canonical -> file), ``up_axis`` (the file's, signed
+        axis), ``up_axis_source`` (``"spec"``, ``"header"``, ``"assumed"`` or ``"config"``),
+        ``dropped_faces`` {``degenerate``, ``duplicate``}, ``n_source_meshes``,
+        ``skipped_primitives`` (points/lines), ``norm_names`` (per node).
+
+    Raises
+    ------
+    MissingFileError, UnsupportedFormatError, DracoCompressedError, CorruptFileError,
+    NoGeometryError, InvalidGeometryError, NotATreeError
+        All :class:`~partminer.errors.IngestError`; the message names the file and the problem.
+    """
+    cfg = config or IngestConfig()
+    path = Path(path)
+    if not path.exists():
+        raise MissingFileError(path, "no such file")
+    if not path.is_file():
+        raise MissingFileError(path, "not a regular file (a folder?)")
+    fmt = format_of(path)
+    try:
+        data = path.read_bytes()
+    except OSError as e:
+        raise IngestError(path, f"cannot read the file: {e.strerror or e}") from None
+    facts = precheck(path, data, fmt)
+    sha = hashlib.sha1(data).hexdigest()[:16]
+    del data
+    scene = _import(path, facts["format"])
+    return _to_shape(path, scene, facts, cfg, sha, category)
+
+
+def _to_shape(path: Path, scene, facts: dict, cfg: IngestConfig, sha: str, category) -> Shape:
+    fmt = facts["format"]
+    parent, raw_names, local, mesh_ids = _walk(scene.root_node)
+    k = len(parent)
+
+    # --- which root transform is a format-level axis conversion, and is the root invented?
+    family = fmt.split("-")[0]
+    root_invented = family in ("fbx", "obj", "collada", "ply", "stl", "off", "ac3d") or (
+        family in ("gltf", "glb") and facts.get("n_scene_roots", 1) != 1
+    )
+    if root_invented:
+        conv = local[0].copy()  # assimp puts the header's axis conversion (if any) here
+        local[0] = np.eye(4)
+    else:
+        conv = np.eye(4)
+    if cfg.up_axis != "auto":
+        a = up_rotation(cfg.up_axis)
+        up_source = "config"
+    else:
+        a = conv
+        up_source = {"gltf": "spec", "glb": "spec", "fbx": "header", "collada": "header"}.get(
+            family, "assumed"
+        )
+    # world transforms (file frame), parents first (DFS preorder)
+    world = [None] * k
+    for i in range(k):
+        world[i] = local[i] if parent[i] < 0 else world[parent[i]] @ local[i]
+
+    # --- geometry: per node, per mesh (meshes are few; faces are handled in arrays)
+    meshes = scene.meshes
+    vs, fs, fnode = [], [], []
+    off = 0
+    n_src = 0
+    skipped = 0
+    for i in range(k):
+        for mi in mesh_ids[i]:
+            m = meshes[mi]
+            nf = m.num_faces
+            if nf == 0:
+                continue
+            if m.num_indices != 3 * nf:
+                skipped += nf  # points or lines (SortByPType keeps primitive types apart)
+                continue
+            v = np.asarray(m.vertices, dtype=np.float64).reshape(-1, 3)
+            f = np.asarray(m.indices, dtype=np.int64).reshape(-1, 3)
+            if len(v) != m.num_vertices:
+                raise CorruptFileError(path, f"mesh {mi} has a vertex buffer of the wrong size")
+            if not np.isfinite(v).all():
+                bad = int((~np.isfinite(v).all(axis=1)).sum())
+                raise InvalidGeometryError(
+                    path,
+                    f"{bad} of {len(v)} vertices of mesh {mi} (node {raw_names[i]!r}) have NaN or "
+                    "infinite coordinates",
+                )
+            if len(f) and (f.min() < 0 or f.max() >= len(v)):
+                raise InvalidGeometryError(
+                    path,
+                    f"mesh {mi} (node {raw_names[i]!r}) has face indices up to {int(f.max())}, but "
+                    f"only {len(v)} vertices",
+                )
+            w = world[i]
+            if not np.allclose(w, np.eye(4)):
+                v = v @ w[:3, :3].T + w[:3, 3]
+            vs.append(v)
+            fs.append(f + off)
+            fnode.append(np.full(len(f), i, dtype=np.int64))
+            off += len(v)
+            n_src += 1
+    if not fs:
+        what = f"{skipped} point/line primitives but " if skipped else ""
+        raise NoGeometryError(path, f"the file has {what}no triangles or polygons")
+    v = np.concatenate(vs)
+    f = np.concatenate(fs)
+    fn = np.concatenate(fnode)
+    if not np.isfinite(v).all():
+        raise InvalidGeometryError(path, "node transforms give NaN or infinite coordinates")
+    if cfg.max_faces and len(f) > cfg.max_faces:
+        raise IngestError(
+            path, f"{len(f)} faces, more than IngestConfig.max_faces = {cfg.max_faces}"
+        )
+
+    # --- weld exact duplicates, drop degenerate and duplicate faces
+    uv, inv = _unique_rows_first(v)
+    f = inv[f]
+    fsort = np.sort(f, axis=1)
+    degen = (fsort[:, 0] == fsort[:, 1]) | (fsort[:, 1] == fsort[:, 2])
+    tri = uv[f]
+    area2 = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    degen |= ~(area2 > 0)
+    cand = np.flatnonzero(~degen)
+    key = np.column_stack([fn[cand], fsort[cand]])
+    _, first = np.unique(key, axis=0, return_index=True)
+    keep = np.sort(cand[first])
+    dropped = {"degenerate": int(degen.sum()), "duplicate": int(len(cand) - len(keep))}
+    if len(keep) == 0:
+        raise NoGeometryError(
+            path, f"all {len(f)} faces are degenerate or duplicates (no surface left)"
+        )
+    f, fn = f[keep], fn[keep]
+    used, finv = np.unique(f.ravel(), return_inverse=True)
+    f = finv.reshape(-1, 3)
+    v = uv[used]
+
+    # --- prune nodes without geometry below them; renumber (order kept: still DFS preorder)
+    par = np.asarray(parent, dtype=np.int64)
+    sub = np.bincount(fn, minlength=k).astype(np.int64)
+    for i in range(k - 1, 0, -1):  # children after parents: one pass bottom-up (k nodes)
+        sub[par[i]] += sub[i]
+    kept = sub > 0
+    names = [None if _invented(raw_names[i], i, family, root_invented) else raw_names[i]
+             for i in range(k)]
+    own = np.bincount(fn, minlength=k)
+    root = 0
+    if root_invented and names[0] is None and own[0] == 0:
+        kids = [i for i in range(1, k) if par[i] == 0 and kept[i]]
+        if len(kids) == 1:  # collapse the invented root into its only child
+            root = kids[0]
+            kept[0] = False
+    new_id = np.full(k, -1, dtype=np.int64)
+    kept_idx = np.flatnonzero(kept)
+    new_id[kept_idx] = np.arange(len(kept_idx))
+    new_parent = np.where(kept_idx == root, -1, new_id[np.maximum(par[kept_idx], 0)])
+    new_names = [names[i] for i in kept_idx]
+    face_node = new_id[fn]
+    # faces ordered by node (DFS preorder), then mesh order, then file order: already true
+    # because meshes were concatenated node by node
+
+    # --- canonical frame
+    va = v @ a[:3, :3].T + a[:3, 3]
+    nrm = normalization_matrix(va)
+    to_canon = nrm @ a
+    vc = va @ nrm[:3, :3].T + nrm[:3, 3]
+    to_file = np.linalg.inv(to_canon)
+    up_file = np.linalg.inv(a[:3, :3]) @ np.array([0.0, 1.0, 0.0])
+
+    normalize_name = _normalizer()
+    graph = SceneGraph(new_parent, new_names, face_node)
+    meta = {
+        "format": fmt,
+        "to_file": to_file.tolist(),
+        "up_axis": _axis_name(up_file),
+        "up_axis_source": up_source,
+        "dropped_faces": dropped,
+        "n_source_meshes": n_src,
+        "skipped_primitives": skipped,
+        "norm_names": [normalize_name(n) for n in new_names],
+    }
+    shape = Shape(sha, category, Mesh(vc, f), graph, str(path), meta)
+    problems = shape.validate(raise_=False)
+    if problems:  # a reader bug, not a user error, but still name the file
+        raise CorruptFileError(path, "; ".join(problems))
+    log.debug("read %s: %d faces, %d nodes", path, len(f), graph.n_nodes)
+    return shape
+
+
+def _invented(name: str, i: int, family: str, root_invented: bool) -> bool:
+    """Is ``name`` a placeholder the importer made up for an unnamed node?"""
+    if name is None or name.strip() == "":
+        return True
+    if i == 0 and root_invented:
+        return True
+    if family in ("gltf", "glb"):
+        return bool(_GLTF_UNNAMED.match(name))
+    if family == "obj":
+        return name == "defaultobject"
+    return False
