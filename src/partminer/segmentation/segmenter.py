@@ -1,0 +1,571 @@
+"""Hierarchical mesh segmentation (Sec. 5): :class:`HierarchicalSegmenter` and the
+:class:`Segmentation` it returns.
+
+``fit`` takes shapes, a hierarchy label per scene-graph node (``-1`` unknown) and the canonical
+hierarchy; every face gets its deepest known label (:func:`classifier.deepest_known_labels`),
+``faces_per_shape`` faces per shape are sampled area-weighted, the face classifier is trained
+with the robust loss, and lambda is chosen on the held-out shapes (cross-validation per
+category: the lambda whose MRF labeling agrees best with the held-out shapes' known labels —
+a face agrees when its predicted leaf lies below its deepest known label).
+
+``predict`` takes a mesh with geometry only (a shape's scene graph is ignored) and returns the
+per-face leaf labels, a labeled scene graph (bottom-up grouping) and per-face probabilities.
+
+Large meshes: features are computed on at most ``max_feature_faces`` faces (one random face of
+every component first, then a random area-weighted subsample); in CC mode Eq. ``eq:segunary``
+averages the subsample's faces of each component; in face mode the MRF runs on the subsample
+and every other face takes the label of the nearest subsampled face centroid. Meshes larger
+than ``IngestConfig.max_faces`` are refused when read.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .. import __version__
+from ..analysis.hierarchy import CanonicalHierarchy
+from ..config import SegmentationConfig
+from ..errors import NotFittedError, ValidationError
+from ..scene import Mesh, SceneGraph, Shape
+from . import mrf
+from .classifier import FaceClassifier, cc_probabilities, deepest_known_labels
+from .grouping import group_labels
+
+log = logging.getLogger(__name__)
+
+MODEL_FORMAT = "partminer.segmentation/1"
+
+
+# ---------------------------------------------------------------------------- features
+def basic_face_features(mesh: Mesh, config=None, face_index=None, rng=None) -> dict[str, np.ndarray]:
+    """Stand-in features (point position in the normalised frame and normal): groups pp, pn.
+
+    Same interface as :func:`partminer.features.face.face_features`; for tests and quick runs.
+    """
+    from ..geometry import apply_transform, normalization_matrix
+
+    idx = np.arange(mesh.n_faces) if face_index is None else np.asarray(face_index, dtype=np.int64)
+    c = apply_transform(mesh.face_centroids[idx], normalization_matrix(mesh.vertices))
+    return {"pp": c.astype(np.float32), "pn": mesh.face_normals[idx].astype(np.float32)}
+
+
+def _app_b_features(mesh, config=None, face_index=None, rng=None):
+    from ..features.face import face_features
+
+    return face_features(mesh, config=config, face_index=face_index, rng=rng)
+
+
+#: feature sets by name (stored in model.json so that load() rebuilds the same pipeline)
+FEATURE_SETS: dict[str, Callable] = {"app_b": _app_b_features, "basic": basic_face_features}
+
+
+def _feature_config(features: str, feature_config: dict | None):
+    if features != "app_b" or not feature_config:
+        return None
+    from ..features.face import FaceFeatureConfig
+
+    return FaceFeatureConfig.from_dict(feature_config) if hasattr(FaceFeatureConfig, "from_dict") \
+        else FaceFeatureConfig(**feature_config)
+
+
+# ---------------------------------------------------------------------------- result
+@dataclass
+class Segmentation:
+    """A hierarchical segmentation of one mesh.
+
+    Attributes
+    ----------
+    face_label : (m,) int
+        Hierarchy label id of each face's leaf label.
+    graph : SceneGraph
+        The labeled part tree (node names = label names, ``graph.face_node`` = leaf node).
+    node_label : (k,) int
+        Hierarchy label id of every node (0 = root).
+    node_confidence : (k,) float
+        Mean over the node's faces of the probability of the node's label (the sum of the
+        probabilities of the leaves below it).
+    face_proba : (m, n_leaves) float32
+        Per-face leaf probabilities, columns ``leaves``.
+    leaves : (n_leaves,) int
+    hierarchy : CanonicalHierarchy
+    mode : str
+        "cc" or "face".
+    info : dict
+        Timings and sizes.
+    """
+
+    face_label: np.ndarray
+    graph: SceneGraph
+    node_label: np.ndarray
+    node_confidence: np.ndarray
+    face_proba: np.ndarray
+    leaves: np.ndarray
+    hierarchy: CanonicalHierarchy
+    mode: str
+    info: dict = field(default_factory=dict)
+
+    def __repr__(self) -> str:
+        return (f"Segmentation({len(self.face_label)} faces, {self.graph.n_nodes} nodes, "
+                f"mode={self.mode!r})")
+
+    def label_names(self) -> list[str]:
+        """Leaf label name of every face."""
+        return [self.hierarchy.labels[i] for i in self.face_label]
+
+    def node_paths(self) -> list[str]:
+        """``root/wheel/tire`` for every node."""
+        return ["/".join(self.hierarchy.path(int(i))) for i in self.node_label]
+
+    def node_extras(self) -> list[dict]:
+        """glTF ``extras`` of every node: label, path, confidence."""
+        paths = self.node_paths()
+        return [{"label": self.hierarchy.labels[int(l)], "path": p, "confidence": round(float(c), 4)}
+                for l, p, c in zip(self.node_label, paths, self.node_confidence)]
+
+    def to_shape(self, mesh: Mesh, shape_id: str = "segmentation", category: str | None = None,
+                 source: str | None = None) -> Shape:
+        """The mesh with the labeled scene graph."""
+        return Shape(shape_id, category, mesh, self.graph, source, {"segmentation_mode": self.mode})
+
+    def write_glb(self, mesh: Mesh, path: str | Path, shape_id: str = "segmentation") -> None:
+        """A GLB whose node tree is the labeled hierarchy (names = labels, extras)."""
+        from ..io import write_glb
+
+        write_glb(self.to_shape(mesh, shape_id), path, node_extras=self.node_extras())
+
+    def write_json(self, path: str | Path, name: str | None = None) -> None:
+        """PartNet-style ``result.json`` (see :mod:`partminer.io.partnet`)."""
+        from ..io.partnet import write_partnet_json
+
+        write_partnet_json(self, path, name=name)
+
+    def write_npy(self, path: str | Path) -> None:
+        """Per-face leaf label ids, ``(m,) int64`` (names: ``hierarchy.labels``)."""
+        import io
+
+        from ..runinfo import atomic_write_bytes
+
+        buf = io.BytesIO()
+        np.save(buf, np.asarray(self.face_label, dtype=np.int64))
+        atomic_write_bytes(path, buf.getvalue())
+
+
+# ---------------------------------------------------------------------------- estimator
+class HierarchicalSegmenter:
+    """Learn to segment bare meshes into the canonical part hierarchy (Sec. 5).
+
+    Parameters
+    ----------
+    config : SegmentationConfig, optional
+        All hyperparameters (paper defaults).
+    features : {"app_b", "basic"}
+        Face features: App. B (:func:`partminer.features.face.face_features`) or the
+        position+normal stand-in.
+    feature_config : dict, optional
+        ``FaceFeatureConfig`` fields for App. B features.
+    random_state : int
+    progress : bool
+        Progress bars (stderr) during fit.
+
+    Attributes
+    ----------
+    classifier_ : FaceClassifier
+    hierarchy_ : CanonicalHierarchy
+    lambda_ : dict
+        The MRF weight per mode ("cc", "face").
+    cv_ : dict
+        Cross-validation scores per mode and lambda.
+    """
+
+    def __init__(self, config: SegmentationConfig | None = None, features: str = "app_b",
+                 feature_config: dict | None = None, random_state: int = 0, progress: bool = True):
+        self.config = config
+        self.features = features
+        self.feature_config = feature_config
+        self.random_state = random_state
+        self.progress = progress
+
+    # ------------------------------------------------------------------ helpers
+    @property
+    def _cfg(self) -> SegmentationConfig:
+        return self.config if self.config is not None else SegmentationConfig()
+
+    def _feature_fn(self):
+        if self.features not in FEATURE_SETS:
+            raise ValidationError("HierarchicalSegmenter", [
+                f"features must be one of {sorted(FEATURE_SETS)}, got {self.features!r}"])
+        fn = FEATURE_SETS[self.features]
+        fcfg = _feature_config(self.features, self.feature_config)
+        return lambda mesh, face_index, rng: fn(mesh, fcfg, face_index=face_index, rng=rng)
+
+    def _check_fitted(self):
+        if not hasattr(self, "classifier_"):
+            raise NotFittedError("HierarchicalSegmenter is not fitted: call fit() or load() first")
+
+    # ------------------------------------------------------------------ fit
+    def fit(self, shapes: Sequence[Shape], node_labels: Sequence[np.ndarray],
+            hierarchy: CanonicalHierarchy) -> HierarchicalSegmenter:
+        """Train on labeled scene graphs.
+
+        Parameters
+        ----------
+        shapes : sequence of Shape
+        node_labels : sequence of (k_i,) int
+            Hierarchy label id of every node of each shape's scene graph, ``-1`` unknown.
+        hierarchy : CanonicalHierarchy
+        """
+        cfg = self._cfg
+        shapes = list(shapes)
+        node_labels = [np.asarray(x, dtype=np.int64) for x in node_labels]
+        if len(shapes) != len(node_labels):
+            raise ValidationError("training data", [f"{len(shapes)} shapes but {len(node_labels)} label arrays"])
+        if not shapes:
+            raise ValidationError("training data", ["no training shapes"])
+        for s, nl in zip(shapes, node_labels):
+            if len(nl) != s.graph.n_nodes:
+                raise ValidationError(f"labels of shape {s.id!r}", [
+                    f"{len(nl)} labels for {s.graph.n_nodes} scene-graph nodes"])
+            if len(nl) and (nl.max() >= hierarchy.n_labels or nl.min() < -1):
+                raise ValidationError(f"labels of shape {s.id!r}", [
+                    f"labels must be -1 or 0..{hierarchy.n_labels - 1}"])
+        rng = np.random.default_rng(self.random_state)
+        feat = self._feature_fn()
+        t0 = time.perf_counter()
+        n = len(shapes)
+        n_val = int(round(cfg.val_fraction * n)) if n >= 3 else 0
+        if cfg.val_fraction > 0 and n >= 3:
+            n_val = min(max(n_val, 1), n - 1)
+        perm = rng.permutation(n)
+        val_idx, tr_idx = np.sort(perm[:n_val]), np.sort(perm[n_val:])
+
+        def sample(ids, desc):
+            X, B = [], []
+            for i in _bar(ids, self.progress, desc):
+                s, nl = shapes[i], node_labels[i]
+                b = deepest_known_labels(s.graph.face_node, s.graph.parent, nl)
+                fi = _sample_training_faces(s.mesh, b, cfg.faces_per_shape, rng)
+                if len(fi) == 0:
+                    continue
+                X.append(feat(s.mesh, fi, rng))
+                B.append(b[fi])
+            if not X:
+                return None, None
+            return {k: np.concatenate([x[k] for x in X]) for k in X[0]}, np.concatenate(B)
+
+        Xtr, Btr = sample(tr_idx, "face features (train)")
+        if Xtr is None:
+            raise ValidationError("training data", [
+                "no face has a known label below the root: every node label is -1 or root"])
+        Xva, Bva = sample(val_idx, "face features (validation)") if n_val else (None, None)
+        t_feat = time.perf_counter() - t0
+        clf = FaceClassifier(epochs=cfg.epochs, patience=cfg.patience, batch_size=cfg.batch_size,
+                             learning_rate=cfg.learning_rate, weight_decay=cfg.weight_decay,
+                             val_fraction=cfg.val_fraction if Xva is None else 0.0,
+                             a_pseudocount=cfg.a_pseudocount, random_state=self.random_state,
+                             progress=self.progress, torch_threads=cfg.torch_threads)
+        clf.fit(Xtr, Btr, hierarchy, validation=None if Xva is None else (Xva, Bva))
+        t_clf = time.perf_counter() - t0 - t_feat
+        self.classifier_ = clf
+        self.hierarchy_ = hierarchy
+        self.category_ = shapes[0].category
+        self.n_train_shapes_ = int(len(tr_idx))
+        # lambda by cross-validation on the held-out shapes, per mode
+        modes = ["cc", "face"] if cfg.mode == "auto" else [cfg.mode]
+        self.lambda_ = {}
+        self.cv_ = {}
+        for mode in modes:
+            if cfg.mrf_lambda is not None or not n_val:
+                self.lambda_[mode] = 1.0 if cfg.mrf_lambda is None else float(cfg.mrf_lambda)
+                continue
+            scores = np.zeros(len(cfg.lambda_grid))
+            weight = 0.0
+            for i in val_idx:
+                s, nl = shapes[i], node_labels[i]
+                b = deepest_known_labels(s.graph.face_node, s.graph.parent, nl)
+                prep = self._prepare(s.mesh, mode, rng)
+                known = b != 0
+                w = s.mesh.face_areas * known
+                if w.sum() <= 0:
+                    continue
+                for j, lam in enumerate(cfg.lambda_grid):
+                    lab = self._solve(prep, lam)
+                    ok = hierarchy.ancestor_matrix[b, lab]
+                    scores[j] += float((ok * w).sum() / w.sum())
+                weight += 1.0
+            if weight == 0:
+                self.lambda_[mode] = 1.0
+                continue
+            scores /= weight
+            best = int(np.argmax(scores))
+            self.lambda_[mode] = float(cfg.lambda_grid[best])
+            self.cv_[mode] = {str(l): float(sc) for l, sc in zip(cfg.lambda_grid, scores)}
+            log.info("lambda (%s mode) = %g, cross-validation scores %s", mode, self.lambda_[mode],
+                     self.cv_[mode])
+        self.timing_ = {"features_s": t_feat, "classifier_s": t_clf,
+                        "lambda_cv_s": time.perf_counter() - t0 - t_feat - t_clf}
+        return self
+
+    # ------------------------------------------------------------------ predict
+    def _mode_for(self, mesh: Mesh, mode: str | None) -> str:
+        cfg = self._cfg
+        mode = mode or cfg.mode
+        if mode not in {"cc", "face", "auto"}:
+            raise ValidationError("segment", [f"mode must be cc, face or auto, got {mode!r}"])
+        if mode == "auto":
+            mode = "cc" if mesh.n_components >= cfg.auto_min_components else "face"
+        return mode
+
+    def _prepare(self, mesh: Mesh, mode: str, rng) -> dict:
+        """Features, probabilities, unary and edges (everything but the lambda-dependent solve)."""
+        cfg = self._cfg
+        t0 = time.perf_counter()
+        m = mesh.n_faces
+        face_cc = mesh.face_cc
+        n_cc = mesh.n_components
+        sub = _feature_subset(mesh, cfg.max_feature_faces, rng)
+        X = self._feature_fn()(mesh, sub if len(sub) < m else None, rng)
+        t_feat = time.perf_counter() - t0
+        P = self.classifier_.predict_proba(X).astype(np.float64)
+        t_clf = time.perf_counter() - t0 - t_feat
+        leaves = self.classifier_.leaves_
+        cost = mrf.label_cost(self.hierarchy_.td, leaves)
+        prep = {"mesh": mesh, "mode": mode, "sub": sub, "P": P, "cost": cost, "leaves": leaves,
+                "timing": {"features_s": t_feat, "classifier_s": t_clf}}
+        t1 = time.perf_counter()
+        if n_cc > 1:
+            cc_edges, cc_dist, _ = mrf.component_graph(mesh.vertices, mesh.faces, face_cc, cfg.k_max,
+                                                       cfg.k_fraction, cfg.cc_samples, rng)
+        else:
+            cc_edges, cc_dist = np.zeros((0, 2), np.int64), np.zeros(0)
+        prep["cc_adjacency"] = cc_edges[cc_dist <= cfg.adjacency_tolerance * max(mesh.diagonal, 1e-12)]
+        if mode == "cc":
+            Pcc = cc_probabilities(P, face_cc[sub], n_cc)
+            prep.update(unary=mrf.unary_from_proba(Pcc, cfg.min_probability), edges=cc_edges,
+                        weight=np.ones(len(cc_edges)), P_site=Pcc)
+        else:
+            adj = mesh.face_adjacency
+            if len(sub) < m:  # adjacency among the subsampled faces only
+                pos = -np.ones(m, dtype=np.int64)
+                pos[sub] = np.arange(len(sub))
+                adj = pos[adj]
+                adj = adj[(adj >= 0).all(axis=1)]
+            e, w = mrf.face_graph(mesh.face_centroids[sub], mesh.face_normals[sub], adj,
+                                  cfg.face_k_max, cfg.k_fraction, cfg.kappa1, cfg.kappa2, cfg.lambda_t)
+            prep.update(unary=mrf.unary_from_proba(P, cfg.min_probability), edges=e, weight=w, P_site=P)
+        prep["timing"]["graph_s"] = time.perf_counter() - t1
+        return prep
+
+    def _solve(self, prep: dict, lam: float) -> np.ndarray:
+        """Leaf label id of every face of the mesh."""
+        cfg = self._cfg
+        site = mrf.solve_mrf(prep["unary"], prep["edges"], prep["weight"], prep["cost"], lam,
+                             cfg.cost_scale)
+        mesh, leaves, sub = prep["mesh"], prep["leaves"], prep["sub"]
+        if prep["mode"] == "cc":
+            return leaves[site[mesh.face_cc]]
+        if len(sub) == mesh.n_faces:
+            return leaves[site]
+        return leaves[site[_nearest(mesh.face_centroids[sub], mesh.face_centroids)]]
+
+    def predict(self, x: Shape | Mesh, mode: str | None = None) -> Segmentation:
+        """Segment a mesh (a shape's scene graph is ignored: geometry only).
+
+        Parameters
+        ----------
+        x : Shape or Mesh
+        mode : {"cc", "face", "auto"}, optional
+            Overrides the config's mode.
+        """
+        self._check_fitted()
+        mesh = x.mesh if isinstance(x, Shape) else x
+        if not isinstance(mesh, Mesh):
+            raise ValidationError("segment", [f"expected a Shape or Mesh, got {type(x).__name__}"])
+        mesh.validate()
+        t0 = time.perf_counter()
+        mode = self._mode_for(mesh, mode)
+        rng = np.random.default_rng(self.random_state)
+        prep = self._prepare(mesh, mode, rng)
+        lam = self.lambda_.get(mode, 1.0)
+        t1 = time.perf_counter()
+        face_label = self._solve(prep, lam)
+        t_mrf = time.perf_counter() - t1
+        graph, node_label = group_labels(face_label, self.hierarchy_, mesh.face_adjacency,
+                                         mesh.face_cc, prep["cc_adjacency"])
+        proba = self._face_proba(prep)
+        conf = _node_confidence(graph, node_label, proba, self.hierarchy_, prep["leaves"])
+        info = dict(prep["timing"], mrf_s=t_mrf, total_s=time.perf_counter() - t0, lam=lam,
+                    n_faces=mesh.n_faces, n_components=mesh.n_components,
+                    n_feature_faces=int(len(prep["sub"])), n_edges=int(len(prep["edges"])))
+        return Segmentation(face_label, graph, node_label, conf, proba.astype(np.float32),
+                            prep["leaves"].copy(), self.hierarchy_, mode, info)
+
+    def _face_proba(self, prep) -> np.ndarray:
+        mesh, sub, P = prep["mesh"], prep["sub"], prep["P"]
+        if len(sub) == mesh.n_faces:
+            return P
+        if prep["mode"] == "cc":
+            out = prep["P_site"][mesh.face_cc].copy()
+        else:
+            out = P[_nearest(mesh.face_centroids[sub], mesh.face_centroids)]
+        out[sub] = P
+        return out
+
+    def predict_proba(self, x: Shape | Mesh) -> np.ndarray:
+        """(m, n_leaves): per-face classifier probabilities (no MRF)."""
+        self._check_fitted()
+        mesh = x.mesh if isinstance(x, Shape) else x
+        rng = np.random.default_rng(self.random_state)
+        sub = _feature_subset(mesh, self._cfg.max_feature_faces, rng)
+        P = self.classifier_.predict_proba(self._feature_fn()(mesh, sub if len(sub) < mesh.n_faces else None, rng))
+        if len(sub) == mesh.n_faces:
+            return P
+        out = P[_nearest(mesh.face_centroids[sub], mesh.face_centroids)]
+        out[sub] = P
+        return out
+
+    def embed(self, mesh: Mesh, face_index: np.ndarray | None = None) -> np.ndarray:
+        """(n, 128): the learned face features g(y) (for domain adaptation)."""
+        self._check_fitted()
+        rng = np.random.default_rng(self.random_state)
+        return self.classifier_.embed(self._feature_fn()(mesh, face_index, rng))
+
+    def face_features(self, mesh: Mesh, face_index: np.ndarray | None = None) -> dict:
+        """The face features y this model was trained on."""
+        return self._feature_fn()(mesh, face_index, np.random.default_rng(self.random_state))
+
+    # ------------------------------------------------------------------ persistence
+    def save(self, folder: str | Path) -> Path:
+        """Write ``model.json`` and ``classifier.pt`` into ``folder``."""
+        import io
+
+        import torch
+
+        from ..runinfo import atomic_write_bytes, atomic_write_json
+
+        self._check_fitted()
+        folder = Path(folder)
+        folder.mkdir(parents=True, exist_ok=True)
+        meta, state = self.classifier_.state()
+        doc = {
+            "format": MODEL_FORMAT,
+            "partminer_version": __version__,
+            "category": self.category_,
+            "config": self._cfg.to_dict(),
+            "features": self.features,
+            "feature_config": self.feature_config,
+            "random_state": self.random_state,
+            "hierarchy": self.hierarchy_.to_dict(),
+            "lambda": self.lambda_,
+            "cv": self.cv_,
+            "timing": getattr(self, "timing_", {}),
+            "n_train_shapes": getattr(self, "n_train_shapes_", None),
+            "classifier": meta,
+        }
+        buf = io.BytesIO()
+        torch.save(state, buf)
+        atomic_write_bytes(folder / "classifier.pt", buf.getvalue())
+        atomic_write_json(folder / "model.json", doc)
+        return folder
+
+    @classmethod
+    def load(cls, folder: str | Path) -> HierarchicalSegmenter:
+        """Load a model written by :meth:`save` (weights loaded with ``weights_only=True``)."""
+        import torch
+
+        from ..errors import WorkspaceError
+
+        folder = Path(folder)
+        mj = folder / "model.json"
+        if not mj.is_file():
+            raise WorkspaceError(f"{mj}: no segmentation model here (run `partminer train-seg` first)")
+        try:
+            doc = json.loads(mj.read_text())
+        except json.JSONDecodeError as e:
+            raise WorkspaceError(f"{mj}: not valid JSON ({e})") from None
+        if doc.get("format") != MODEL_FORMAT:
+            raise WorkspaceError(f"{mj}: format {doc.get('format')!r}, expected {MODEL_FORMAT!r}")
+        cfg = dict(doc["config"])
+        cfg["lambda_grid"] = tuple(cfg.get("lambda_grid", SegmentationConfig().lambda_grid))
+        seg = cls(SegmentationConfig.from_dict(cfg), doc["features"], doc.get("feature_config"),
+                  doc.get("random_state", 0), progress=False)
+        state = torch.load(folder / "classifier.pt", map_location="cpu", weights_only=True)
+        seg.classifier_ = FaceClassifier.from_state(doc["classifier"], state)
+        seg.classifier_.progress = False
+        seg.hierarchy_ = CanonicalHierarchy.from_dict(doc["hierarchy"])
+        seg.lambda_ = {k: float(v) for k, v in doc["lambda"].items()}
+        seg.cv_ = doc.get("cv", {})
+        seg.category_ = doc.get("category")
+        seg.timing_ = doc.get("timing", {})
+        seg.n_train_shapes_ = doc.get("n_train_shapes")
+        return seg
+
+
+# ---------------------------------------------------------------------------- internals
+def _sample_training_faces(mesh: Mesh, b: np.ndarray, n: int, rng) -> np.ndarray:
+    """Up to ``n`` faces with a known label below the root, area-weighted, no replacement."""
+    eligible = np.flatnonzero(b != 0)
+    if len(eligible) == 0:
+        return eligible
+    w = mesh.face_areas[eligible]
+    if w.sum() <= 0:
+        w = np.ones(len(eligible))
+    k = min(n, int((w > 0).sum()))
+    pick = rng.choice(len(eligible), size=k, replace=False, p=w / w.sum())
+    return np.sort(eligible[pick])
+
+
+def _feature_subset(mesh: Mesh, max_faces: int, rng) -> np.ndarray:
+    """All faces, or a sorted subsample with every connected component represented."""
+    m = mesh.n_faces
+    if m <= max_faces:
+        return np.arange(m)
+    cc = mesh.face_cc
+    n_cc = mesh.n_components
+    # one random face per component (random key, first per component after sorting)
+    key = rng.random(m)
+    order = np.lexsort((key, cc))
+    first = order[np.r_[True, cc[order][1:] != cc[order][:-1]]]
+    rest = max(max_faces - n_cc, 0)
+    if rest:
+        mask = np.ones(m, dtype=bool)
+        mask[first] = False
+        cand = np.flatnonzero(mask)
+        w = mesh.face_areas[cand]
+        w = w / w.sum() if w.sum() > 0 else None
+        extra = rng.choice(cand, size=min(rest, len(cand)), replace=False, p=w)
+        first = np.concatenate([first, extra])
+    return np.sort(first)
+
+
+def _nearest(src: np.ndarray, query: np.ndarray) -> np.ndarray:
+    from scipy.spatial import cKDTree
+
+    return cKDTree(src).query(query, 1)[1]
+
+
+def _node_confidence(graph: SceneGraph, node_label: np.ndarray, proba: np.ndarray,
+                     hierarchy: CanonicalHierarchy, leaves: np.ndarray) -> np.ndarray:
+    """Mean over a node's faces of P(node label) = sum of its leaves' probabilities."""
+    below = hierarchy.ancestor_matrix[np.ix_(node_label, leaves)].astype(np.float64)  # (k, nl)
+    k = graph.n_nodes
+    # sum of proba over each node's own faces, then up the tree
+    own = np.zeros((k, proba.shape[1]))
+    np.add.at(own, graph.face_node, proba)
+    sub = graph.subtree_sum(own)
+    cnt = np.maximum(graph.face_count, 1)
+    return (sub * below).sum(axis=1) / cnt
+
+
+def _bar(items, enabled: bool, desc: str):
+    if not enabled:
+        return items
+    from tqdm.auto import tqdm
+
+    return tqdm(items, desc=desc, leave=False)
