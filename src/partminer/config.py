@@ -138,3 +138,99 @@ class SegmentationConfig(StageConfig):
         if "lambda_grid" in d:
             d["lambda_grid"] = tuple(d["lambda_grid"])
         return super().from_dict.__func__(cls, d)
+
+
+@dataclass(frozen=True)
+class FaceFeatureConfig(StageConfig):
+    """Per-face features y (App. B; ``partminer.features.face``, documented in
+    ``docs/face_features.md``). The paper fixes 10,000 samples and 50 neighbours; the other
+    values are ours."""
+
+    #: points sampled area-weighted on the shape (App. B: 10,000)
+    n_samples: int = 10_000
+    #: neighbours that define the local radius (App. B: 50); the radius of a face is the
+    #: distance from its centroid to the k-th nearest sample of the scale's level
+    n_neighbors: int = 50
+    #: pyramid levels of the scales: level l uses the first n_samples / 4**l samples, so its
+    #: k-NN radius is about 2**l times the level-0 local radius (default: r, 2r, 4r)
+    scale_levels: tuple[int, ...] = (0, 1, 2)
+    #: seed of the surface sampling when face_features is called without rng
+    seed: int = 0
+    #: spin-image cells along alpha (distance from the normal axis, [0, radius])
+    si_alpha_bins: int = 4
+    #: spin-image cells along beta (height along the normal, [-radius, radius])
+    si_beta_bins: int = 8
+    #: reference samples of the global descriptors (shape context, distance distribution)
+    sc_points: int = 256
+    #: shape-context radial bins, log2-spaced from sc_r_min (innermost ball) outwards
+    sc_radial_bins: int = 5
+    #: radius of the innermost shape-context bin, in bbox diagonals
+    sc_r_min: float = 1.0 / 16
+    #: shape-context elevation bins, uniform in the cosine of the angle to +Y (up)
+    sc_elevation_bins: int = 4
+    #: shape-context azimuth bins around +Y (4 = left/right x back/front quadrants)
+    sc_azimuth_bins: int = 4
+    #: distance-distribution bins, uniform on [0, 1] bbox diagonal
+    dd_bins: int = 16
+    #: curvatures are clipped to +-this (units: 1 / bbox diagonal) so creases stay bounded
+    curvature_clip: float = 100.0
+    #: ridge term of the quadric fit, relative to the neighbour count
+    quadric_ridge: float = 1e-6
+    #: guard of the local-PCA ratio denominators, relative to the eigenvalue sum
+    lpca_eps: float = 1e-6
+    #: scale levels >= this are evaluated once at the level's own samples and faces take the
+    #: values of their nearest compatible sample (wide scales vary slowly along the surface)
+    coarse_from_level: int = 1
+    #: level whose samples carry shape context and distance distribution (-1: at every face)
+    global_level: int = 1
+    #: where the fine levels (< coarse_from_level) are evaluated: "faces" (at every requested
+    #: face's centroid), "samples" (at the level's samples, faces take their nearest compatible
+    #: sample) or "auto" (samples when more than samples_mode_ratio * n_samples faces are asked)
+    evaluate: str = "auto"
+    #: threshold of evaluate="auto"
+    samples_mode_ratio: float = 2.0
+    #: samples considered when mapping a face to a sample (evaluate="samples")
+    map_neighbors: int = 8
+    #: a face takes the nearest of those samples whose normal has at least this cosine with its own
+    map_min_cos: float = 0.9
+    #: output dtype and working precision: "float32" or "float64"
+    dtype: str = "float32"
+    #: threads of the cKDTree queries (1 = single core, as in the speed target; -1 = all cores)
+    workers: int = 1
+    #: query points per chunk of the kernels (bounds memory; not a per-face loop)
+    chunk_size: int = 4096
+
+    def __post_init__(self):
+        object.__setattr__(self, "scale_levels", tuple(int(x) for x in self.scale_levels))
+        if self.n_samples < 16 or self.n_neighbors < 7:
+            raise ConfigError(
+                f"need n_samples >= 16 and n_neighbors >= 7 (the quadric has 6 unknowns), got "
+                f"{self.n_samples} and {self.n_neighbors}"
+            )
+        if self.n_neighbors > self.n_samples:
+            raise ConfigError(f"n_neighbors ({self.n_neighbors}) exceeds n_samples ({self.n_samples})")
+        if not self.scale_levels or min(self.scale_levels) < 0:
+            raise ConfigError(f"scale_levels must be non-negative levels, got {self.scale_levels}")
+        for name in ("si_alpha_bins", "si_beta_bins", "sc_points", "sc_radial_bins",
+                     "sc_elevation_bins", "sc_azimuth_bins", "dd_bins", "map_neighbors", "chunk_size"):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if not (0 < self.sc_r_min < 1):
+            raise ConfigError(f"sc_r_min must be in (0, 1) bbox diagonals, got {self.sc_r_min}")
+        if self.curvature_clip <= 0 or self.quadric_ridge < 0 or self.lpca_eps < 0:
+            raise ConfigError("curvature_clip must be > 0; quadric_ridge and lpca_eps >= 0")
+        if self.coarse_from_level < 0 or self.global_level < -1:
+            raise ConfigError(
+                f"coarse_from_level must be >= 0 and global_level >= -1, got "
+                f"{self.coarse_from_level} and {self.global_level}"
+            )
+        if self.evaluate not in {"auto", "faces", "samples"}:
+            raise ConfigError(f"evaluate must be auto, faces or samples, got {self.evaluate!r}")
+        if self.samples_mode_ratio <= 0:
+            raise ConfigError(f"samples_mode_ratio must be > 0, got {self.samples_mode_ratio}")
+        if not (-1 <= self.map_min_cos <= 1):
+            raise ConfigError(f"map_min_cos must be in [-1, 1], got {self.map_min_cos}")
+        if self.dtype not in {"float32", "float64"}:
+            raise ConfigError(f"dtype must be float32 or float64, got {self.dtype!r}")
+        if self.workers == 0 or self.workers < -1:
+            raise ConfigError(f"workers must be -1 or >= 1, got {self.workers}")
