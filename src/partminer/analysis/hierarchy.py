@@ -188,3 +188,127 @@ class CanonicalHierarchy:
 
         rec(0, 0)
         return "\n".join(lines)
+
+
+# ============================================================================ construction (Sec. 4.3)
+def directed_mst(weights, root: int = 0) -> np.ndarray:
+    """Minimum-weight spanning arborescence rooted at ``root`` (Edmonds' algorithm).
+
+    Parameters
+    ----------
+    weights : (L, L) float
+        ``weights[u, v]``: cost of the edge ``u -> v`` (u parent of v); ``inf`` or ``nan`` =
+        no edge. The diagonal and every edge into ``root`` are ignored.
+    root : int
+
+    Returns
+    -------
+    parent : (L,) int64
+        Parent of every node, ``-1`` for the root.
+    """
+    import networkx as nx
+
+    w = np.asarray(weights, dtype=np.float64)
+    L = w.shape[0]
+    if w.shape != (L, L):
+        raise ValueError(f"weights must be square, got {w.shape}")
+    parent = np.full(L, -1, np.int64)
+    if L == 1:
+        return parent
+    g = nx.DiGraph()
+    g.add_nodes_from(range(L))
+    us, vs = np.nonzero(np.isfinite(w))
+    for u, v in zip(us.tolist(), vs.tolist()):
+        if u != v and v != root:
+            g.add_edge(u, v, weight=float(w[u, v]))
+    try:
+        tree = nx.minimum_spanning_arborescence(g, attr="weight", preserve_attrs=False)
+    except nx.NetworkXException as e:
+        raise ValueError(f"no spanning arborescence rooted at {root}: {e}") from None
+    for u, v in tree.edges():
+        parent[v] = u
+    return parent
+
+
+def hierarchy_parent_from_m(M, labels=None) -> np.ndarray:
+    """Parents of the labels ``labels`` (indices into M, 0 = root first) from M.
+
+    The canonical hierarchy is the directed MST of the complete graph with edge costs
+    ``−ln M[u, v]`` (the most likely tree under the multinomial of Eq. ``eq:Em``), rooted at
+    the whole object (label 0). Returns (len(labels),) parent positions into ``labels``.
+    """
+    M = np.asarray(M, dtype=np.float64)
+    labels = np.arange(M.shape[0]) if labels is None else np.asarray(labels, np.int64)
+    if labels[0] != 0:
+        raise ValueError("labels[0] must be the root (0)")
+    with np.errstate(divide="ignore"):
+        w = -np.log(M[np.ix_(labels, labels)])
+    return directed_mst(w, root=0)
+
+
+def assign_tags(counts) -> dict[int, int]:
+    """Tags <-> clusters by linear assignment (Sec. 4.3).
+
+    Parameters
+    ----------
+    counts : (T, K) int
+        ``counts[t, k]``: input parts tagged ``t`` whose label is cluster ``k``.
+
+    Returns
+    -------
+    dict cluster -> tag
+        One-to-one, maximising the number of agreeing input tags; pairs with zero agreement are
+        left unmatched (such clusters get ``cluster_N`` names).
+    """
+    from scipy.optimize import linear_sum_assignment
+
+    c = np.asarray(counts, dtype=np.float64)
+    if c.size == 0:
+        return {}
+    rows, cols = linear_sum_assignment(c, maximize=True)
+    return {int(k): int(t) for t, k in zip(rows, cols) if c[t, k] > 0}
+
+
+def build_hierarchy(M, node_cluster, node_tag, tag_names, min_parts: int = 1):
+    """The outputs of Sec. 4.3 from a fitted model.
+
+    Parameters
+    ----------
+    M : (D+1, D+1) float
+        Parent-child matrix over labels (0 = root, k+1 = cluster k).
+    node_cluster : (N,) int
+        Argmax cluster of every node (``-1`` for roots).
+    node_tag : (N,) int
+        Input tag of every node (``-1`` untagged).
+    tag_names : list of str
+    min_parts : int
+        Clusters with fewer argmax parts are pruned from the hierarchy.
+
+    Returns
+    -------
+    hierarchy : CanonicalHierarchy
+        Label ``i`` (``i >= 1``) comes from cluster ``hierarchy.cluster[i]``; labels are
+        ordered by cluster index. Names: the matched tag, else ``cluster_N`` (N = cluster index).
+    cluster_to_label : (D,) int64
+        Hierarchy label of every cluster (``-1`` for pruned clusters).
+    tag_map : dict cluster -> tag name
+    """
+    M = np.asarray(M, dtype=np.float64)
+    D = M.shape[0] - 1
+    node_cluster = np.asarray(node_cluster, np.int64)
+    node_tag = np.asarray(node_tag, np.int64)
+    nr = node_cluster >= 0
+    sizes = np.bincount(node_cluster[nr], minlength=D)
+    used = np.flatnonzero(sizes >= max(1, min_parts))
+    T = len(tag_names)
+    counts = np.zeros((T, D), np.int64)
+    m = nr & (node_tag >= 0)
+    np.add.at(counts, (node_tag[m], node_cluster[m]), 1)
+    tmap = assign_tags(counts[:, used])
+    tag_map = {int(used[k]): tag_names[t] for k, t in tmap.items()}
+    names = [ROOT] + [tag_map.get(int(k), f"cluster_{int(k)}") for k in used]
+    parent = hierarchy_parent_from_m(M, np.concatenate([[0], used + 1]))
+    cluster_to_label = np.full(D, -1, np.int64)
+    cluster_to_label[used] = np.arange(1, len(used) + 1)
+    h = CanonicalHierarchy(names, parent, np.concatenate([[-1], used]))
+    return h, cluster_to_label, tag_map

@@ -1,0 +1,982 @@
+"""Part-based analysis by generalized EM (Sec. 4, App. C): :class:`PartAnalyzer`.
+
+The model jointly learns
+
+* an embedding ``f`` of part features ``x`` (the tower network of App. A,
+  :func:`partminer.analysis.embedding.part_embedding`),
+* ``D`` cluster centres ``c_k`` in the embedding space,
+* soft labels ``p_ijk`` of every scene-graph node,
+* the parent-child matrix ``M`` (``M[u, v]``: for a part in cluster ``v``, the probability that
+  its parent has label ``u``),
+
+by minimising Eq. ``eq:EMobj``::
+
+    E = λc Ec + λs Es + λd Ed + λm Em − H
+
+with Ec (``eq:Ec``), Es (``eq:Es``), Ed (``eq:Ed``), Em (``eq:Em``) and the entropy ``H`` of p.
+
+Label space. Every scene graph's root carries the special ``root`` label, fixed, never a cluster.
+Internally labels are ``0 = root`` and ``k + 1 = cluster k`` (``L = D + 1``), so that ``M`` is an
+``(L, L)`` matrix whose row 0 holds "parent is the whole object" and whose column 0 is unused
+(the root has no parent).
+
+E-step (Eq. ``eqn:clustering``, App. ``app:pupdate``). For one node with parent ``b`` and children
+``C``, the part of the E-step objective ``λc Ec + λm Em − H`` that depends on its ``p`` is
+``Σ_k p_k (λc d_k − λm Σ_{a∈C} Σ_l p_al ln M_kl − λm Σ_l p_bl ln M_lk) + Σ_k p_k ln p_k``, whose exact
+minimiser over the simplex is the softmax of App. C. A node's update reads only its parent and
+its children, so all nodes of one tree depth can be updated at once: updating depth 1, then 2,
+... is *exactly* sequential coordinate descent in node (topological) order, vectorised
+(``tests/test_em.py`` checks it against a per-node loop and a brute-force minimisation).
+
+M-step (Eq. ``eqn:embedding``). Adam on θ and c with p, M fixed; M by the stochastic EM
+update of the sufficient statistics (Eqs. ``eqn:updateM-minibatch``, ``eqn:updatecm_minibatch``,
+η = 0.5) and ``M = normc(M̄) + ε``; the closed form ``eqn:optm`` at initialisation.
+
+Mini-batches of 50 shapes; 20,000 S pairs per batch (same tag, or ``||x − x'||² ≤ δ``); D pairs
+are all pairs of non-root nodes of one shape that are not in S. 30 epochs.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import time
+import warnings
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from ..errors import ConfigError, ConvergenceWarning, NotFittedError, ValidationError
+from .embedding import PART_TOWERS, part_embedding
+from .hierarchy import ROOT, CanonicalHierarchy, build_hierarchy
+
+logger = logging.getLogger(__name__)
+
+FEATURE_GROUPS: tuple[str, ...] = tuple(PART_TOWERS)
+
+
+# ============================================================================ input checks
+def check_part_inputs(features, shape_index, parent, tags=None, where: str = "part data"):
+    """Validate the array-level inputs of :class:`PartAnalyzer`.
+
+    Parameters
+    ----------
+    features : mapping str -> (N, d) float
+        Per-node feature groups (``lfd``, ``pca``, ``com``, ``diameter``, ``area``; App. A).
+    shape_index : (N,) int
+        Shape of every node.
+    parent : (N,) int
+        Global index of the parent node, ``-1`` for the root of each shape.
+    tags : (N,) int, optional
+        Tag index of every node, ``-1`` untagged.
+
+    Returns
+    -------
+    feats : dict str -> (N, d) float32
+    shape_index, parent, tags : (N,) int64
+    depth : (N,) int64
+        Tree depth of every node (0 for roots).
+    """
+    if not isinstance(features, Mapping) or not features:
+        raise ValidationError(where, ["features must be a non-empty mapping group -> (N, d) array"])
+    problems: list[str] = []
+    feats: dict[str, np.ndarray] = {}
+    n = None
+    for k, v in features.items():
+        a = np.asarray(v, dtype=np.float32)
+        if a.ndim == 1:
+            a = a[:, None]
+        if a.ndim != 2:
+            problems.append(f"feature group {k!r} has shape {a.shape}, expected (N, d)")
+            continue
+        if n is None:
+            n = a.shape[0]
+        elif a.shape[0] != n:
+            problems.append(f"feature group {k!r} has {a.shape[0]} rows, expected {n}")
+        if not np.isfinite(a).all():
+            bad = np.flatnonzero(~np.isfinite(a).all(1))[:5].tolist()
+            problems.append(f"feature group {k!r} has NaN/inf values (nodes {bad} ...)")
+        feats[str(k)] = np.ascontiguousarray(a)
+    if problems:
+        raise ValidationError(where, problems)
+    assert n is not None
+    si = np.asarray(shape_index, dtype=np.int64).reshape(-1)
+    par = np.asarray(parent, dtype=np.int64).reshape(-1)
+    tg = np.full(n, -1, np.int64) if tags is None else np.asarray(tags, dtype=np.int64).reshape(-1)
+    for name, a in (("shape_index", si), ("parent", par), ("tags", tg)):
+        if len(a) != n:
+            problems.append(f"{name} has {len(a)} entries for {n} nodes")
+    if problems:
+        raise ValidationError(where, problems)
+    if n == 0:
+        raise ValidationError(where, ["no nodes"])
+    if ((par < -1) | (par >= n)).any():
+        problems.append("parent indices out of range")
+    if (tg < -1).any():
+        problems.append("tags must be >= -1")
+    if problems:
+        raise ValidationError(where, problems)
+    roots = par < 0
+    nonroot = ~roots
+    if (si[par[nonroot]] != si[nonroot]).any():
+        i = int(np.flatnonzero(nonroot)[si[par[nonroot]] != si[nonroot]][0])
+        problems.append(f"node {i} (shape {si[i]}) has its parent in another shape")
+    u, cnt = np.unique(si[roots], return_counts=True)
+    if (cnt != 1).any():
+        problems.append(f"shapes {u[cnt != 1][:5].tolist()} have several roots")
+    missing = np.setdiff1d(np.unique(si), u)
+    if len(missing):
+        problems.append(f"shapes {missing[:5].tolist()} have no root (parent == -1)")
+    if (tg[roots] >= 0).any():
+        problems.append("root nodes carry the fixed root label and must be untagged (-1)")
+    if problems:
+        raise ValidationError(where, problems)
+    depth = np.full(n, -1, np.int64)
+    depth[roots] = 0
+    frontier = roots
+    d = 0
+    while frontier.any():
+        d += 1
+        nxt = nonroot & frontier[np.where(nonroot, par, 0)]
+        nxt &= depth < 0
+        depth[nxt] = d
+        frontier = nxt
+    if (depth < 0).any():
+        i = int(np.flatnonzero(depth < 0)[0])
+        raise ValidationError(where, [f"node {i} does not reach a root (cycle in the parent array)"])
+    return feats, si, par, tg, depth
+
+
+def tree_levels(parent: np.ndarray, depth: np.ndarray) -> list[np.ndarray]:
+    """Node indices per depth ``1, 2, ...`` (roots excluded: their label is fixed)."""
+    order = np.argsort(depth, kind="stable")
+    ds = depth[order]
+    cuts = np.searchsorted(ds, np.arange(1, int(depth.max()) + 2))
+    return [order[cuts[i]:cuts[i + 1]] for i in range(len(cuts) - 1)]
+
+
+# ============================================================================ E-step kernels
+def e_step(dist, parent, levels, log_m, lam_c, lam_m, p0, n_sweeps=5):
+    """Coordinate descent on ``λc Ec + λm Em − H`` over p (Eq. ``eqn:clustering``, App. C).
+
+    Parameters
+    ----------
+    dist : (n, L) float
+        ``||f(x_n) − c_k||_1`` for labels ``k = 1..D`` (column 0, the root label, is ignored).
+    parent : (n,) int
+        Parent of every node (local index), ``-1`` for roots.
+    levels : list of (m_d,) int
+        Non-root nodes per depth 1, 2, ... (:func:`tree_levels`).
+    log_m : (L, L) float
+        ``ln M``; ``M[u, v]`` = P(parent label u | child label v).
+    lam_c, lam_m : float
+    p0 : (n, L) float
+        Starting probabilities; root rows must be one-hot at label 0.
+    n_sweeps : int
+        Number of passes over all coordinates (the paper: 5).
+
+    Returns
+    -------
+    p : (n, L) float64
+        Updated probabilities (a copy). One sweep equals updating the nodes one at a time in
+        topological order (parents before children).
+    """
+    p = np.array(p0, dtype=np.float64, copy=True)
+    dist = np.asarray(dist, dtype=np.float64)
+    log_m = np.asarray(log_m, dtype=np.float64)
+    n, L = p.shape
+    for _ in range(n_sweeps):
+        for d, nodes in enumerate(levels):
+            if len(nodes) == 0:
+                continue
+            logit = -lam_c * dist[nodes]
+            # parent term: λm Σ_l p_bl ln M_lk
+            logit += lam_m * (p[parent[nodes]] @ log_m)
+            # children term: λm Σ_{a∈C} Σ_l p_al ln M_kl; the children are exactly level d+1's
+            if d + 1 < len(levels) and len(levels[d + 1]):
+                ch = levels[d + 1]
+                pos = np.full(n, -1, np.int64)
+                pos[nodes] = np.arange(len(nodes))
+                csum = np.zeros((len(nodes), L))
+                np.add.at(csum, pos[parent[ch]], p[ch])
+                logit += lam_m * (csum @ log_m.T)
+            logit[:, 0] = -np.inf  # a non-root node never takes the root label
+            logit -= logit.max(axis=1, keepdims=True)
+            e = np.exp(logit)
+            p[nodes] = e / e.sum(axis=1, keepdims=True)
+    return p
+
+
+def e_step_naive(dist, parent, log_m, lam_c, lam_m, p0, n_sweeps=5):
+    """Reference for :func:`e_step`: one node at a time, in index (topological) order."""
+    p = np.array(p0, dtype=np.float64, copy=True)
+    n, L = p.shape
+    children = [[] for _ in range(n)]
+    for i, b in enumerate(parent):
+        if b >= 0:
+            children[b].append(i)
+    order = sorted(range(n), key=lambda i: _depth_of(parent, i))
+    for _ in range(n_sweeps):
+        for i in order:
+            if parent[i] < 0:
+                continue
+            logit = np.empty(L)
+            for k in range(L):
+                s = -lam_c * dist[i, k]
+                for a in children[i]:
+                    s += lam_m * sum(p[a, l] * log_m[k, l] for l in range(L))
+                s += lam_m * sum(p[parent[i], l] * log_m[l, k] for l in range(L))
+                logit[k] = s
+            logit[0] = -np.inf
+            e = np.exp(logit - logit.max())
+            p[i] = e / e.sum()
+    return p
+
+
+def _depth_of(parent, i):
+    d = 0
+    while parent[i] >= 0:
+        i = parent[i]
+        d += 1
+    return d
+
+
+def e_objective(p, dist, parent, log_m, lam_c, lam_m):
+    """``λc Ec + λm Em − H`` of Eq. ``eqn:clustering`` (non-root nodes; the root is fixed)."""
+    nr = parent >= 0
+    q = p[nr]
+    ec = float((q[:, 1:] * dist[nr][:, 1:]).sum())
+    em = -float(np.einsum("nu,uv,nv->", p[parent[nr]], log_m, q))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        h = -float(np.where(q > 0, q * np.log(q), 0.0).sum())
+    return lam_c * ec + lam_m * em - h
+
+
+def m_statistics(p, parent):
+    """Sufficient statistics ``Σ_edges p_parent p_childᵀ`` (Eq. ``eqn:updateM-minibatch``).
+
+    Returns (L, L): entry ``[u, v]`` sums, over parent-child edges, P(parent = u) P(child = v).
+    """
+    nr = np.flatnonzero(parent >= 0)
+    return p[parent[nr]].T @ p[nr]
+
+
+def normc(m_bar, eps=1e-6):
+    """``normc(M̄) + ε`` (Eq. ``eqn:optm``): columns normalised to sum 1 (empty columns stay 0)."""
+    m_bar = np.asarray(m_bar, dtype=np.float64)
+    s = m_bar.sum(axis=0, keepdims=True)
+    return np.divide(m_bar, s, out=np.zeros_like(m_bar), where=s > 0) + eps
+
+
+def optimal_m(p, parent, eps=1e-6):
+    """The closed form Eq. ``eqn:optm``: ``M = normc(Σ_i Σ_(j,k)∈E_i p_ij p_ikᵀ) + ε``."""
+    return normc(m_statistics(p, parent), eps)
+
+
+# ============================================================================ pair sampling
+def sample_s_pairs(tags, x, n_pairs, delta, rng, exclude=None):
+    """Sample the set S of Eq. ``eq:Es`` within a mini-batch.
+
+    Candidates: every pair of distinct nodes with the same tag, and every pair with
+    ``||x − x'||² ≤ δ``. ``n_pairs`` pairs are drawn uniformly (with replacement) from the union
+    of both candidate lists (pairs in both lists count twice).
+
+    Parameters
+    ----------
+    tags : (n,) int
+        ``-1`` untagged.
+    x : (n, S) float
+        Concatenated part features.
+    exclude : (n,) bool, optional
+        Nodes never paired (roots).
+
+    Returns
+    -------
+    pairs : (n_pairs', 2) int64
+    near : (n, n) bool
+        The ``||x − x'||² ≤ δ`` relation (used to keep S pairs out of D).
+    """
+    n = len(tags)
+    xt = torch.as_tensor(x, dtype=torch.float32)
+    d2 = torch.cdist(xt, xt).pow_(2).numpy()
+    near = d2 <= delta
+    np.fill_diagonal(near, False)
+    if exclude is not None:
+        near[exclude] = False
+        near[:, exclude] = False
+    ni, nj = np.nonzero(np.triu(near, 1))
+    tagged = np.flatnonzero((tags >= 0) if exclude is None else (tags >= 0) & ~exclude)
+    t_sorted = tagged[np.argsort(tags[tagged], kind="stable")]
+    tv = tags[t_sorted]
+    uniq, start, cnt = np.unique(tv, return_index=True, return_counts=True)
+    w = cnt * (cnt - 1) / 2.0
+    n_tag = float(w.sum())
+    total = len(ni) + n_tag
+    if total == 0 or n_pairs <= 0:
+        return np.zeros((0, 2), np.int64), near
+    u = rng.random(n_pairs) * total
+    from_near = u < len(ni)
+    k_near = int(from_near.sum())
+    idx = rng.integers(0, len(ni), k_near) if len(ni) else np.zeros(0, np.int64)
+    pairs_near = np.stack([ni[idx], nj[idx]], 1) if k_near else np.zeros((0, 2), np.int64)
+    k_tag = n_pairs - k_near
+    if k_tag and n_tag > 0:
+        g = rng.choice(len(uniq), size=k_tag, p=w / w.sum())
+        a = rng.integers(0, cnt[g])
+        b = rng.integers(0, cnt[g] - 1)
+        b = b + (b >= a)  # distinct member of the same tag group
+        pairs_tag = np.stack([t_sorted[start[g] + a], t_sorted[start[g] + b]], 1)
+    else:
+        pairs_tag = np.zeros((0, 2), np.int64)
+    return np.concatenate([pairs_near, pairs_tag]).astype(np.int64), near
+
+
+def d_pairs(shape_local, tags, near, exclude, max_pairs, rng):
+    """The set D of Eq. ``eq:Ed``: pairs of non-root nodes of the same shape not in S.
+
+    Returns (m, 2) int64 (a uniform subsample of ``max_pairs`` when there are more).
+    """
+    same = shape_local[:, None] == shape_local[None, :]
+    ok = np.triu(same, 1) & ~near
+    ok[exclude] = False
+    ok[:, exclude] = False
+    tt = tags[:, None] == tags[None, :]
+    tt &= (tags >= 0)[:, None]
+    ok &= ~tt
+    i, j = np.nonzero(ok)
+    if max_pairs and len(i) > max_pairs:
+        sel = rng.choice(len(i), max_pairs, replace=False)
+        i, j = i[sel], j[sel]
+    return np.stack([i, j], 1).astype(np.int64)
+
+
+# ============================================================================ the estimator
+def default_n_clusters(n_tags: int) -> int:
+    """Default D: ``2·|T| + 5``.
+
+    Every tag needs a cluster; the rest are for parts artists never name and for parts that
+    several tags share in part (the paper's "null clusters for outliers", Sec. 6). Empty clusters
+    are pruned from the canonical hierarchy, so a generous D costs little.
+    """
+    return 2 * int(n_tags) + 5
+
+
+class PartAnalyzer:
+    """Generalized EM for part labels, embedding, clusters and hierarchy (Sec. 4).
+
+    Parameters
+    ----------
+    n_clusters : int, "auto" or None
+        D. ``None``: :func:`default_n_clusters` (``2·|T| + 5``). ``"auto"``: chosen by the
+        held-out-objective criterion of :meth:`select_n_clusters` (beyond the paper, Sec. 7).
+    lambda_c, lambda_s, lambda_d, lambda_m : float
+        Weights of Ec, Es, Ed, Em (Eq. ``eq:EMobj``): 0.1, 1, 1, 0.05.
+    delta : float
+        S contains pairs with ``||x − x'||² ≤ δ`` (0.1).
+    margin : float
+        σd, the L1 margin of Ed. The paper leaves it open; 40 makes ``λc·σd = 4``: a part at
+        the margin from a wrong centre and on its own centre has E-step odds ``e⁴ ≈ 55`` in
+        favour of its own cluster (docs/analysis.md).
+    n_sweeps : int
+        Coordinate-descent sweeps per E-step (5).
+    eta : float
+        Stochastic-EM step for M (0.5). ``eps``: ε added to M (1e-6).
+    batch_shapes : int
+        Shapes per mini-batch (50). ``n_pairs``: S pairs per batch (20,000).
+    max_d_pairs : int
+        Cap on the D pairs of a batch (subsampled uniformly beyond it; 0 = no cap).
+    n_epochs : int
+        Passes over the data (30).
+    learning_rate : float
+        Adam step for θ and c. ``m_steps``: Adam steps per mini-batch.
+    near_groups : tuple of str or None
+        Feature groups compared by the ``||x − x'||² ≤ δ`` rule of S. Default: every group but
+        the centre of mass, so that the "near-perfect repetitions" the rule is meant for (four
+        copies of a wheel at four positions) are near; with the centre of mass included no two
+        repeated parts of one shape are ever near, and Ed would push them apart. ``None``: all.
+    tol : float
+        Converged when the relative change of the per-epoch objective is below ``tol``;
+        otherwise a :class:`~partminer.errors.ConvergenceWarning` at the end of ``fit``.
+    n_threads : int or None
+        ``torch.set_num_threads`` during fit (None: leave it).
+    random_state : int or None
+    callback : callable(epoch, record) or None
+        Called after every epoch with the ``history_`` record (the CLI prints losses with it).
+    """
+
+    def __init__(
+        self,
+        n_clusters: int | str | None = None,
+        *,
+        lambda_c: float = 0.1,
+        lambda_s: float = 1.0,
+        lambda_d: float = 1.0,
+        lambda_m: float = 0.05,
+        delta: float = 0.1,
+        margin: float = 40.0,
+        n_sweeps: int = 5,
+        eta: float = 0.5,
+        eps: float = 1e-6,
+        batch_shapes: int = 50,
+        n_pairs: int = 20_000,
+        max_d_pairs: int = 50_000,
+        n_epochs: int = 30,
+        learning_rate: float = 1e-3,
+        center_learning_rate: float = 0.05,
+        m_steps: int = 5,
+        warmup_epochs: int = 2,
+        init_centers: str = "normal",
+        near_groups: Sequence[str] | None = ("lfd", "pca", "diameter", "area"),
+        tol: float = 1e-2,
+        n_threads: int | None = None,
+        random_state: int | None = 0,
+        callback: Callable[[int, dict], None] | None = None,
+    ):
+        self.n_clusters = n_clusters
+        self.lambda_c = lambda_c
+        self.lambda_s = lambda_s
+        self.lambda_d = lambda_d
+        self.lambda_m = lambda_m
+        self.delta = delta
+        self.margin = margin
+        self.n_sweeps = n_sweeps
+        self.eta = eta
+        self.eps = eps
+        self.batch_shapes = batch_shapes
+        self.n_pairs = n_pairs
+        self.max_d_pairs = max_d_pairs
+        self.n_epochs = n_epochs
+        self.learning_rate = learning_rate
+        self.m_steps = m_steps
+        self.center_learning_rate = center_learning_rate
+        self.warmup_epochs = warmup_epochs
+        self.init_centers = init_centers
+        self.near_groups = None if near_groups is None else tuple(near_groups)
+        self.tol = tol
+        self.n_threads = n_threads
+        self.random_state = random_state
+        self.callback = callback
+
+    _PARAMS = (
+        "n_clusters", "lambda_c", "lambda_s", "lambda_d", "lambda_m", "delta", "margin",
+        "n_sweeps", "eta", "eps", "batch_shapes", "n_pairs", "max_d_pairs", "n_epochs",
+        "learning_rate", "center_learning_rate", "m_steps", "warmup_epochs", "init_centers", "near_groups", "tol", "n_threads", "random_state",
+    )
+
+    def get_params(self, deep: bool = True) -> dict[str, Any]:
+        return {k: getattr(self, k) for k in self._PARAMS}
+
+    def set_params(self, **params) -> PartAnalyzer:
+        for k, v in params.items():
+            if k not in self._PARAMS and k != "callback":
+                raise ConfigError(f"PartAnalyzer has no hyperparameter {k!r}")
+            setattr(self, k, v)
+        return self
+
+    def __repr__(self) -> str:
+        return f"PartAnalyzer(n_clusters={self.n_clusters!r}, n_epochs={self.n_epochs})"
+
+    # ------------------------------------------------------------------ checks
+    def _check_params(self):
+        for k in ("lambda_c", "lambda_s", "lambda_d", "lambda_m", "delta", "margin", "eps"):
+            v = getattr(self, k)
+            if not (isinstance(v, (int, float)) and v >= 0 and math.isfinite(v)):
+                raise ConfigError(f"{k} must be a finite number >= 0, got {v!r}")
+        for k in ("n_sweeps", "batch_shapes", "n_epochs", "m_steps"):
+            v = getattr(self, k)
+            if not (isinstance(v, (int, np.integer)) and v >= 1):
+                raise ConfigError(f"{k} must be an integer >= 1, got {v!r}")
+        if not (0 < self.eta <= 1):
+            raise ConfigError(f"eta must be in (0, 1], got {self.eta}")
+        if not (self.learning_rate > 0):
+            raise ConfigError(f"learning_rate must be > 0, got {self.learning_rate}")
+        nc = self.n_clusters
+        if not (nc is None or nc == "auto" or (isinstance(nc, (int, np.integer)) and nc >= 1)):
+            raise ConfigError(f"n_clusters must be None, 'auto' or an integer >= 1, got {nc!r}")
+
+    def _check_fitted(self):
+        if not hasattr(self, "cluster_centers_"):
+            raise NotFittedError("PartAnalyzer is not fitted: call fit() or PartAnalyzer.load()")
+
+    # ------------------------------------------------------------------ helpers
+    def _tensors(self, feats, idx):
+        return {k: torch.from_numpy(feats[k][idx]) for k in self.feature_groups_}
+
+    def _embed(self, feats, idx=None, chunk=65536):
+        n = len(next(iter(feats.values())))
+        idx = np.arange(n) if idx is None else idx
+        out = []
+        with torch.no_grad():
+            for s in range(0, len(idx), chunk):
+                out.append(self.embedding_(self._tensors(feats, idx[s:s + chunk])))
+        return torch.cat(out) if out else torch.zeros((0, self.embedding_.out_dim))
+
+    def _near_x(self, feats):
+        groups = [k for k in self.feature_groups_ if self.near_groups is None or k in self.near_groups]
+        groups = groups or list(self.feature_groups_)
+        return np.concatenate([feats[k] for k in groups], 1)
+
+    def _dist(self, fx, centers):
+        """(n, L) L1 distances, column 0 (root) = 0 (ignored by the E-step)."""
+        d = torch.cdist(fx, centers, p=1)
+        return np.concatenate([np.zeros((len(d), 1)), d.numpy().astype(np.float64)], 1)
+
+    # ------------------------------------------------------------------ fit
+    def fit(self, features, shape_index, parent, tags=None, tag_names: Sequence[str] | None = None,
+            category: str | None = None) -> PartAnalyzer:
+        """Run the generalized EM on one category's nodes.
+
+        Parameters
+        ----------
+        features : mapping str -> (N, d) float32
+            Part features per group (App. A); the groups of Table ``tab:network_param`` that
+            are present are used (unknown groups get no tower and are an error).
+        shape_index : (N,) int
+        parent : (N,) int
+            Global parent index, ``-1`` for each shape's root.
+        tags : (N,) int, optional
+            Input tag index, ``-1`` untagged.
+        tag_names : sequence of str, optional
+            Names of the tag indices (default ``tag_0``, ...).
+        category : str, optional
+
+        Returns
+        -------
+        self
+        """
+        self._check_params()
+        feats, si, par, tg, depth = check_part_inputs(features, shape_index, parent, tags)
+        unknown = sorted(set(feats) - set(PART_TOWERS))
+        if unknown:
+            raise ValidationError("part data", [f"unknown feature groups {unknown}; "
+                                                f"expected some of {list(PART_TOWERS)}"])
+        n_tags = int(tg.max()) + 1 if (tg >= 0).any() else 0
+        if tag_names is None:
+            tag_names = [f"tag_{i}" for i in range(n_tags)]
+        tag_names = [str(t) for t in tag_names]
+        if len(tag_names) < n_tags:
+            raise ValidationError("part data", [f"tag index {n_tags - 1} but only {len(tag_names)} tag names"])
+        if self.n_clusters == "auto":
+            d = self.select_n_clusters(feats, si, par, tg, tag_names)["n_clusters"]
+        elif self.n_clusters is None:
+            d = default_n_clusters(len(tag_names))
+        else:
+            d = int(self.n_clusters)
+        d = max(1, min(d, int((par >= 0).sum())))
+        old_threads = torch.get_num_threads()
+        if self.n_threads:
+            torch.set_num_threads(int(self.n_threads))
+        try:
+            self._fit(feats, si, par, tg, depth, tag_names, d, category)
+        finally:
+            if self.n_threads:
+                torch.set_num_threads(old_threads)
+        return self
+
+    def _fit(self, feats, si, par, tg, depth, tag_names, D, category):
+        t0 = time.perf_counter()
+        seed = self.random_state
+        rng = np.random.default_rng(seed)
+        torch.manual_seed(int(rng.integers(2**31)) if seed is not None else torch.seed() % 2**31)
+        self.feature_groups_ = [k for k in PART_TOWERS if k in feats]
+        self.feature_dims_ = {k: int(feats[k].shape[1]) for k in self.feature_groups_}
+        self.tag_names_ = list(tag_names)
+        self.category_ = category
+        self.n_clusters_ = D
+        N = len(si)
+        L = D + 1
+        x_all = self._near_x(feats)
+
+        # shapes -> node lists (nodes of one shape stay together in every batch)
+        uniq_shapes, shape_local = np.unique(si, return_inverse=True)
+        order = np.argsort(shape_local, kind="stable")
+        starts = np.searchsorted(shape_local[order], np.arange(len(uniq_shapes) + 1))
+        shape_nodes = [order[starts[i]:starts[i + 1]] for i in range(len(uniq_shapes))]
+
+        # ---- initialisation (Sec. 4.2)
+        self.embedding_ = part_embedding(self.feature_dims_)  # Glorot
+        if self.warmup_epochs:
+            self._warmup(feats, x_all, tg, par, shape_local, shape_nodes, N, rng)
+        fx = self._embed(feats)
+        nonroot = par >= 0
+        centers = torch.empty((D, fx.shape[1]))
+        mu, sd = fx[nonroot].mean(0), fx[nonroot].std(0) + 1e-6
+        gen = torch.Generator().manual_seed(int(rng.integers(2**31)))
+        centers.copy_(mu + sd * torch.randn((D, fx.shape[1]), generator=gen))
+        n_tag_centres = min(len(tag_names), D)
+        have = []
+        for t in range(n_tag_centres):
+            m = tg == t
+            if m.any():
+                centers[t] = fx[m].mean(0)
+                have.append(t)
+        if self.init_centers == "kmeans++" and len(have) < D:
+            # beyond the paper: the untagged centres by k-means++ seeding on the parts'
+            # embeddings (farthest-point sampling weighted by the L1 distance to the nearest
+            # centre), instead of normal samples that may fall far from every part
+            pts = fx[nonroot]
+            chosen = centers[have] if have else pts[:1]
+            for k in [k for k in range(D) if k not in have]:
+                dmin = torch.cdist(pts, chosen, p=1).min(1).values.double().numpy()
+                pr = dmin / dmin.sum() if dmin.sum() > 0 else None
+                j = int(rng.choice(len(pts), p=pr))
+                centers[k] = pts[j]
+                chosen = torch.cat([chosen, pts[j:j + 1]])
+        dist = self._dist(fx, centers)
+        P = np.zeros((N, L))
+        P[~nonroot, 0] = 1.0
+        near = np.argmin(dist[nonroot][:, 1:], axis=1) + 1
+        P[np.flatnonzero(nonroot), near] = 1.0
+        m_bar = m_statistics(P, par)
+        M = normc(m_bar, self.eps)
+        self.init_proba_ = P[:, 1:].copy()
+
+        self.centers_param_ = torch.nn.Parameter(centers.clone())
+        opt = torch.optim.Adam([
+            {"params": list(self.embedding_.parameters()), "lr": self.learning_rate},
+            {"params": [self.centers_param_], "lr": self.center_learning_rate},
+        ])
+        lam_c, lam_s, lam_d, lam_m = self.lambda_c, self.lambda_s, self.lambda_d, self.lambda_m
+        self.history_: list[dict] = []
+        converged = False
+        prev = None
+        for epoch in range(self.n_epochs):
+            te = time.perf_counter()
+            perm = rng.permutation(len(shape_nodes))
+            acc = dict(Ec=0.0, Es=0.0, Ed=0.0, Em=0.0, H=0.0, n_s_pairs=0, n_d_pairs=0)
+            for b0 in range(0, len(perm), self.batch_shapes):
+                idx = np.concatenate([shape_nodes[s] for s in perm[b0:b0 + self.batch_shapes]])
+                pos = np.full(N, -1, np.int64)
+                pos[idx] = np.arange(len(idx))
+                lpar = np.where(par[idx] >= 0, pos[np.maximum(par[idx], 0)], -1)
+                ldepth = depth[idx]
+                levels = tree_levels(lpar, ldepth)
+                xb = self._tensors(feats, idx)
+                # ---- E-step (Eq. eqn:clustering)
+                with torch.no_grad():
+                    fb = self.embedding_(xb)
+                    distb = self._dist(fb, self.centers_param_.detach())
+                log_m = np.log(M)
+                pb = e_step(distb, lpar, levels, log_m, lam_c, lam_m, P[idx], self.n_sweeps)
+                P[idx] = pb
+                nr = lpar >= 0
+                acc["Em"] += -float(np.einsum("nu,uv,nv->", pb[lpar[nr]], log_m, pb[nr]))
+                q = pb[nr]
+                acc["H"] += -float(np.where(q > 0, q * np.log(np.where(q > 0, q, 1)), 0).sum())
+                # ---- pairs
+                excl = ~nr
+                s_pairs, near_rel = sample_s_pairs(tg[idx], x_all[idx], self.n_pairs, self.delta,
+                                                   rng, exclude=excl)
+                dp = d_pairs(shape_local[idx], tg[idx], near_rel, excl, self.max_d_pairs, rng)
+                acc["n_s_pairs"] += len(s_pairs)
+                acc["n_d_pairs"] += len(dp)
+                # ---- M-step: Adam on θ and c (Eq. eqn:embedding), p and M fixed
+                pt = torch.from_numpy(pb[nr][:, 1:].astype(np.float32))
+                nr_idx = torch.from_numpy(np.flatnonzero(nr))
+                sp = torch.from_numpy(s_pairs)
+                dpt = torch.from_numpy(dp)
+                for step in range(self.m_steps):
+                    opt.zero_grad()
+                    f = self.embedding_(xb)
+                    ec = (pt * torch.cdist(f[nr_idx], self.centers_param_, p=1)).sum()
+                    es = (f[sp[:, 0]] - f[sp[:, 1]]).abs().sum() if len(sp) else f.sum() * 0
+                    if len(dpt):
+                        dd = (f[dpt[:, 0]] - f[dpt[:, 1]]).abs().sum(1)
+                        ed = torch.relu(self.margin - dd).sum()
+                    else:
+                        ed = f.sum() * 0
+                    loss = lam_c * ec + lam_s * es + lam_d * ed
+                    if step == 0:
+                        acc["Ec"] += float(ec.detach())
+                        acc["Es"] += float(es.detach())
+                        acc["Ed"] += float(ed.detach())
+                    if loss.requires_grad:
+                        loss.backward()
+                        opt.step()
+                # ---- M by stochastic EM (Eqs. eqn:updateM-minibatch, eqn:updatecm_minibatch)
+                m_bar = (1 - self.eta) * m_bar + self.eta * m_statistics(pb, lpar)
+                M = normc(m_bar, self.eps)
+            total = (lam_c * acc["Ec"] + lam_s * acc["Es"] + lam_d * acc["Ed"] + lam_m * acc["Em"]
+                     - acc["H"])
+            rec = {"epoch": epoch + 1, **acc, "total": total, "seconds": time.perf_counter() - te}
+            self.history_.append(rec)
+            logger.info("epoch %d: E=%.4g Ec=%.4g Es=%.4g Ed=%.4g Em=%.4g H=%.4g (%.1fs)",
+                        epoch + 1, total, acc["Ec"], acc["Es"], acc["Ed"], acc["Em"], acc["H"],
+                        rec["seconds"])
+            if self.callback is not None:
+                self.callback(epoch + 1, rec)
+            if prev is not None and abs(total - prev) <= self.tol * max(abs(prev), 1e-12):
+                converged = True
+            else:
+                converged = False
+            prev = total
+
+        self.cluster_centers_ = self.centers_param_.detach().clone().numpy()
+        del self.centers_param_
+        self.M_ = M
+        self.m_bar_ = m_bar
+        # final E-step over all shapes with the final parameters
+        self.proba_ = self._predict_proba_arrays(feats, si, par, depth, P)[:, 1:]
+        self.labels_cluster_ = np.where(par >= 0, self.proba_.argmax(1), -1)
+        self.hierarchy_, self.cluster_to_label_, self.tag_map_ = build_hierarchy(
+            self.M_, self.labels_cluster_, tg, self.tag_names_)
+        self.labels_ = np.where(par >= 0, self.cluster_to_label_[np.maximum(self.labels_cluster_, 0)], 0)
+        self.converged_ = converged
+        self.fit_seconds_ = time.perf_counter() - t0
+        if not converged:
+            warnings.warn(
+                f"PartAnalyzer did not converge in {self.n_epochs} epochs (relative change of the "
+                f"objective above tol={self.tol}); increase n_epochs", ConvergenceWarning, stacklevel=3)
+
+    def _warmup(self, feats, x_all, tg, par, shape_local, shape_nodes, N, rng):
+        """Beyond the paper: ``warmup_epochs`` epochs of Adam on ``λs Es + λd Ed`` alone.
+
+        The E-step's temperature is fixed by λc in the embedding's L1 units, while a Glorot
+        network's embeddings start a few units apart: the first E-steps would see all centres
+        at nearly the same distance, p would be almost uniform, and the centres would drift to
+        the weighted median of the largest clusters. Letting Ed first spread the embedding to
+        its margin σd makes the tag-mean centres of Sec. 4.2 separate by about σd.
+        """
+        opt = torch.optim.Adam(self.embedding_.parameters(), lr=self.learning_rate)
+        for _ in range(self.warmup_epochs):
+            perm = rng.permutation(len(shape_nodes))
+            for b0 in range(0, len(perm), self.batch_shapes):
+                idx = np.concatenate([shape_nodes[s] for s in perm[b0:b0 + self.batch_shapes]])
+                nr = par[idx] >= 0
+                sp, near = sample_s_pairs(tg[idx], x_all[idx], self.n_pairs, self.delta, rng, ~nr)
+                dp = d_pairs(shape_local[idx], tg[idx], near, ~nr, self.max_d_pairs, rng)
+                xb = self._tensors(feats, idx)
+                sp, dp = torch.from_numpy(sp), torch.from_numpy(dp)
+                for _s in range(self.m_steps):
+                    opt.zero_grad()
+                    f = self.embedding_(xb)
+                    loss = f.sum() * 0
+                    if len(sp):
+                        loss = loss + self.lambda_s * (f[sp[:, 0]] - f[sp[:, 1]]).abs().sum()
+                    if len(dp):
+                        dd = (f[dp[:, 0]] - f[dp[:, 1]]).abs().sum(1)
+                        loss = loss + self.lambda_d * torch.relu(self.margin - dd).sum()
+                    loss.backward()
+                    opt.step()
+
+    # ------------------------------------------------------------------ inference
+    def _predict_proba_arrays(self, feats, si, par, depth, p0=None):
+        N = len(si)
+        L = self.n_clusters_ + 1
+        fx = self._embed(feats)
+        dist = self._dist(fx, torch.from_numpy(np.asarray(self.cluster_centers_, np.float32)))
+        if p0 is None:
+            p0 = np.zeros((N, L))
+            nr = par >= 0
+            p0[~nr, 0] = 1
+            p0[np.flatnonzero(nr), np.argmin(dist[nr][:, 1:], 1) + 1] = 1
+        levels = tree_levels(par, depth)
+        return e_step(dist, par, levels, np.log(self.M_), self.lambda_c, self.lambda_m, p0,
+                      self.n_sweeps)
+
+    def predict_proba(self, features, shape_index, parent):
+        """(N, D) cluster probabilities of new nodes (E-step with the learned f, c, M).
+
+        Root rows are all zero (the root label is fixed)."""
+        self._check_fitted()
+        feats, si, par, _, depth = check_part_inputs(features, shape_index, parent)
+        self._check_groups(feats)
+        return self._predict_proba_arrays(feats, si, par, depth)[:, 1:]
+
+    def predict(self, features, shape_index, parent):
+        """(N,) hierarchy label index of every node (0 for roots), by argmax p (Sec. 4.3)."""
+        p = self.predict_proba(features, shape_index, parent)
+        par = np.asarray(parent)
+        # clusters pruned from the hierarchy (no training part) never win
+        p = np.where(self.cluster_to_label_[None, :] >= 0, p, -1.0)
+        return np.where(par >= 0, self.cluster_to_label_[p.argmax(1)], 0)
+
+    def transform(self, features):
+        """(N, F) embeddings ``f(x)``."""
+        self._check_fitted()
+        feats = {k: np.asarray(v, np.float32) for k, v in features.items()}
+        self._check_groups(feats)
+        return self._embed(feats).numpy()
+
+    def _check_groups(self, feats):
+        miss = [k for k in self.feature_groups_ if k not in feats]
+        bad = [k for k in self.feature_groups_ if k in feats and feats[k].shape[1] != self.feature_dims_[k]]
+        if miss or bad:
+            raise ValidationError("part data", [f"missing feature groups {miss}" if miss else "",
+                                                f"wrong widths for {bad}: expected {self.feature_dims_}"])
+
+    def label_names(self) -> list[str]:
+        self._check_fitted()
+        return list(self.hierarchy_.labels)
+
+    # ------------------------------------------------------------------ objective
+    def objective(self, features, shape_index, parent, tags=None, proba=None, seed=0):
+        """The terms of Eq. ``eq:EMobj`` on a data set with the learned parameters.
+
+        Returns dict with Ec, Es, Ed, Em, H, total (S pairs sampled per 50-shape batch as in
+        training, with ``seed``)."""
+        self._check_fitted()
+        feats, si, par, tg, depth = check_part_inputs(features, shape_index, parent, tags)
+        P = self._predict_proba_arrays(feats, si, par, depth) if proba is None else np.concatenate(
+            [np.where(par[:, None] < 0, 1.0, 0.0), proba], 1)
+        fx = self._embed(feats)
+        c = torch.from_numpy(np.asarray(self.cluster_centers_, np.float32))
+        nr = par >= 0
+        ec = float((torch.from_numpy(P[nr][:, 1:]).float() * torch.cdist(fx[nr], c, p=1)).sum())
+        log_m = np.log(self.M_)
+        em = -float(np.einsum("nu,uv,nv->", P[par[nr]], log_m, P[nr]))
+        q = P[nr]
+        h = -float(np.where(q > 0, q * np.log(np.where(q > 0, q, 1)), 0).sum())
+        rng = np.random.default_rng(seed)
+        x_all = self._near_x(feats)
+        us, sl = np.unique(si, return_inverse=True)
+        es = ed = 0.0
+        for b0 in range(0, len(us), self.batch_shapes):
+            idx = np.flatnonzero((sl >= b0) & (sl < b0 + self.batch_shapes))
+            excl = par[idx] < 0
+            sp, near = sample_s_pairs(tg[idx], x_all[idx], self.n_pairs, self.delta, rng, excl)
+            dp = d_pairs(sl[idx], tg[idx], near, excl, self.max_d_pairs, rng)
+            fb = fx[idx]
+            if len(sp):
+                es += float((fb[sp[:, 0]] - fb[sp[:, 1]]).abs().sum())
+            if len(dp):
+                es_d = (fb[dp[:, 0]] - fb[dp[:, 1]]).abs().sum(1)
+                ed += float(torch.relu(self.margin - es_d).sum())
+        total = (self.lambda_c * ec + self.lambda_s * es + self.lambda_d * ed + self.lambda_m * em - h)
+        return {"Ec": ec, "Es": es, "Ed": ed, "Em": em, "H": h, "total": total}
+
+    # ------------------------------------------------------------------ model selection
+    def select_n_clusters(self, features, shape_index, parent, tags, tag_names,
+                          candidates: Sequence[int] | None = None, n_epochs: int = 8,
+                          holdout: float = 0.3) -> dict:
+        """Choose D by the held-out E-step objective (``n_clusters="auto"``; beyond the paper).
+
+        For every candidate D, fit on 70% of the shapes (``n_epochs`` epochs) and score the
+        held-out 30% by the E-step free energy per node, ``(λc Ec + λm Em − H) / n`` at the
+        E-step optimum (lower is better) plus a BIC-like penalty ``(F·D + D²)·ln(n) / (2n)·λc``
+        for the centres and M. Returns ``{"n_clusters": D, "scores": {D: score}}``.
+        """
+        feats, si, par, tg, depth = check_part_inputs(features, shape_index, parent, tags)
+        T = len(tag_names)
+        if candidates is None:
+            base = max(T, 2)
+            candidates = sorted({max(1, T), base + 2, int(1.5 * base) + 2, 2 * base + 5, 3 * base + 5})
+        rng = np.random.default_rng(self.random_state)
+        us = np.unique(si)
+        test_shapes = rng.choice(us, max(1, int(round(holdout * len(us)))), replace=False)
+        test = np.isin(si, test_shapes)
+        tr_idx, te_idx = np.flatnonzero(~test), np.flatnonzero(test)
+        scores = {}
+        for d in candidates:
+            sub = PartAnalyzer(**{**self.get_params(), "n_clusters": int(d), "n_epochs": n_epochs})
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", ConvergenceWarning)
+                sub.fit(*_subset(feats, si, par, tg, tr_idx), tag_names=tag_names)
+            f2, s2, p2, t2 = _subset(feats, si, par, tg, te_idx)
+            fe, se, pe, _, de = check_part_inputs(f2, s2, p2, t2)
+            P = sub._predict_proba_arrays(fe, se, pe, de)
+            fx = sub._embed(fe)
+            dist = sub._dist(fx, torch.from_numpy(sub.cluster_centers_))
+            n = int((pe >= 0).sum())
+            free = e_objective(P, dist, pe, np.log(sub.M_), self.lambda_c, self.lambda_m) / max(n, 1)
+            F = sub.cluster_centers_.shape[1]
+            pen = self.lambda_c * (F * d + d * d) * math.log(max(n, 2)) / (2 * max(n, 1))
+            scores[int(d)] = float(free + pen)
+            logger.info("select_n_clusters: D=%d held-out score %.4f", d, scores[int(d)])
+        best = min(scores, key=scores.get)
+        self.n_clusters_scores_ = scores
+        return {"n_clusters": int(best), "scores": scores}
+
+    # ------------------------------------------------------------------ persistence
+    def save(self, folder: str | Path) -> Path:
+        """Write ``model.json`` (config, version, category, hierarchy, tag map, history) and
+        ``weights.pt`` (state dicts) into ``folder``."""
+        self._check_fitted()
+        from .. import __version__
+        from ..runinfo import atomic_write_bytes, atomic_write_json
+
+        folder = Path(folder)
+        folder.mkdir(parents=True, exist_ok=True)
+        params = self.get_params()
+        meta = {
+            "model": "PartAnalyzer",
+            "version": __version__,
+            "config": params,
+            "category": self.category_,
+            "n_clusters": self.n_clusters_,
+            "feature_groups": self.feature_groups_,
+            "feature_dims": self.feature_dims_,
+            "tag_names": self.tag_names_,
+            "tag_map": {str(k): v for k, v in self.tag_map_.items()},
+            "cluster_to_label": self.cluster_to_label_.tolist(),
+            "hierarchy": self.hierarchy_.to_dict(),
+            "converged": bool(self.converged_),
+            "history": self.history_,
+        }
+        import io
+
+        buf = io.BytesIO()
+        torch.save({
+            "embedding": self.embedding_.state_dict(),
+            "cluster_centers": torch.from_numpy(np.asarray(self.cluster_centers_, np.float32)),
+            "M": torch.from_numpy(np.asarray(self.M_, np.float64)),
+            "m_bar": torch.from_numpy(np.asarray(self.m_bar_, np.float64)),
+        }, buf)
+        atomic_write_bytes(folder / "weights.pt", buf.getvalue())
+        atomic_write_json(folder / "model.json", meta)
+        return folder
+
+    @classmethod
+    def load(cls, folder: str | Path) -> PartAnalyzer:
+        """Load a model written by :meth:`save` (weights with ``weights_only=True``)."""
+        from ..errors import WorkspaceError
+
+        folder = Path(folder)
+        mj, wp = folder / "model.json", folder / "weights.pt"
+        for p in (mj, wp):
+            if not p.is_file():
+                raise WorkspaceError(f"{p}: missing (not a saved PartAnalyzer folder)")
+        try:
+            meta = json.loads(mj.read_text())
+        except json.JSONDecodeError as e:
+            raise WorkspaceError(f"{mj}: corrupt JSON ({e})") from None
+        if meta.get("model") != "PartAnalyzer":
+            raise WorkspaceError(f"{mj}: not a PartAnalyzer model (model={meta.get('model')!r})")
+        cfg = dict(meta["config"])
+        self = cls(**cfg)
+        w = torch.load(wp, map_location="cpu", weights_only=True)
+        self.feature_groups_ = list(meta["feature_groups"])
+        self.feature_dims_ = {k: int(v) for k, v in meta["feature_dims"].items()}
+        self.embedding_ = part_embedding(self.feature_dims_)
+        self.embedding_.load_state_dict(w["embedding"])
+        self.embedding_.eval()
+        self.cluster_centers_ = w["cluster_centers"].numpy()
+        self.M_ = w["M"].numpy()
+        self.m_bar_ = w["m_bar"].numpy()
+        self.n_clusters_ = int(meta["n_clusters"])
+        self.category_ = meta.get("category")
+        self.tag_names_ = list(meta["tag_names"])
+        self.tag_map_ = {int(k): v for k, v in meta["tag_map"].items()}
+        self.cluster_to_label_ = np.asarray(meta["cluster_to_label"], np.int64)
+        self.hierarchy_ = CanonicalHierarchy.from_dict(meta["hierarchy"])
+        self.converged_ = bool(meta.get("converged", False))
+        self.history_ = list(meta.get("history", []))
+        return self
+
+
+def _subset(feats, si, par, tg, idx):
+    """Rows ``idx`` (whole shapes) with parents re-indexed."""
+    pos = np.full(len(si), -1, np.int64)
+    pos[idx] = np.arange(len(idx))
+    p = par[idx]
+    p = np.where(p >= 0, pos[np.maximum(p, 0)], -1)
+    return {k: v[idx] for k, v in feats.items()}, si[idx], p, tg[idx]
+
+
+__all__ = ["PartAnalyzer", "e_step", "e_step_naive", "e_objective", "optimal_m", "normc",
+           "m_statistics", "sample_s_pairs", "d_pairs", "check_part_inputs", "tree_levels",
+           "default_n_clusters", "ROOT"]

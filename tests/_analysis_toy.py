@@ -1,0 +1,50 @@
+"""A toy part repository with known hierarchy and tags (array level), shared by the analysis tests."""
+
+from __future__ import annotations
+
+import numpy as np
+
+#: type -> (parent type, tag or None, count per shape); type 0 is the root
+TOY_TYPES = {
+    1: (0, "body", 1),
+    2: (1, None, 1),      # spoiler: never named
+    3: (0, "wheel", 4),
+    4: (3, "hub", 1),     # one hub under every wheel
+}
+TOY_TAGS = ["body", "wheel", "hub"]
+DIMS = {"lfd": 12, "pca": 9, "com": 3, "diameter": 1, "area": 1}
+
+
+def toy_repository(n_shapes=40, tag_rate=0.5, noise=0.03, seed=0):
+    """Return features, shape_index, parent, tags, node_type (all (N,) arrays, dict of groups)."""
+    rng = np.random.default_rng(seed)
+    proto_rng = np.random.default_rng(1234)
+    protos = {t: {g: proto_rng.normal(0, 1, d) for g, d in DIMS.items()} for t in range(5)}
+    rows = {g: [] for g in DIMS}
+    si, par, tags, typ = [], [], [], []
+
+    def add(s, t, p, com_shift):
+        i = len(si)
+        for g, d in DIMS.items():
+            v = protos[t][g] + rng.normal(0, noise, d)
+            if g == "com":
+                v = v + com_shift
+            rows[g].append(v)
+        si.append(s)
+        par.append(p)
+        typ.append(t)
+        name = TOY_TYPES[t][1] if t else None
+        tagged = name is not None and rng.random() < tag_rate
+        tags.append(TOY_TAGS.index(name) if tagged else -1)
+        return i
+
+    for s in range(n_shapes):
+        r = add(s, 0, -1, 0.0)
+        b = add(s, 1, r, 0.0)
+        add(s, 2, b, 0.0)
+        for w in range(4):
+            shift = np.array([(-1) ** w, 0, (-1) ** (w // 2)]) * 0.4
+            wi = add(s, 3, r, shift)
+            add(s, 4, wi, shift)
+    feats = {g: np.asarray(v, np.float32) for g, v in rows.items()}
+    return feats, np.array(si), np.array(par), np.array(tags), np.array(typ)

@@ -1,0 +1,217 @@
+"""PartAnalyzer (Sec. 4, App. C): E-step against a per-node loop and a brute-force minimisation,
+M against Eq. eqn:optm, pair sets, input checks, and exact recovery on a toy repository."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.optimize import minimize
+
+from partminer.analysis.em import (
+    PartAnalyzer, check_part_inputs, d_pairs, e_objective, e_step, e_step_naive, m_statistics,
+    normc, optimal_m, sample_s_pairs, tree_levels,
+)
+from partminer.errors import ConvergenceWarning, NotFittedError, ValidationError
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _analysis_toy import DIMS, TOY_TAGS, toy_repository
+
+# two shapes: 0 > {1 > {3, 4 > 6}, 2 > 5}   and   7 > {8, 9}
+PARENT = np.array([-1, 0, 0, 1, 1, 2, 4, -1, 7, 7])
+SHAPE = np.array([0, 0, 0, 0, 0, 0, 0, 1, 1, 1])
+
+
+def _problem(L=4, seed=0):
+    rng = np.random.default_rng(seed)
+    n = len(PARENT)
+    dist = rng.uniform(0, 30, (n, L))
+    M = rng.uniform(0.01, 1, (L, L))
+    M /= M.sum(0, keepdims=True)
+    p0 = rng.dirichlet(np.ones(L - 1), n)
+    p0 = np.concatenate([np.zeros((n, 1)), p0], 1)
+    p0[PARENT < 0] = 0
+    p0[PARENT < 0, 0] = 1
+    depth = check_part_inputs({"lfd": np.zeros((n, 1))}, SHAPE, PARENT)[4]
+    return dist, np.log(M), p0, tree_levels(PARENT, depth)
+
+
+def test_levels_of_tiny_forest():
+    _, _, _, levels = _problem()
+    assert [lv.tolist() for lv in levels] == [[1, 2, 8, 9], [3, 4, 5], [6]]
+
+
+@pytest.mark.parametrize("lam_c,lam_m", [(0.1, 0.05), (0.1, 3.0), (0.0, 1.0)])
+def test_vectorised_e_step_equals_sequential_loop(lam_c, lam_m):
+    dist, log_m, p0, levels = _problem()
+    for sweeps in (1, 5):
+        fast = e_step(dist, PARENT, levels, log_m, lam_c, lam_m, p0, sweeps)
+        slow = e_step_naive(dist, PARENT, log_m, lam_c, lam_m, p0, sweeps)
+        np.testing.assert_allclose(fast, slow, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(fast.sum(1), 1.0, atol=1e-12)
+    assert (fast[PARENT < 0, 0] == 1).all() and (fast[PARENT >= 0, 0] == 0).all()
+
+
+def _node_objective(p, i, dist, log_m, lam_c, lam_m):
+    return e_objective(p, dist, PARENT, log_m, lam_c, lam_m)
+
+
+@pytest.mark.parametrize("node", [1, 4, 6, 9])
+def test_single_update_is_the_exact_coordinate_minimiser(node):
+    """The App. C update of one node = argmin of λc Ec + λm Em − H over that node's simplex."""
+    lam_c, lam_m = 0.1, 2.0
+    dist, log_m, p0, _ = _problem(seed=3)
+    L = p0.shape[1]
+    # the update for this node alone (one level containing only it)
+    upd = e_step_naive(dist, PARENT, log_m, lam_c, lam_m, p0, n_sweeps=0)
+    children = np.flatnonzero(PARENT == node)
+    logit = -lam_c * dist[node] + lam_m * (p0[PARENT[node]] @ log_m)
+    logit = logit + lam_m * (p0[children].sum(0) @ log_m.T)
+    logit[0] = -np.inf
+    upd[node] = np.exp(logit - logit.max()) / np.exp(logit - logit.max()).sum()
+
+    # brute force: minimise the full objective over this node's row (softmax parametrisation)
+    def obj(z):
+        q = p0.copy()
+        e = np.exp(z - z.max())
+        q[node] = np.concatenate([[0], e / e.sum()])
+        return _node_objective(q, node, dist, log_m, lam_c, lam_m)
+
+    best = min((minimize(obj, z0, method="BFGS", options={"gtol": 1e-10})
+                for z0 in np.random.default_rng(0).normal(0, 2, (5, L - 1))), key=lambda r: r.fun)
+    e = np.exp(best.x - best.x.max())
+    np.testing.assert_allclose(upd[node, 1:], e / e.sum(), atol=1e-5)
+    assert _node_objective(upd, node, dist, log_m, lam_c, lam_m) <= best.fun + 1e-9
+
+
+def test_sweeps_never_increase_the_e_objective():
+    dist, log_m, p0, levels = _problem(seed=5)
+    prev = e_objective(p0, dist, PARENT, log_m, 0.1, 1.0)
+    p = p0
+    for _ in range(6):
+        p = e_step(dist, PARENT, levels, log_m, 0.1, 1.0, p, 1)
+        cur = e_objective(p, dist, PARENT, log_m, 0.1, 1.0)
+        assert cur <= prev + 1e-10
+        prev = cur
+
+
+def test_brute_force_global_minimum_on_hard_labels_limit():
+    """With λc large the E-step minimiser is the hard nearest-centre labeling."""
+    dist, log_m, p0, levels = _problem(seed=1)
+    p = e_step(dist, PARENT, levels, log_m, 1000.0, 0.05, p0, 5)
+    nr = PARENT >= 0
+    assert (p[nr].argmax(1) == dist[nr][:, 1:].argmin(1) + 1).all()
+    assert (p[nr].max(1) > 1 - 1e-9).all()
+
+
+def test_m_update_equals_eqn_optm_by_hand():
+    # hard labels: 1 -> label 1, 2 -> 1, 3 -> 2, 4 -> 2, 5 -> 3, 6 -> 3, 8 -> 1, 9 -> 2
+    lab = np.array([0, 1, 1, 2, 2, 3, 3, 0, 1, 2])
+    p = np.eye(4)[lab]
+    stats = m_statistics(p, PARENT)
+    expect = np.zeros((4, 4))
+    for c, b in enumerate(PARENT):
+        if b >= 0:
+            expect[lab[b], lab[c]] += 1
+    np.testing.assert_array_equal(stats, expect)
+    assert stats[0, 1] == 3 and stats[0, 2] == 1 and stats[1, 2] == 2 and stats[1, 3] == 1 and stats[2, 3] == 1
+    M = optimal_m(p, PARENT, eps=1e-6)
+    # column-wise normalisation, + ε; empty column 0 (root is nobody's child) is ε
+    np.testing.assert_allclose(M[:, 0], 1e-6)
+    np.testing.assert_allclose(M[:, 1], [1 + 1e-6, 1e-6, 1e-6, 1e-6])
+    np.testing.assert_allclose(M[:, 2], [1 / 3 + 1e-6, 2 / 3 + 1e-6, 1e-6, 1e-6])
+    np.testing.assert_allclose(M[:, 3], [1e-6, 0.5 + 1e-6, 0.5 + 1e-6, 1e-6])
+    # soft p: the explicit double sum of Eq. eqn:optm
+    rng = np.random.default_rng(0)
+    q = rng.dirichlet(np.ones(4), len(PARENT))
+    loop = sum(np.outer(q[b], q[c]) for c, b in enumerate(PARENT) if b >= 0)
+    np.testing.assert_allclose(optimal_m(q, PARENT, 0), loop / loop.sum(0), atol=1e-12)
+    # stochastic EM with η = 1 is the closed form; with η = 0.5 the running average
+    a, b = rng.uniform(size=(2, 4, 4))
+    np.testing.assert_allclose(normc(0.5 * a + 0.5 * b, 0), (a + b) / (a + b).sum(0))
+
+
+def test_pair_sets():
+    rng = np.random.default_rng(0)
+    tags = np.array([-1, 0, 0, 1, -1, 0, -1])
+    x = np.array([[0.0], [5], [9], [3], [3.2], [20], [30]])
+    shape = np.array([0, 0, 0, 0, 0, 1, 1])
+    excl = np.array([True, False, False, False, False, False, True])
+    sp, near = sample_s_pairs(tags, x, 1000, 0.1, rng, exclude=excl)
+    ok = {(1, 2), (1, 5), (2, 5), (3, 4)}
+    assert {tuple(sorted(p)) for p in sp.tolist()} == ok
+    dp = d_pairs(shape, tags, near, excl, 0, rng)
+    assert {tuple(p) for p in dp.tolist()} == {(1, 3), (1, 4), (2, 3), (2, 4)}
+
+
+def test_input_errors():
+    f = {"lfd": np.zeros((3, 2))}
+    with pytest.raises(ValidationError, match="cycle"):
+        check_part_inputs(f, [0, 0, 0], [-1, 2, 1])
+    with pytest.raises(ValidationError, match="several roots"):
+        check_part_inputs(f, [0, 0, 0], [-1, -1, 0])
+    with pytest.raises(ValidationError, match="another shape"):
+        check_part_inputs(f, [0, 0, 1], [-1, 0, 1])
+    with pytest.raises(ValidationError, match="NaN"):
+        check_part_inputs({"lfd": np.array([[0.0], [np.nan], [1]])}, [0, 0, 0], [-1, 0, 0])
+    with pytest.raises(NotFittedError):
+        PartAnalyzer().predict(f, [0, 0, 0], [-1, 0, 0])
+
+
+@pytest.fixture(scope="module")
+def toy_fit():
+    feats, si, par, tg, typ = toy_repository(40, seed=0)
+    a = PartAnalyzer(n_clusters=4, random_state=0)
+    with pytest.warns(ConvergenceWarning) if False else _nowarn():
+        a.fit(feats, si, par, tg, TOY_TAGS, category="toy")
+    return a, (feats, si, par, tg, typ)
+
+
+class _nowarn:
+    def __enter__(self):
+        import warnings
+        self.c = warnings.catch_warnings()
+        self.c.__enter__()
+        warnings.simplefilter("ignore", ConvergenceWarning)
+
+    def __exit__(self, *a):
+        self.c.__exit__(*a)
+
+
+def test_toy_repository_recovers_hierarchy_and_tags_exactly(toy_fit):
+    a, (feats, si, par, tg, typ) = toy_fit
+    h = a.hierarchy_
+    names = h.labels
+    assert names[0] == "root" and sorted(names[1:4]) != [] and len(names) == 5
+    spoiler = [n for n in names if n.startswith("cluster_")]
+    assert len(spoiler) == 1 and set(names) == {"root", "body", "wheel", "hub", spoiler[0]}
+    parent_name = {names[i]: names[h.parent[i]] for i in range(1, len(names))}
+    assert parent_name == {"body": "root", "wheel": "root", "hub": "wheel", spoiler[0]: "body"}
+    expect = {0: "root", 1: "body", 2: spoiler[0], 3: "wheel", 4: "hub"}
+    got = np.array(names)[a.labels_]
+    assert all(got[i] == expect[t] for i, t in enumerate(typ))
+    # history records every term of every epoch
+    assert len(a.history_) == a.n_epochs
+    assert {"Ec", "Es", "Ed", "Em", "H", "total"} <= set(a.history_[-1])
+    assert a.cluster_centers_.shape == (4, 64) and a.M_.shape == (5, 5)
+
+
+def test_predict_save_load_roundtrip(toy_fit, tmp_path):
+    a, (feats, si, par, tg, typ) = toy_fit
+    f2, s2, p2, t2, ty2 = toy_repository(5, seed=7)
+    pred = a.predict(f2, s2, p2)
+    a.save(tmp_path / "m")
+    b = PartAnalyzer.load(tmp_path / "m")
+    assert b.hierarchy_ == a.hierarchy_ and b.tag_map_ == a.tag_map_
+    np.testing.assert_array_equal(b.predict(f2, s2, p2), pred)
+    np.testing.assert_allclose(b.transform(f2), a.transform(f2), atol=1e-6)
+    names = np.array(a.hierarchy_.labels)
+    assert (names[pred[ty2 == 3]] == "wheel").all() and (names[pred[ty2 == 4]] == "hub").all()
+
+
+def test_not_converging_warns():
+    feats, si, par, tg, _ = toy_repository(6, seed=1)
+    with pytest.warns(ConvergenceWarning):
+        PartAnalyzer(n_clusters=4, n_epochs=1, warmup_epochs=0).fit(feats, si, par, tg, TOY_TAGS)

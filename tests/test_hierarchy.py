@@ -1,0 +1,95 @@
+"""Canonical hierarchy construction (Sec. 4.3): directed MST vs brute force, tag assignment vs
+brute force, and build_hierarchy names, pruning and parents."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+
+from partminer.analysis.hierarchy import (
+    CanonicalHierarchy, assign_tags, build_hierarchy, directed_mst, hierarchy_parent_from_m,
+)
+
+
+def _brute_mst(w):
+    L = len(w)
+    best, arg = np.inf, None
+    for par in itertools.product(range(L), repeat=L - 1):
+        parent = np.array((-1,) + par)
+        if any(parent[i] == i for i in range(1, L)):
+            continue
+        ok = True
+        for i in range(1, L):  # reaches the root without a cycle
+            j, seen = i, set()
+            while j != 0:
+                if j in seen:
+                    ok = False
+                    break
+                seen.add(j)
+                j = parent[j]
+            if not ok:
+                break
+        if not ok:
+            continue
+        cost = sum(w[parent[i], i] for i in range(1, L))
+        if cost < best:
+            best, arg = cost, parent
+    return arg, best
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_directed_mst_equals_brute_force(seed):
+    rng = np.random.default_rng(seed)
+    L = int(rng.integers(2, 6))
+    w = rng.uniform(0, 10, (L, L))
+    if seed % 3 == 0:  # some missing edges (inf), root always reachable directly
+        w[1:, 1:][rng.random((L - 1, L - 1)) < 0.3] = np.inf
+    par = directed_mst(w)
+    expect, cost = _brute_mst(w)
+    np.testing.assert_array_equal(par, expect)
+    assert np.isclose(sum(w[par[i], i] for i in range(1, L)), cost)
+
+
+def test_mst_from_m_picks_most_likely_parents():
+    # labels: 0 root, 1 body, 2 wheel, 3 spoiler (child of body), 4 hub (child of wheel)
+    M = np.full((5, 5), 1e-6)
+    M[0, 1] = M[0, 2] = 1
+    M[1, 3] = 0.9
+    M[0, 3] = 0.1
+    M[2, 4] = 0.8
+    M[1, 4] = 0.2
+    np.testing.assert_array_equal(hierarchy_parent_from_m(M), [-1, 0, 0, 1, 2])
+    # restricted to labels (0, 1, 3): positions
+    np.testing.assert_array_equal(hierarchy_parent_from_m(M, [0, 1, 3]), [-1, 0, 1])
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_assign_tags_equals_brute_force(seed):
+    rng = np.random.default_rng(seed)
+    T, K = 3, 5
+    c = rng.integers(0, 10, (T, K))
+    c[rng.random((T, K)) < 0.3] = 0
+    got = assign_tags(c)
+    best = max(sum(c[t, k] for t, k in enumerate(perm)) for perm in itertools.permutations(range(K), T))
+    assert sum(c[t, k] for k, t in got.items()) == best
+    assert len(set(got.values())) == len(got)  # one-to-one
+    assert all(c[t, k] > 0 for k, t in got.items())
+
+
+def test_build_hierarchy_names_prunes_and_parents():
+    # clusters: 0 body, 1 wheel, 2 spoiler (untagged), 3 empty; labels = cluster + 1
+    M = np.full((5, 5), 1e-6)
+    M[0, 1] = M[0, 2] = 1
+    M[1, 3] = 1
+    node_cluster = np.array([-1, 0, 1, 1, 2, -1, 0, 1])
+    node_tag = np.array([-1, 0, 1, -1, -1, -1, 1, 1])  # one body mislabeled "wheel"
+    h, c2l, tmap = build_hierarchy(M, node_cluster, node_tag, ["body", "wheel"])
+    assert h.labels == ["root", "body", "wheel", "cluster_2"]
+    np.testing.assert_array_equal(h.parent, [-1, 0, 0, 1])
+    np.testing.assert_array_equal(h.cluster, [-1, 0, 1, 2])
+    np.testing.assert_array_equal(c2l, [1, 2, 3, -1])
+    assert tmap == {0: "body", 1: "wheel"}
+    assert isinstance(h, CanonicalHierarchy)
+    assert h.describe({"wheel": 3}).splitlines()[2] == "  wheel  (3 parts)"
