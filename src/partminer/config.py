@@ -234,3 +234,37 @@ class FaceFeatureConfig(StageConfig):
             raise ConfigError(f"dtype must be float32 or float64, got {self.dtype!r}")
         if self.workers == 0 or self.workers < -1:
             raise ConfigError(f"workers must be -1 or >= 1, got {self.workers}")
+
+
+@dataclass(frozen=True)
+class PartFeatureConfig(StageConfig):
+    """Part features x of App. A (``partminer.features.part``).
+
+    The paper fixes the descriptor's ingredients and the 30^3 voxel grid; the silhouette
+    resolution and the HOG parameters are ours (documented in ``docs/part_features.md``).
+    """
+
+    #: silhouette side in pixels (the three LFD views are ``resolution x resolution``)
+    resolution: int = 32
+    #: HOG cell side in pixels
+    hog_cell: int = 8
+    #: HOG block side in cells (blocks overlap with a stride of one cell)
+    hog_block: int = 2
+    #: HOG orientation bins over 0-180 degrees
+    hog_bins: int = 9
+    #: voxels per side of the whole-object grid for the approximate area (App. A: 30)
+    voxel_grid: int = 30
+    #: silhouette back end: "auto" (embree when embreex imports, else numpy), "embree", "numpy"
+    backend: str = "auto"
+
+    def __post_init__(self):
+        for name in ("resolution", "hog_cell", "hog_block", "hog_bins", "voxel_grid"):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.resolution // self.hog_cell < self.hog_block:
+            raise ConfigError(
+                f"resolution {self.resolution} holds {self.resolution // self.hog_cell} HOG cells "
+                f"of {self.hog_cell} pixels per side, fewer than one block of {self.hog_block}"
+            )
+        if self.backend not in {"auto", "embree", "numpy"}:
+            raise ConfigError(f"backend must be 'auto', 'embree' or 'numpy', got {self.backend!r}")
