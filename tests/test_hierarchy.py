@@ -92,4 +92,4 @@ def test_build_hierarchy_names_prunes_and_parents():
     np.testing.assert_array_equal(c2l, [1, 2, 3, -1])
     assert tmap == {0: "body", 1: "wheel"}
     assert isinstance(h, CanonicalHierarchy)
-    assert h.describe({"wheel": 3}).splitlines()[2] == "  wheel  (3 parts)"
+    assert h.describe({"wheel": 3}).splitlines() == ["root  (0 parts)", "  body  (0 parts)", "    cluster_2  (0 parts)", "  wheel  (3 parts)"]
