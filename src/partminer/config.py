@@ -268,3 +268,63 @@ class PartFeatureConfig(StageConfig):
             )
         if self.backend not in {"auto", "embree", "numpy"}:
             raise ConfigError(f"backend must be 'auto', 'embree' or 'numpy', got {self.backend!r}")
+
+
+@dataclass(frozen=True)
+class AnalysisConfig(StageConfig):
+    """Part-based analysis (Sec. 4, ``partminer.analysis.em.PartAnalyzer``).
+
+    Defaults are the paper's values; the fields the paper leaves open (σd, learning rates,
+    Adam steps per batch, warm-up, D) are ours and documented in ``docs/analysis.md``.
+    """
+
+    #: D: an integer, "auto" (held-out criterion, beyond the paper) or None (2·|T| + 5)
+    n_clusters: Any = None
+    #: weights of Ec, Es, Ed, Em in Eq. eq:EMobj
+    lambda_c: float = 0.1
+    lambda_s: float = 1.0
+    lambda_d: float = 1.0
+    lambda_m: float = 0.05
+    #: S holds pairs with ||x - x'||^2 <= delta (Eq. eq:Es)
+    delta: float = 0.1
+    #: sigma_d, the L1 margin of Ed (Eq. eq:Ed); open in the paper
+    margin: float = 40.0
+    #: coordinate-descent sweeps per E-step (App. C)
+    n_sweeps: int = 5
+    #: stochastic-EM step for M (Eq. eqn:updatecm_minibatch) and the epsilon added to M
+    eta: float = 0.5
+    eps: float = 1e-6
+    #: shapes per mini-batch, S pairs per mini-batch, cap on D pairs per mini-batch
+    batch_shapes: int = 50
+    n_pairs: int = 20_000
+    max_d_pairs: int = 50_000
+    #: passes over the data
+    n_epochs: int = 30
+    #: Adam step sizes for the network f and for the centres c; Adam steps per mini-batch
+    learning_rate: float = 1e-3
+    center_learning_rate: float = 0.05
+    m_steps: int = 5
+    #: epochs of Es + Ed alone before the initialisation of Sec. 4.2 (0 = the paper's init)
+    warmup_epochs: int = 2
+    #: untagged centres: "normal" (Sec. 4.2) or "kmeans++"
+    init_centers: str = "normal"
+    #: feature groups compared by the ||x - x'||^2 <= delta rule (None = all)
+    near_groups: Any = ("lfd", "pca", "diameter", "area")
+    #: relative change of the per-epoch objective below which the fit counts as converged
+    tol: float = 1e-2
+    #: torch threads during the fit (None = torch's default)
+    n_threads: Any = None
+
+    def __post_init__(self):
+        nc = self.n_clusters
+        if not (nc is None or nc == "auto" or (isinstance(nc, int) and nc >= 1)):
+            raise ConfigError(f"n_clusters must be None, 'auto' or an integer >= 1, got {nc!r}")
+        for name in ("n_sweeps", "batch_shapes", "n_epochs", "m_steps"):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.init_centers not in {"normal", "kmeans++"}:
+            raise ConfigError(f"init_centers must be 'normal' or 'kmeans++', got {self.init_centers!r}")
+        if not (0 < self.eta <= 1):
+            raise ConfigError(f"eta must be in (0, 1], got {self.eta}")
+        if isinstance(self.near_groups, list):
+            object.__setattr__(self, "near_groups", tuple(self.near_groups))
