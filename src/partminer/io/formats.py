@@ -23,6 +23,8 @@ from pathlib import Path
 from ..errors import (
     CorruptFileError,
     DracoCompressedError,
+    InvalidGeometryError,
+    NoGeometryError,
     NotATreeError,
     UnsupportedFormatError,
 )
@@ -89,9 +91,7 @@ def precheck(path: Path, data: bytes, fmt: str) -> dict:
     if fmt == "ply":
         if not data.startswith(b"ply"):
             raise CorruptFileError(path, "not a PLY file (it does not start with 'ply')")
-        head = data[:512]
-        kind = "ply-ascii" if b"format ascii" in head else "ply-binary"
-        return {"format": kind}
+        return _check_ply(path, data)
     if fmt == "off":
         first = data.lstrip()[:4]
         if not (first.startswith(b"OFF") or first[:1].isdigit() or first[:2] in (b"CO", b"NO", b"ST", b"4O", b"nO")):
@@ -137,18 +137,18 @@ def _check_glb(path: Path, data: bytes) -> dict:
         doc = json.loads(data[20 : 20 + clen].decode("utf-8"))
     except (UnicodeDecodeError, json.JSONDecodeError) as e:
         raise CorruptFileError(path, f"corrupt GLB: its JSON chunk does not parse ({e})") from None
-    bin_len = None
+    bin_chunk = None
     off = 20 + clen  # chunk lengths are padded to 4 bytes by the spec
     if off + 8 <= length:
         blen, btype = struct.unpack_from("<II", data, off)
         if btype == 0x004E4942:
-            bin_len = blen
             if off + 8 + blen > length:
                 raise CorruptFileError(path, "truncated GLB: the binary chunk runs past the end")
-    return _check_gltf_json(path, doc, bin_len, fmt="glb")
+            bin_chunk = memoryview(data)[off + 8 : off + 8 + blen]
+    return _check_gltf_json(path, doc, bin_chunk, fmt="glb")
 
 
-def _check_gltf_json(path: Path, doc, bin_len: int | None, fmt: str = "gltf") -> dict:
+def _check_gltf_json(path: Path, doc, bin_chunk, fmt: str = "gltf") -> dict:
     if not isinstance(doc, dict) or not isinstance(doc.get("asset"), dict):
         raise CorruptFileError(path, "not a glTF document (no 'asset' object)")
     ver = str(doc["asset"].get("version", ""))
@@ -213,29 +213,126 @@ def _check_gltf_json(path: Path, doc, bin_len: int | None, fmt: str = "gltf") ->
                 )
         if len(set(roots)) != len(roots):
             raise NotATreeError(path, "the scene graph is not a tree: a scene lists a root twice")
-    # buffers: GLB-embedded or external files
+    if n_meshes == 0 or not any(
+        (p.get("attributes") or {}).get("POSITION") is not None
+        for m in doc.get("meshes", []) or []
+        for p in (m.get("primitives", []) or [])
+        if isinstance(p, dict)
+    ):
+        raise NoGeometryError(path, f"the glTF has no meshes with vertex positions ({k} nodes, "
+                              "e.g. cameras, lights or empty nodes)")
+    buffers = _gltf_buffers(path, doc, bin_chunk, fmt)
+    _check_gltf_indices(path, doc, buffers)
+    return {"format": fmt, "n_scene_roots": len(roots), "n_nodes": k}
+
+
+def _gltf_buffers(path: Path, doc, bin_chunk, fmt) -> list:
+    """The bytes of every glTF buffer (GLB chunk, data URI or external file), length-checked."""
+    out = []
     for b, buf in enumerate(doc.get("buffers", []) or []):
         need = int(buf.get("byteLength", 0))
         uri = buf.get("uri")
         if uri is None:
             if fmt != "glb":
                 raise CorruptFileError(path, f"glTF buffer {b} has no uri")
-            have = bin_len or 0
-            if have < need:
-                raise CorruptFileError(
-                    path, f"truncated GLB: buffer {b} needs {need} bytes, the binary chunk has {have}"
-                )
-        elif not uri.startswith("data:"):
+            data = bin_chunk if bin_chunk is not None else b""
+            what = "the binary chunk"
+        elif uri.startswith("data:"):
+            import base64
+
+            try:
+                data = base64.b64decode(uri.split(",", 1)[1], validate=False)
+            except (ValueError, IndexError):
+                raise CorruptFileError(path, f"glTF buffer {b}: its data URI does not decode") from None
+            what = "its data URI"
+        else:
             from urllib.parse import unquote
 
             ext = path.parent / unquote(uri)
             if not ext.is_file():
                 raise CorruptFileError(path, f"glTF buffer {b} refers to {uri!r}, which does not exist")
-            if ext.stat().st_size < need:
+            data = ext.read_bytes()
+            what = repr(uri)
+        if len(data) < need:
+            raise CorruptFileError(
+                path, f"truncated glTF: buffer {b} needs {need} bytes, {what} has {len(data)}"
+            )
+        out.append(data)
+    return out
+
+
+_COMPONENT = {5121: "<u1", 5123: "<u2", 5125: "<u4"}
+_COMPONENT_SIZE = {5120: 1, 5121: 1, 5122: 2, 5123: 2, 5125: 4, 5126: 4}
+_TYPE_SIZE = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT2": 4, "MAT3": 9, "MAT4": 16}
+
+
+def _accessor_range(path, doc, buffers, a: int):
+    """(buffer bytes, offset, stride, count, accessor) of accessor ``a``, range-checked."""
+    accs = doc.get("accessors", []) or []
+    if not (isinstance(a, int) and 0 <= a < len(accs)):
+        raise CorruptFileError(path, f"glTF refers to accessor {a}, but there are {len(accs)}")
+    acc = accs[a]
+    bvi = acc.get("bufferView")
+    if bvi is None:
+        return None  # all zeros (or sparse): nothing to read out of range
+    views = doc.get("bufferViews", []) or []
+    if not (0 <= bvi < len(views)):
+        raise CorruptFileError(path, f"glTF accessor {a} refers to bufferView {bvi}, but there are {len(views)}")
+    bv = views[bvi]
+    bi = bv.get("buffer", 0)
+    if not (0 <= bi < len(buffers)):
+        raise CorruptFileError(path, f"glTF bufferView {bvi} refers to buffer {bi}, but there are {len(buffers)}")
+    elem = _COMPONENT_SIZE.get(acc.get("componentType"), 4) * _TYPE_SIZE.get(acc.get("type"), 1)
+    stride = bv.get("byteStride") or elem
+    count = int(acc.get("count", 0))
+    off = int(bv.get("byteOffset", 0)) + int(acc.get("byteOffset", 0))
+    end = off + (stride * (count - 1) + elem if count else 0)
+    if end > int(bv.get("byteOffset", 0)) + int(bv.get("byteLength", 0)) or end > len(buffers[bi]):
+        raise CorruptFileError(
+            path, f"corrupt glTF: accessor {a} ({count} elements) runs past the end of its buffer"
+        )
+    return buffers[bi], off, stride, count, acc
+
+
+def _check_gltf_indices(path: Path, doc, buffers) -> None:
+    """Every triangle index must address a vertex (assimp silently drops faces that do not)."""
+    import numpy as np
+
+    for mi, m in enumerate(doc.get("meshes", []) or []):
+        for pi, prim in enumerate(m.get("primitives", []) or []):
+            pos = (prim.get("attributes") or {}).get("POSITION")
+            if pos is None:
+                continue
+            r = _accessor_range(path, doc, buffers, pos)
+            n_vert = int((doc["accessors"][pos]).get("count", 0))
+            if prim.get("indices") is None:
+                continue
+            r = _accessor_range(path, doc, buffers, prim["indices"])
+            if r is None:
+                continue
+            buf, off, stride, count, acc = r
+            dt = _COMPONENT.get(acc.get("componentType"))
+            if dt is None:
                 raise CorruptFileError(
-                    path, f"truncated buffer {uri!r}: needs {need} bytes, has {ext.stat().st_size}"
+                    path, f"glTF mesh {mi} primitive {pi}: index component type "
+                    f"{acc.get('componentType')} is not an unsigned integer type"
                 )
-    return {"format": fmt, "n_scene_roots": len(roots), "n_nodes": k}
+            size = int(dt[-1])
+            if count == 0:
+                continue
+            if stride == size:
+                idx = np.frombuffer(buf, dtype=dt, count=count, offset=off)
+            else:
+                idx = np.frombuffer(buf, dtype=np.uint8, count=stride * (count - 1) + size, offset=off)
+                idx = np.lib.stride_tricks.as_strided(idx, (count, size), (stride, 1)).copy().view(dt).ravel()
+            hi = int(idx.max())
+            if hi >= n_vert:
+                bad = int((idx >= n_vert).sum())
+                name = m.get("name")
+                raise InvalidGeometryError(
+                    path, f"glTF mesh {mi}{f' ({name!r})' if name else ''} primitive {pi}: {bad} "
+                    f"face indices out of range (up to {hi}, but only {n_vert} vertices)"
+                )
 
 
 def _nm(node: dict) -> str:
@@ -287,3 +384,76 @@ def _check_stl(path: Path, data: bytes) -> dict:
             f"the file has {len(data)} bytes"
         )
     return {"format": "stl-binary"}
+
+
+# ---------------------------------------------------------------------------------- PLY
+_PLY_SIZES = {
+    "char": 1, "uchar": 1, "int8": 1, "uint8": 1, "short": 2, "ushort": 2, "int16": 2,
+    "uint16": 2, "int": 4, "uint": 4, "int32": 4, "uint32": 4, "float": 4, "float32": 4,
+    "double": 8, "float64": 8,
+}
+_PLY_NP = {1: "u1", 2: "u2", 4: "u4"}
+
+
+def _check_ply(path: Path, data: bytes) -> dict:
+    """Header check; for binary PLY also the exact body size (assimp crashes on truncated ones).
+
+    A binary body whose size cannot be verified cheaply (faces that are not all triangles, or
+    unusual list properties) is marked ``isolate``: the importer then runs in a child process.
+    """
+    end = data.find(b"end_header")
+    if end < 0:
+        raise CorruptFileError(path, "corrupt PLY: no 'end_header' line")
+    nl = data.find(b"\n", end)
+    if nl < 0:
+        raise CorruptFileError(path, "truncated PLY: nothing after the header")
+    header = data[:nl].decode("ascii", errors="replace").splitlines()
+    fmt_line = next((ln for ln in header if ln.startswith("format ")), "")
+    if "ascii" in fmt_line:
+        return {"format": "ply-ascii"}
+    if "binary" not in fmt_line:
+        raise CorruptFileError(path, f"corrupt PLY: unknown format line {fmt_line!r}")
+    little = "little" in fmt_line
+    elements: list[list] = []  # [name, count, props]; prop = (size,) or (count_size, item_size)
+    for ln in header:
+        t = ln.split()
+        if not t:
+            continue
+        try:
+            if t[0] == "element":
+                elements.append([t[1], int(t[2]), []])
+            elif t[0] == "property" and elements:
+                if t[1] == "list":
+                    elements[-1][2].append((_PLY_SIZES[t[2]], _PLY_SIZES[t[3]]))
+                else:
+                    elements[-1][2].append((_PLY_SIZES[t[1]],))
+        except (KeyError, IndexError, ValueError):
+            raise CorruptFileError(path, f"corrupt PLY header line {ln!r}") from None
+    import numpy as np
+
+    pos = nl + 1
+    for name, count, props in elements:
+        lists = [p for p in props if len(p) == 2]
+        fixed = sum(p[0] for p in props if len(p) == 1)
+        if not lists:
+            pos += count * fixed
+            continue
+        if len(props) == 1 and count > 0:
+            csz, isz = lists[0]
+            rec = csz + 3 * isz
+            if pos + count * rec > len(data):
+                raise CorruptFileError(
+                    path, f"truncated binary PLY: element {name!r} ({count} triangles) needs "
+                    f"{count * rec} bytes after offset {pos}, the file has {len(data)} bytes"
+                )
+            counts = np.frombuffer(data, dtype=("<" if little else ">") + _PLY_NP[csz],
+                                   count=count * rec // csz, offset=pos)[:: rec // csz] if rec % csz == 0 else None
+            if counts is not None and (counts == 3).all():
+                pos += count * rec
+                continue
+        return {"format": "ply-binary", "isolate": True}
+    if pos > len(data):
+        raise CorruptFileError(
+            path, f"truncated binary PLY: the header's elements need {pos} bytes, the file has {len(data)}"
+        )
+    return {"format": "ply-binary"}

@@ -59,6 +59,8 @@ __all__ = ["read", "SUPPORTED_EXTENSIONS", "up_rotation"]
 
 _FBX_HELPER = "_$AssimpFbx$_"
 _GLTF_UNNAMED = re.compile(r"^nodes\[\d+\]$")
+#: placeholders assimp gives unnamed nodes and roots (<OFFRoot>, <STL_BINARY>, <PLY_ROOT>, ...)
+_PLACEHOLDER = re.compile(r"^(<[^<>]*>|\$ColladaAutoName\$_\d+|ACWorld_\d+)$")
 
 #: rotation taking the file's signed up axis to +Y (right-handed)
 _UP_ROT = {
@@ -97,19 +99,123 @@ def _normalizer():
     return normalize_name
 
 
-def _import(path: Path, fmt: str):
-    """Run assimp; any failure becomes a CorruptFileError naming the file."""
+
+
+def _flags() -> int:
     import assimp_py
 
-    flags = assimp_py.Process_Triangulate | assimp_py.Process_SortByPType
-    try:
-        scene = assimp_py.import_file(str(path), flags)
-    except Exception as e:  # assimp raises RuntimeError/ValueError with its own message
-        msg = str(e).strip() or type(e).__name__
-        raise CorruptFileError(path, f"the {fmt} importer could not read it: {msg}") from None
+    return assimp_py.Process_Triangulate | assimp_py.Process_SortByPType
+
+
+def _assimp(path: Path):
+    """assimp's scene, or the exception it raised."""
+    import assimp_py
+
+    return assimp_py.import_file(str(path), _flags())
+
+
+def extract(scene) -> dict:
+    """assimp's scene as plain, picklable data (what :func:`read` needs of it).
+
+    Returns
+    -------
+    dict
+        ``parent``, ``name``, ``local`` (4x4 transforms relative to the kept parent),
+        ``mesh_ids`` (per node), and ``meshes``: per assimp mesh a tuple ``(num_faces,
+        num_indices, vertices (n, 3) float32, indices (num_indices,) uint32)``.
+    """
     if scene is None or scene.root_node is None:
-        raise CorruptFileError(path, f"the {fmt} importer returned no scene")
-    return scene
+        return {"parent": [], "name": [], "local": [], "mesh_ids": [], "meshes": []}
+    parent, names, local, mesh_ids = _walk(scene.root_node)
+    meshes = []
+    for m in scene.meshes:
+        nf, ni = m.num_faces, m.num_indices
+        if nf == 0 or ni != 3 * nf:
+            meshes.append((nf, ni, None, None))
+            continue
+        v = np.array(m.vertices, dtype=np.float32, copy=True).reshape(-1, 3)
+        f = np.array(m.indices, dtype=np.uint32, copy=True)
+        meshes.append((nf, ni, v, f))
+    return {"parent": parent, "name": names, "local": local, "mesh_ids": mesh_ids, "meshes": meshes}
+
+
+def _import_isolated(path: Path, fmt: str) -> dict:
+    """Run the importer in a child process: a crash there is an error here, not a dead process."""
+    import pickle
+    import subprocess
+    import sys
+
+    cmd = [sys.executable, "-m", "partminer.io._sandbox", str(path)]
+    try:
+        r = subprocess.run(cmd, capture_output=True, timeout=600)
+    except subprocess.TimeoutExpired:
+        raise CorruptFileError(path, f"the {fmt} importer did not finish within 600 s") from None
+    if r.returncode != 0:
+        how = f"signal {-r.returncode}" if r.returncode < 0 else f"exit status {r.returncode}"
+        raise CorruptFileError(
+            path, f"corrupt {fmt} file: the importer crashed on it ({how}) in an isolated process"
+        )
+    ok, payload = pickle.loads(r.stdout)
+    if not ok:
+        raise _importer_error(path, fmt, payload)
+    return payload
+
+
+def _importer_error(path: Path, fmt: str, msg: str) -> IngestError:
+    msg = (msg or "").strip()
+    msg = re.sub(r"^Assimp error loading '.*?':\s*", "", msg)
+    if "assumes triangulated faces" in msg:
+        return UnsupportedFormatError(
+            path, f"the {fmt} file holds point or line primitives, which the importer binding "
+            "(assimp_py) cannot return; remove them (e.g. export meshes only)"
+        )
+    if "index out of range" in msg:
+        return InvalidGeometryError(path, f"face indices out of range ({msg})")
+    if not msg:
+        return CorruptFileError(path, f"the {fmt} importer could not read it (no scene)")
+    return CorruptFileError(path, f"the {fmt} importer could not read it: {msg}")
+
+
+def _import(path: Path, facts: dict) -> dict:
+    """Import with assimp (isolated when the precheck asks); failures become IngestErrors."""
+    fmt = facts["format"]
+    if facts.get("isolate"):
+        return _import_isolated(path, fmt)
+    try:
+        scene = _assimp(path)
+    except (RuntimeError, ValueError, TypeError, OSError) as e:  # what assimp_py raises
+        msg = str(e)
+        if fmt == "obj" and "assumes triangulated faces" in msg:
+            return _import_obj_without_lines(path)
+        if isinstance(e, TypeError):  # the binding trips over a scene without meshes
+            raise NoGeometryError(path, f"the {fmt} file has no meshes") from None
+        raise _importer_error(path, fmt, msg) from None
+    return extract(scene)
+
+
+def _import_obj_without_lines(path: Path) -> dict:
+    """OBJ with ``l``/``p`` elements (or faces of < 3 vertices): import a copy without them."""
+    import os
+    import tempfile
+
+    text = path.read_bytes()
+    # drop point and line elements and faces with fewer than three vertex references
+    text = re.sub(rb"(?m)^[ \t]*(?:l|p)[ \t][^\n]*\n?", b"", text)
+    text = re.sub(rb"(?m)^[ \t]*f[ \t]+\S+(?:[ \t]+\S+)?[ \t]*(?:\r?\n|$)", b"", text)
+    fd, tmp = tempfile.mkstemp(suffix=".obj", dir=None)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(text)
+        try:
+            scene = _assimp(Path(tmp))
+        except (RuntimeError, ValueError, TypeError, OSError) as e:
+            raise _importer_error(path, "obj", str(e)) from None
+        data = extract(scene)
+    finally:
+        os.unlink(tmp)
+    if data["name"]:
+        data["name"][0] = path.name
+    return data
 
 
 def _walk(root):
@@ -205,15 +311,37 @@ def read(path: str | Path, config: IngestConfig | None = None, category: str | N
         raise IngestError(path, f"cannot read the file: {e.strerror or e}") from None
     facts = precheck(path, data, fmt)
     sha = hashlib.sha1(data).hexdigest()[:16]
+    if fmt == "collada":
+        facts["collada_names"] = _collada_names(path, data)
     del data
-    scene = _import(path, facts["format"])
+    scene = _import(path, facts)
     return _to_shape(path, scene, facts, cfg, sha, category)
 
 
-def _to_shape(path: Path, scene, facts: dict, cfg: IngestConfig, sha: str, category) -> Shape:
+def _collada_names(path: Path, data: bytes) -> dict:
+    """COLLADA node id -> name (assimp names nodes by id; the artist's name is ``name``)."""
+    import xml.etree.ElementTree as ET
+
+    try:
+        root = ET.fromstring(data)
+    except ET.ParseError as e:
+        raise CorruptFileError(path, f"corrupt COLLADA: the XML does not parse ({e})") from None
+    out = {}
+    for el in root.iter():
+        if el.tag.rsplit("}", 1)[-1] == "node" and el.get("id") and el.get("name") is not None:
+            out[el.get("id")] = el.get("name")
+    return out
+
+
+def _to_shape(path: Path, scene: dict, facts: dict, cfg: IngestConfig, sha: str, category) -> Shape:
     fmt = facts["format"]
-    parent, raw_names, local, mesh_ids = _walk(scene.root_node)
+    parent, raw_names, local, mesh_ids = scene["parent"], scene["name"], scene["local"], scene["mesh_ids"]
     k = len(parent)
+    if k == 0:
+        raise NoGeometryError(path, "the importer found no scene nodes")
+    if facts.get("collada_names"):
+        cn = facts["collada_names"]
+        raw_names = [cn.get(n, n) if i else n for i, n in enumerate(raw_names)]
 
     # --- which root transform is a format-level axis conversion, and is the root invented?
     family = fmt.split("-")[0]
@@ -239,24 +367,22 @@ def _to_shape(path: Path, scene, facts: dict, cfg: IngestConfig, sha: str, categ
         world[i] = local[i] if parent[i] < 0 else world[parent[i]] @ local[i]
 
     # --- geometry: per node, per mesh (meshes are few; faces are handled in arrays)
-    meshes = scene.meshes
+    meshes = scene["meshes"]
     vs, fs, fnode = [], [], []
     off = 0
     n_src = 0
     skipped = 0
+    node_meshes = [0] * k
     for i in range(k):
         for mi in mesh_ids[i]:
-            m = meshes[mi]
-            nf = m.num_faces
+            nf, _ni, v, f = meshes[mi]
             if nf == 0:
                 continue
-            if m.num_indices != 3 * nf:
+            if v is None:
                 skipped += nf  # points or lines (SortByPType keeps primitive types apart)
                 continue
-            v = np.asarray(m.vertices, dtype=np.float64).reshape(-1, 3)
-            f = np.asarray(m.indices, dtype=np.int64).reshape(-1, 3)
-            if len(v) != m.num_vertices:
-                raise CorruptFileError(path, f"mesh {mi} has a vertex buffer of the wrong size")
+            v = v.astype(np.float64)
+            f = f.astype(np.int64).reshape(-1, 3)
             if not np.isfinite(v).all():
                 bad = int((~np.isfinite(v).all(axis=1)).sum())
                 raise InvalidGeometryError(
@@ -278,6 +404,7 @@ def _to_shape(path: Path, scene, facts: dict, cfg: IngestConfig, sha: str, categ
             fnode.append(np.full(len(f), i, dtype=np.int64))
             off += len(v)
             n_src += 1
+            node_meshes[i] += 1
     if not fs:
         what = f"{skipped} point/line primitives but " if skipped else ""
         raise NoGeometryError(path, f"the file has {what}no triangles or polygons")
@@ -354,6 +481,7 @@ def _to_shape(path: Path, scene, facts: dict, cfg: IngestConfig, sha: str, categ
         "up_axis_source": up_source,
         "dropped_faces": dropped,
         "n_source_meshes": n_src,
+        "node_meshes": [node_meshes[i] for i in kept_idx],
         "skipped_primitives": skipped,
         "norm_names": [normalize_name(n) for n in new_names],
     }
@@ -367,7 +495,7 @@ def _to_shape(path: Path, scene, facts: dict, cfg: IngestConfig, sha: str, categ
 
 def _invented(name: str, i: int, family: str, root_invented: bool) -> bool:
     """Is ``name`` a placeholder the importer made up for an unnamed node?"""
-    if name is None or name.strip() == "":
+    if name is None or name.strip() == "" or _PLACEHOLDER.match(name):
         return True
     if i == 0 and root_invented:
         return True
