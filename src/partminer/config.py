@@ -174,7 +174,8 @@ class FaceFeatureConfig(StageConfig):
     dd_bins: int = 16
     #: curvatures are clipped to +-this (units: 1 / bbox diagonal) so creases stay bounded
     curvature_clip: float = 100.0
-    #: ridge term of the quadric fit, relative to the neighbour count
+    #: ridge term of the quadric fit, relative to the neighbour count (> 0: keeps the normal
+    #: equations regular when the neighbours lie on a line, e.g. on a thin rod)
     quadric_ridge: float = 1e-6
     #: guard of the local-PCA ratio denominators, relative to the eigenvalue sum
     lpca_eps: float = 1e-6
@@ -217,8 +218,11 @@ class FaceFeatureConfig(StageConfig):
                 raise ConfigError(f"{name} must be >= 1, got {getattr(self, name)}")
         if not (0 < self.sc_r_min < 1):
             raise ConfigError(f"sc_r_min must be in (0, 1) bbox diagonals, got {self.sc_r_min}")
-        if self.curvature_clip <= 0 or self.quadric_ridge < 0 or self.lpca_eps < 0:
-            raise ConfigError("curvature_clip must be > 0; quadric_ridge and lpca_eps >= 0")
+        if self.curvature_clip <= 0 or self.quadric_ridge <= 0 or self.lpca_eps < 0:
+            raise ConfigError(
+                f"curvature_clip and quadric_ridge must be > 0 and lpca_eps >= 0, got "
+                f"{self.curvature_clip}, {self.quadric_ridge}, {self.lpca_eps}"
+            )
         if self.coarse_from_level < 0 or self.global_level < -1:
             raise ConfigError(
                 f"coarse_from_level must be >= 0 and global_level >= -1, got "
@@ -234,6 +238,7 @@ class FaceFeatureConfig(StageConfig):
             raise ConfigError(f"dtype must be float32 or float64, got {self.dtype!r}")
         if self.workers == 0 or self.workers < -1:
             raise ConfigError(f"workers must be -1 or >= 1, got {self.workers}")
+
 
 
 @dataclass(frozen=True)

@@ -44,6 +44,7 @@ from scipy.spatial import cKDTree
 from .. import geometry
 from ..config import FaceFeatureConfig
 from ..errors import ValidationError
+from ..scene import Mesh, Shape
 
 log = logging.getLogger(__name__)
 
@@ -55,6 +56,11 @@ SCALE_GROUPS: tuple[str, ...] = ("curvature", "lpca", "lvar", "si")
 _CURV_PER_SCALE = 4  # kappa_max, kappa_min, mean curvature, normal variation
 _LPCA_PER_SCALE = 6  # the six eigenvalue ratios of App. B
 _LVAR_PER_SCALE = 5  # total var, height var, centroid offset, signed height offset, radius ratio
+_RIDGE_WEIGHTS = np.array([1.0, 0.5, 1.0, 1.0, 1.0, 1.0])
+#: added before flooring a bin coordinate: a value within this of a bin edge goes to the upper
+#: bin, so that points exactly coplanar with the query (axis-aligned CAD faces) do not scatter
+#: between two bins with rounding noise
+BIN_EDGE_EPS = 1e-6
 
 
 def face_feature_dims(config: FaceFeatureConfig | None = None) -> dict[str, int]:
@@ -197,7 +203,8 @@ def quadric_curvature(local: np.ndarray, ridge: float = 1e-6) -> np.ndarray:
         Neighbours in the local frame (``u, v, h``), in units of the local radius; the result
         is then in 1/radius units.
     ridge : float
-        Tikhonov term, relative to k.
+        Tikhonov term (> 0, relative to k), weighted ``(1, 1/2, 1, 1, 1, 1)`` so that the
+        fit does not depend on the tangent frame.
 
     Returns
     -------
@@ -215,7 +222,9 @@ def quadric_curvature(local: np.ndarray, ridge: float = 1e-6) -> np.ndarray:
     x[:, :, 5] = 1
     xt = x.transpose(0, 2, 1)
     ata = np.matmul(xt, x)
-    ata += (ridge * k) * np.eye(6, dtype=local.dtype)
+    # ridge on a^2 + b^2/2 + c^2 (a quarter of the squared Frobenius norm of the Hessian) and
+    # the other coefficients: invariant to the choice of tangent frame
+    ata += (ridge * k) * np.diag(_RIDGE_WEIGHTS).astype(local.dtype)
     atb = np.matmul(xt, local[:, :, 2:3])
     coef = np.linalg.solve(ata, atb)[:, :, 0]
     a, b, c, hu, hv = coef[:, 0], coef[:, 1], coef[:, 2], coef[:, 3], coef[:, 4]
@@ -305,7 +314,8 @@ def shape_context_dd(
     paper's shapes are consistently oriented: +Y up, +Z front). Radial bins: the ball of radius
     ``sc_r_min``, then shells with edges ``sc_r_min * 2**j``, the last one open. Elevation bins:
     uniform in the cosine of the angle to +Y (equal solid angles). Azimuth bins: uniform in
-    ``atan2(dz, dx)``, starting at -pi (4 bins = the left/right x back/front quadrants). The
+    ``atan2(dz, dx)``, starting at -pi (4 bins = the left/right x back/front quadrants). Bin
+    coordinates within :data:`BIN_EDGE_EPS` below an edge count in the upper bin. The
     distance distribution histograms the same distances in ``dd_bins`` uniform bins on
     ``[0, 1]`` bbox diagonal (the last bin closed). Both are fractions of the references.
 
@@ -342,13 +352,15 @@ def shape_context_dd(
     eb = np.divide(dy, dist, out=np.zeros_like(dy), where=dist > 0)
     eb += 1
     eb *= 0.5 * ne
+    eb += BIN_EDGE_EPS
     np.floor(eb, out=eb)
     np.clip(eb, 0, ne - 1, out=eb)
     zb = np.arctan2(dz, dx)
     zb += np.pi
     zb *= nz / (2 * np.pi)
+    zb += BIN_EDGE_EPS
     np.floor(zb, out=zb)
-    np.clip(zb, 0, nz - 1, out=zb)
+    zb[zb >= nz] -= nz  # the angle wraps around: +pi and -pi are the same direction
     rb *= ne
     rb += eb
     rb *= nz
@@ -522,7 +534,7 @@ def face_features(
 
     Parameters
     ----------
-    mesh : partminer.scene.Mesh
+    mesh : partminer.scene.Mesh or Shape
         In any frame: features are computed in the normalised frame (bbox centred, unit
         diagonal); orientation is assumed canonical (+Y up, +Z front) for SC and PP/PN.
     config : FaceFeatureConfig, optional
@@ -546,6 +558,10 @@ def face_features(
     """
     c = config or FaceFeatureConfig()
     dtype = np.dtype(c.dtype)
+    if isinstance(mesh, Shape):
+        mesh = mesh.mesh
+    if not isinstance(mesh, Mesh):
+        raise TypeError(f"face_features expects a partminer Mesh (or Shape), got {type(mesh).__name__}")
     problems = mesh.validate(raise_=False)
     if problems:
         raise ValidationError("Mesh", problems)
