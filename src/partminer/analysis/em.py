@@ -494,6 +494,10 @@ class PartAnalyzer:
             raise ConfigError(f"eta must be in (0, 1], got {self.eta}")
         if not (self.learning_rate > 0):
             raise ConfigError(f"learning_rate must be > 0, got {self.learning_rate}")
+        if self.init_centers not in ("normal", "kmeans++"):
+            raise ConfigError(f"init_centers must be 'normal' or 'kmeans++', got {self.init_centers!r}")
+        if not (isinstance(self.warmup_epochs, (int, np.integer)) and self.warmup_epochs >= 0):
+            raise ConfigError(f"warmup_epochs must be an integer >= 0, got {self.warmup_epochs!r}")
         nc = self.n_clusters
         if not (nc is None or nc == "auto" or (isinstance(nc, (int, np.integer)) and nc >= 1)):
             raise ConfigError(f"n_clusters must be None, 'auto' or an integer >= 1, got {nc!r}")

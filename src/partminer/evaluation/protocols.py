@@ -1,0 +1,324 @@
+"""The paper's experiments on the part-based analysis (Sec. 6), and ground-truth checks.
+
+Each experiment is a function of :class:`~partminer.analysis.PartData` (the arrays of one
+category) and an :class:`~partminer.config.AnalysisConfig`:
+
+:func:`tag_accuracy_experiment`
+    Table ``tab:tagacc``: hold out the tags of 30% of the tagged parts, run the analysis on the
+    rest, accuracy of the predicted tags on the held-out parts, for the rows ``chance``, ``lfd``
+    (1-NN on the LFD), ``x`` (1-NN on x), ``no_ec`` (λc = 0), ``no_em`` (λm = 0), ``ours``.
+:func:`nmi_experiment`
+    Table ``tab:embedeva``: 3-fold split of the tag vocabulary; analysis with the training tags
+    only; k-means (k = number of test tags) on the parts with test tags; NMI against those tags.
+:func:`tag_frequency_table`
+    Table ``tab:labelfrequency``: percentage of shapes with each tag before (Init) and after
+    (Final) the analysis.
+:func:`ground_truth_evaluation`
+    Beyond the paper, on synthetic repositories: accuracy of every node's label, recovery of the
+    canonical hierarchy, and whether the never-named parts were found as clusters.
+
+Row definitions where the paper is not explicit (documented in ``docs/analysis.md``):
+
+* ``chance`` (tag accuracy): a guess drawn from the training tags' frequencies,
+  ``Σ_t q_t p_t`` (q: training tag frequencies, p: held-out ones). ``chance`` (NMI): the
+  expected NMI of a uniformly random assignment to k clusters (mean of 5 draws).
+* ``ours`` and ``no_em`` predict a held-out part's tag as the tag matched to its argmax label
+  (Sec. 4.3; a part in an unmatched ``cluster_N`` counts as wrong). ``no_ec`` has no centres to
+  classify with (Ec is the only term on c), so it predicts by 1-NN in its embedding f(x) among
+  the training-tagged parts, like the ``lfd`` and ``x`` rows in their spaces.
+* NMI folds: the tag vocabulary, in a seeded random order, is split into 3 folds; a fold with
+  fewer than 2 tags is merged with the next one (k-means with k = 1 has no information). With
+  fewer than 4 tags there is a single fold holding every tag (the analysis then sees no tags).
+"""
+
+from __future__ import annotations
+
+import logging
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import ConvergenceWarning
+from . import metrics
+
+logger = logging.getLogger(__name__)
+
+ROWS = ("chance", "lfd", "x", "no_ec", "no_em", "ours")
+
+
+def _fit(data, tags, tag_names, config, seed, **overrides):
+    from ..analysis.em import PartAnalyzer
+
+    params = {**config.to_dict(), **overrides}
+    model = PartAnalyzer(**params, random_state=seed)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        model.fit(data.features, data.shape_index, data.parent, tags, tag_names)
+    return model
+
+
+def _x(data, groups=None):
+    keys = [k for k in ("lfd", "pca", "com", "diameter", "area") if k in data.features]
+    keys = keys if groups is None else [k for k in keys if k in groups]
+    return np.concatenate([data.features[k] for k in keys], 1).astype(np.float32)
+
+
+def _nn_predict(feat, train_idx, test_idx, train_labels, chunk=4096):
+    """1-NN (Euclidean) label of every test row among the train rows."""
+    import torch
+
+    a = torch.from_numpy(np.ascontiguousarray(feat[train_idx], np.float32))
+    out = np.empty(len(test_idx), np.int64)
+    for s in range(0, len(test_idx), chunk):
+        b = torch.from_numpy(np.ascontiguousarray(feat[test_idx[s:s + chunk]], np.float32))
+        out[s:s + chunk] = train_labels[torch.cdist(b, a).argmin(1).numpy()]
+    return out
+
+
+def _model_tags(model, tag_names):
+    """(N,) predicted tag index of every training node (-1: root or unmatched cluster)."""
+    names = model.hierarchy_.labels
+    lut = np.array([tag_names.index(n) if n in tag_names else -1 for n in names], np.int64)
+    return lut[model.labels_]
+
+
+def _config(config):
+    from ..config import AnalysisConfig
+
+    return config or AnalysisConfig()
+
+
+# ============================================================================ Table tab:tagacc
+def tag_accuracy_experiment(data, config=None, seed: int = 0, holdout: float = 0.3,
+                            rows=ROWS) -> dict:
+    """Tag accuracy on held-out tagged parts (Table ``tab:tagacc``).
+
+    Returns ``{row: accuracy}`` plus ``"n_heldout"``."""
+    cfg = _config(config)
+    rng = np.random.default_rng(seed)
+    tagged = np.flatnonzero(data.tags >= 0)
+    if len(tagged) < 2:
+        return {r: float("nan") for r in rows} | {"n_heldout": 0}
+    n_out = max(1, int(round(holdout * len(tagged))))
+    held = rng.choice(tagged, n_out, replace=False)
+    train = np.setdiff1d(tagged, held)
+    tags = data.tags.copy()
+    tags[held] = -1
+    truth = data.tags[held]
+    names = list(data.tag_names)
+    out: dict = {"n_heldout": int(n_out)}
+    T = len(names)
+    q = np.bincount(data.tags[train], minlength=T) / max(len(train), 1)
+    p = np.bincount(truth, minlength=T) / len(truth)
+    if "chance" in rows:
+        out["chance"] = float((q * p).sum())
+    if "lfd" in rows:
+        pred = _nn_predict(data.features["lfd"], train, held, data.tags[train])
+        out["lfd"] = metrics.accuracy(pred, truth)
+    if "x" in rows:
+        pred = _nn_predict(_x(data), train, held, data.tags[train])
+        out["x"] = metrics.accuracy(pred, truth)
+    if "no_ec" in rows:
+        m = _fit(data, tags, names, cfg, seed, lambda_c=0.0)
+        fx = m.transform(data.features)
+        out["no_ec"] = metrics.accuracy(_nn_predict(fx, train, held, data.tags[train]), truth)
+    if "no_em" in rows:
+        m = _fit(data, tags, names, cfg, seed, lambda_m=0.0)
+        out["no_em"] = metrics.accuracy(_model_tags(m, names)[held], truth)
+    if "ours" in rows:
+        m = _fit(data, tags, names, cfg, seed)
+        out["ours"] = metrics.accuracy(_model_tags(m, names)[held], truth)
+    logger.info("tag accuracy: %s", out)
+    return out
+
+
+# ============================================================================ Table tab:embedeva
+def tag_folds(n_tags: int, n_folds: int = 3, seed: int = 0) -> list[list[int]]:
+    """Test-tag folds of the NMI experiment (see the module docstring)."""
+    if n_tags < 2:
+        return []
+    if n_tags < 4:
+        return [list(range(n_tags))]
+    order = np.random.default_rng(seed).permutation(n_tags).tolist()
+    folds = [order[i::n_folds] for i in range(n_folds)]
+    merged: list[list[int]] = []
+    for f in folds:
+        if merged and len(merged[-1]) < 2:
+            merged[-1] = merged[-1] + f
+        else:
+            merged.append(list(f))
+    if len(merged) > 1 and len(merged[-1]) < 2:
+        merged[-2] += merged.pop()
+    return [sorted(f) for f in merged]
+
+
+def nmi_experiment(data, config=None, seed: int = 0, n_folds: int = 3, rows=ROWS) -> dict:
+    """NMI of k-means on the parts with test tags (Table ``tab:embedeva``), mean over folds.
+
+    Returns ``{row: nmi}`` plus ``"folds"`` (the test tags of every fold)."""
+    from sklearn.cluster import KMeans
+
+    cfg = _config(config)
+    names = list(data.tag_names)
+    folds = tag_folds(len(names), n_folds, seed)
+    scores = {r: [] for r in rows}
+    for fi, test in enumerate(folds):
+        test_set = np.isin(data.tags, test)
+        idx = np.flatnonzero(test_set & (data.parent >= 0))
+        k = len(np.unique(data.tags[idx]))
+        if k < 2:
+            continue
+        truth = data.tags[idx]
+        train_tags = [t for t in range(len(names)) if t not in test]
+        remap = np.full(len(names) + 1, -1, np.int64)
+        remap[train_tags] = np.arange(len(train_tags))
+        tags = np.where(data.tags >= 0, remap[data.tags], -1)
+        tags[test_set] = -1
+        tnames = [names[t] for t in train_tags]
+
+        def km(feat):
+            z = KMeans(n_clusters=k, n_init=10, random_state=seed).fit_predict(
+                np.asarray(feat, np.float64))
+            return metrics.nmi(z, truth)
+
+        rng = np.random.default_rng(seed + fi)
+        if "chance" in scores:
+            scores["chance"].append(float(np.mean([metrics.nmi(rng.integers(0, k, len(idx)), truth)
+                                                   for _ in range(5)])))
+        if "lfd" in scores:
+            scores["lfd"].append(km(data.features["lfd"][idx]))
+        if "x" in scores:
+            scores["x"].append(km(_x(data)[idx]))
+        for row, over in (("no_ec", {"lambda_c": 0.0}), ("no_em", {"lambda_m": 0.0}), ("ours", {})):
+            if row in scores:
+                m = _fit(data, tags, tnames, cfg, seed, **over)
+                scores[row].append(km(m.transform({g: v[idx] for g, v in data.features.items()})))
+        logger.info("NMI fold %d (test tags %s): %s", fi, [names[t] for t in test],
+                    {r: v[-1] for r, v in scores.items() if v})
+    out = {r: (float(np.mean(v)) if v else float("nan")) for r, v in scores.items()}
+    out["folds"] = [[names[t] for t in f] for f in folds]
+    return out
+
+
+# ============================================================================ Table tab:labelfrequency
+def tag_frequency_table(data, model) -> dict:
+    """``{tag: {"init": %, "final": %}}``: shapes with the tag in the input, and after the analysis
+    (a node whose label is the tag's matched label)."""
+    names = list(data.tag_names)
+    n_shapes = len(data.shape_ids)
+    init = metrics.tag_frequency(data.shape_index, data.tags, len(names), n_shapes)
+    final = metrics.tag_frequency(data.shape_index, _model_tags(model, names), len(names), n_shapes)
+    return {t: {"init": round(float(init[i]), 2), "final": round(float(final[i]), 2)}
+            for i, t in enumerate(names)}
+
+
+# ============================================================================ ground truth (synthetic)
+def ground_truth_evaluation(workspace, data, model, synth_root=None) -> dict:
+    """Node-label accuracy, hierarchy recovery and never-named parts against the synthetic
+    ground truth (:func:`partminer.synth.ground_truth`).
+
+    Learned labels are matched one-to-one to ground-truth labels (linear assignment on the
+    node co-occurrence counts). Returns a dict with ``node_accuracy`` (non-root nodes whose
+    ground-truth label is defined), ``parent_recovery`` (ground-truth labels that occur in the
+    data), ``per_label_parent``, ``never_named`` ({label: {found, learned, precision, recall}}),
+    ``never_named_found`` (share). ``synth_root`` is passed to ``ground_truth``.
+    """
+    from ..synth import ground_truth
+    from ..workspace import Workspace
+
+    ws = workspace if isinstance(workspace, Workspace) else Workspace.open(workspace)
+    gt_label = np.full(len(data), -1, np.int64)
+    gt_h = None
+    starts = np.searchsorted(data.shape_index, np.arange(len(data.shape_ids) + 1))
+    for i, sid in enumerate(data.shape_ids):
+        shape = ws.load_shape(sid)
+        root = synth_root if synth_root is not None else Path(shape.source).resolve().parents[1]
+        gt = ground_truth(shape, root)
+        gt_h = gt.hierarchy if gt_h is None else gt_h
+        sl = slice(starts[i], starts[i + 1])
+        gt_label[sl] = np.asarray(gt.node_label)[data.node[sl]]
+    m = (gt_label > 0) & (data.parent >= 0)
+    learned = model.labels_
+    l2t = metrics.match_labels(learned[m], gt_label[m])
+    t2l = {v: k for k, v in l2t.items()}
+    mapped = np.array([l2t.get(int(x), -2) for x in learned[m]])
+    node_acc = float((mapped == gt_label[m]).mean()) if m.any() else float("nan")
+    present = np.unique(gt_label[m])
+    lp = model.hierarchy_.parent
+    ok = {}
+    for g in present.tolist():
+        lg, pg = t2l.get(g), int(gt_h.parent[g])
+        lpar = 0 if pg == 0 else t2l.get(pg)
+        ok[gt_h.labels[g]] = bool(lg is not None and lpar is not None and int(lp[lg]) == lpar)
+    names = set(data.tag_names)
+    never = {}
+    for g in present.tolist():
+        if gt_h.labels[g] in names:
+            continue
+        lg = t2l.get(g)
+        if lg is None:
+            never[gt_h.labels[g]] = {"found": False, "learned": None, "precision": 0.0, "recall": 0.0}
+            continue
+        inl = learned[m] == lg
+        ing = gt_label[m] == g
+        prec = float((inl & ing).sum() / max(inl.sum(), 1))
+        rec = float((inl & ing).sum() / max(ing.sum(), 1))
+        lname = model.hierarchy_.labels[lg]
+        never[gt_h.labels[g]] = {"found": bool(prec >= 0.5 and rec >= 0.5), "learned": lname,
+                                 "precision": round(prec, 3), "recall": round(rec, 3)}
+    return {
+        "node_accuracy": node_acc,
+        "parent_recovery": float(np.mean(list(ok.values()))) if ok else float("nan"),
+        "per_label_parent": ok,
+        "never_named": never,
+        "never_named_found": (float(np.mean([v["found"] for v in never.values()]))
+                              if never else float("nan")),
+        "n_gt_labels": int(len(present)),
+        "n_learned_labels": int(model.hierarchy_.n_labels),
+    }
+
+
+# ============================================================================ all of it
+def evaluate_analysis(workspace, config=None, seed: int = 0, epochs: int | None = None,
+                      ground_truth: bool | None = None, synth_root=None,
+                      experiments=("tag_accuracy", "nmi", "tag_frequency")) -> dict:
+    """Every analysis experiment on one workspace: the dict ``partminer eval analysis --json``
+    prints (``category``, ``tag_accuracy``, ``nmi``, ``tag_frequency``, and ``ground_truth`` on
+    synthetic workspaces). ``ground_truth=None`` runs the ground-truth checks when
+    :mod:`partminer.synth` can find the shapes' sidecars."""
+    import time
+
+    from ..analysis import collect_part_data
+    from ..workspace import Workspace
+
+    ws = workspace if isinstance(workspace, Workspace) else Workspace.open(workspace)
+    cfg = _config(config)
+    if epochs is not None:
+        cfg = cfg.replace(n_epochs=int(epochs))
+    data = collect_part_data(ws)
+    out: dict = {"category": ws.category, "n_shapes": len(data.shape_ids), "n_nodes": len(data),
+                 "n_tagged": int((data.tags >= 0).sum()), "tags": list(data.tag_names)}
+    t0 = time.perf_counter()
+    if "tag_accuracy" in experiments:
+        out["tag_accuracy"] = tag_accuracy_experiment(data, cfg, seed)
+    if "nmi" in experiments:
+        out["nmi"] = nmi_experiment(data, cfg, seed)
+    model = None
+    if "tag_frequency" in experiments or ground_truth is not False:
+        model = _fit(data, data.tags, list(data.tag_names), cfg, seed)
+        out["tag_frequency"] = tag_frequency_table(data, model)
+        out["n_labels"] = model.hierarchy_.n_labels
+    if ground_truth is not False and model is not None:
+        try:
+            out["ground_truth"] = ground_truth_evaluation(ws, data, model, synth_root)
+        except Exception as e:  # real data: no sidecars
+            if ground_truth:
+                raise
+            logger.info("no ground truth for %s (%s)", ws.path, e)
+    out["seconds"] = time.perf_counter() - t0
+    return out
+
+
+__all__ = ["ROWS", "tag_accuracy_experiment", "nmi_experiment", "tag_folds",
+           "tag_frequency_table", "ground_truth_evaluation", "evaluate_analysis"]
