@@ -46,6 +46,207 @@ def _root(
 # (workspace, ingest, tags commands are registered below this line)
 
 
+def _fail(err: Exception | str, code: int = 2):
+    typer.echo(f"error: {err}", err=True)
+    raise typer.Exit(code)
+
+
+@app.command("ingest")
+def ingest_cmd(
+    paths: list[Path] = typer.Argument(..., help="Model files and folders (searched recursively)."),
+    category: Optional[str] = typer.Option(
+        None, "--category", "-c", help="Category of the shapes (required for a new workspace)."
+    ),
+    workspace: Path = typer.Option(..., "--workspace", "-w", help="Workspace folder (created if new)."),
+    jobs: Optional[int] = typer.Option(None, "--jobs", "-j", help="Worker processes (default: all cores)."),
+    scheduler: Optional[str] = typer.Option(
+        None, "--scheduler", help="Dask scheduler tcp://HOST:PORT (default: $PARTMINER_SCHEDULER)."
+    ),
+    strict: bool = typer.Option(False, "--strict", help="Stop with an error at the first bad file."),
+    as_json: bool = typer.Option(False, "--json", help="Print a machine-readable summary."),
+    up_axis: str = typer.Option("auto", "--up-axis", help="Up axis of the files: auto, +y, +z, ..."),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
+):
+    """Read model files into a workspace (skips files already stored; resumes after a kill).
+
+    Exit status: 0 when at least one shape of PATHS is stored (read now or earlier), 1 when none
+    is, or with --strict on the first bad file; 2 on a usage or workspace error.
+    """
+    import json as _json
+
+    from .config import IngestConfig
+    from .errors import IngestError, PartminerError
+    from .workspace import Workspace, ingest
+
+    try:
+        cfg = IngestConfig(up_axis=up_axis)
+        if (workspace / "manifest.json").exists():
+            ws = Workspace.open(workspace)
+            if category and category != ws.category:
+                _fail(f"{workspace}: the workspace holds category {ws.category!r}, not {category!r}")
+        elif category:
+            ws = Workspace.create(workspace, category)
+        else:
+            _fail(f"{workspace}: no workspace here yet; give --category to create one")
+        report = ingest(paths, ws, jobs=jobs, scheduler=scheduler, strict=strict, config=cfg,
+                        progress=not quiet)
+    except IngestError as e:  # --strict
+        if as_json:
+            typer.echo(_json.dumps({"error": str(e), "strict": True}))
+        typer.echo(f"error: {e}", err=True)
+        raise typer.Exit(1)
+    except PartminerError as e:
+        _fail(e)
+    d = report.to_dict()
+    if as_json:
+        typer.echo(_json.dumps(d, indent=2))
+    else:
+        typer.echo(
+            f"{ws.path}: {d['ingested']} ingested, {d['skipped']} unchanged, "
+            f"{len(d['rejected'])} rejected, {d['faces']} faces in {d['elapsed_s']:.1f}s "
+            f"({len(ws.shape_ids())} shapes in the workspace)"
+        )
+        for r in d["rejected"]:
+            typer.echo(f"  rejected [{r['kind']}] {r['reason']}")
+        for r in d["duplicates"]:
+            typer.echo(f"  same content as {r['same_as']}: {r['path']}")
+    if d["ingested"] + d["skipped"] == 0:
+        raise typer.Exit(1)
+
+
+tags_app = typer.Typer(help="Tag dictionary: suggest one from the names, apply it.", no_args_is_help=True)
+app.add_typer(tags_app, name="tags")
+
+
+@tags_app.command("suggest")
+def tags_suggest_cmd(
+    workspace: Path = typer.Argument(..., help="Workspace folder."),
+    output: Optional[Path] = typer.Option(None, "--output", "-o", help="Write the YAML here (default: print)."),
+    min_shapes: int = typer.Option(2, "--min-shapes", help="Keep names found in at least N shapes."),
+    min_fraction: float = typer.Option(0.0, "--min-fraction", help="... and in this fraction of shapes."),
+    max_tags: int = typer.Option(100, "--max-tags", help="Keep at most this many tags."),
+):
+    """Count the names of every shape (percentage of shapes, the paper's 'Init') and write an
+    editable tag dictionary; generic names and cameras/lights are left out."""
+    from .errors import PartminerError
+    from .runinfo import write_run_record
+    from .tags import TagDictionary, names_by_shape
+    from .workspace import Workspace
+
+    try:
+        ws = Workspace.open(workspace)
+        groups = names_by_shape(ws.nodes_table())
+        d = TagDictionary.suggest(groups, category=ws.category, min_shapes=min_shapes,
+                                  min_fraction=min_fraction, max_tags=max_tags)
+    except PartminerError as e:
+        _fail(e)
+    params = {"min_shapes": min_shapes, "min_fraction": min_fraction, "max_tags": max_tags}
+    if output is not None:
+        d.save(output)
+        write_run_record(output.parent, "tags_suggest", params, None, workspace=str(ws.path),
+                         output=str(output), n_shapes=d.n_shapes, n_tags=len(d))
+        typer.echo(f"{output}: {len(d)} tags suggested from {d.n_shapes} shapes; edit it, then "
+                   f"`partminer tags apply {workspace} {output}`")
+    else:
+        write_run_record(ws.path, "tags_suggest", params, None, n_shapes=d.n_shapes, n_tags=len(d))
+        typer.echo(d.to_yaml(), nl=False)
+
+
+@tags_app.command("apply")
+def tags_apply_cmd(
+    workspace: Path = typer.Argument(..., help="Workspace folder."),
+    dictionary: Path = typer.Argument(..., help="Tag dictionary YAML."),
+):
+    """Write the tag of every node into the workspace's nodes table."""
+    from .errors import PartminerError
+    from .tags import TagDictionary, apply_tags, names_by_shape
+    from .workspace import Workspace
+
+    try:
+        ws = Workspace.open(workspace)
+        d = TagDictionary.from_yaml(dictionary)
+        nodes = apply_tags(ws, d)
+    except PartminerError as e:
+        _fail(e)
+    n_tagged = int(nodes["tag"].notna().sum())
+    freq = d.frequency(names_by_shape(nodes))
+    typer.echo(f"{ws.path}: {n_tagged} of {len(nodes)} nodes tagged; % of shapes with each tag:")
+    for t, f in sorted(freq.items(), key=lambda x: -x[1]):
+        typer.echo(f"  {t:<20} {f:5.1f}")
+
+
+def _fail(err: Exception, code: int = 2):
+    typer.echo(f"error: {err}", err=True)
+    raise typer.Exit(code)
+
+
+@app.command("ingest")
+def ingest_cmd(
+    paths: list[Path] = typer.Argument(..., help="Model files and folders (searched recursively)."),
+    category: Optional[str] = typer.Option(
+        None, "--category", "-c", help="Category of the shapes (required for a new workspace)."
+    ),
+    workspace: Path = typer.Option(..., "--workspace", "-w", help="Workspace folder (created if new)."),
+    jobs: Optional[int] = typer.Option(None, "--jobs", "-j", help="Worker processes (default: all cores)."),
+    scheduler: Optional[str] = typer.Option(
+        None, "--scheduler", help="Dask scheduler tcp://HOST:PORT (default: $PARTMINER_SCHEDULER)."
+    ),
+    strict: bool = typer.Option(False, "--strict", help="Stop with an error at the first bad file."),
+    as_json: bool = typer.Option(False, "--json", help="Print a machine-readable summary."),
+    up_axis: str = typer.Option("auto", "--up-axis", help="Up axis of the files: auto, +y, +z, ..."),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
+):
+    """Read model files into a workspace (skips files already stored; resumes after a kill).
+
+    Exit status: 0 when at least one shape of PATHS is stored (read now or earlier), 1 when none
+    is, or with --strict on the first bad file; 2 on a usage or workspace error.
+    """
+    import json as _json
+
+    from .config import IngestConfig
+    from .errors import IngestError, PartminerError
+    from .workspace import Workspace, ingest
+
+    try:
+        cfg = IngestConfig(up_axis=up_axis)
+        if (workspace / "manifest.json").exists():
+            ws = Workspace.open(workspace)
+            if category and category != ws.category:
+                _fail(f"{workspace}: the workspace holds category {ws.category!r}, not {category!r}")
+        elif category:
+            ws = Workspace.create(workspace, category)
+        else:
+            _fail(f"{workspace}: no workspace here yet; give --category to create one")
+        report = ingest(paths, ws, jobs=jobs, scheduler=scheduler, strict=strict, config=cfg,
+                        progress=not quiet)
+    except IngestError as e:  # --strict
+        if as_json:
+            typer.echo(_json.dumps({"error": str(e), "strict": True}))
+        typer.echo(f"error: {e}", err=True)
+        raise typer.Exit(1)
+    except PartminerError as e:
+        _fail(e)
+    d = report.to_dict()
+    if as_json:
+        typer.echo(_json.dumps(d, indent=2))
+    else:
+        typer.echo(
+            f"{ws.path}: {d['ingested']} ingested, {d['skipped']} unchanged, "
+            f"{len(d['rejected'])} rejected, {d['faces']} faces in {d['elapsed_s']:.1f}s "
+            f"({len(ws.shape_ids())} shapes in the workspace)"
+        )
+        for r in d["rejected"]:
+            typer.echo(f"  rejected [{r['kind']}] {r['reason']}")
+        for r in d["duplicates"]:
+            typer.echo(f"  same content as {r['same_as']}: {r['path']}")
+    if d["ingested"] + d["skipped"] == 0:
+        raise typer.Exit(1)
+
+
+tags_app = typer.Typer(help="Tag dictionary: suggest one from the names, apply it.", no_args_is_help=True)
+app.add_typer(tags_app, name="tags")
+
+
 # ---------------------------------------------------------------------------- synth
 
 
