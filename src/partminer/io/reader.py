@@ -73,6 +73,9 @@ _UP_ROT = {
 }
 
 
+_EYE = np.eye(4)
+
+
 def up_rotation(axis: str) -> np.ndarray:
     """4x4 rotation taking the signed file axis ``axis`` (``"+z"``, ...) onto +Y."""
     m = np.eye(4)
@@ -250,6 +253,50 @@ def _walk(root):
     return parent, names, local, mesh_ids
 
 
+_H = np.array([0x9E3779B97F4A7C15, 0xC2B2AE3D27D4EB4F, 0x165667B19E3779F9, 0x27D4EB2F165667C5],
+              dtype=np.uint64)
+
+
+def _group_rows(keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Group equal rows of an integer array; groups numbered by first occurrence.
+
+    One 64-bit hash per row, one stable argsort, then equal neighbours merged (exact compare).
+    A hash collision can only split a group (a missed merge), never merge different rows.
+
+    Parameters
+    ----------
+    keys : (n, c) int64 or uint64, c <= 4
+
+    Returns
+    -------
+    gid : (n,) int
+        Group of every row, ``0..g-1`` in order of each group's first row.
+    first : (g,) int
+        Index of every group's first row (increasing).
+    """
+    n = len(keys)
+    if n == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    k = keys.view(np.uint64) if keys.dtype == np.int64 else keys.astype(np.uint64)
+    h = np.zeros(n, dtype=np.uint64)
+    with np.errstate(over="ignore"):
+        for j in range(k.shape[1]):  # c columns, not n rows
+            h = (h ^ k[:, j]) * _H[j]
+            h ^= h >> np.uint64(29)
+    order = np.argsort(h, kind="stable")
+    s = k[order]
+    new = np.ones(n, dtype=bool)
+    new[1:] = np.any(s[1:] != s[:-1], axis=1)
+    sorted_gid = np.cumsum(new) - 1
+    first = order[new]  # stable sort: the first row of each run is its first occurrence
+    rank = np.empty(len(first), dtype=np.int64)
+    by_first = np.argsort(first, kind="stable")
+    rank[by_first] = np.arange(len(first))
+    gid = np.empty(n, dtype=np.int64)
+    gid[order] = rank[sorted_gid]
+    return gid, first[by_first]
+
+
 def _unique_rows_first(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Exact duplicate rows of ``v`` merged; ids numbered by first occurrence.
 
@@ -259,15 +306,9 @@ def _unique_rows_first(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     inv : (n,) int
         ``v[i] == uniq[inv[i]]``.
     """
-    v = v + 0.0  # -0.0 -> 0.0 so that both weld
-    rows = np.ascontiguousarray(v).view(np.dtype((np.void, v.dtype.itemsize * 3))).ravel()
-    _, first, inv = np.unique(rows, return_index=True, return_inverse=True)
-    rank = np.empty(len(first), dtype=np.int64)
-    rank[np.argsort(first, kind="stable")] = np.arange(len(first))
-    inv = rank[inv.ravel()]
-    uniq = np.empty((len(first), 3), dtype=v.dtype)
-    uniq[inv] = v
-    return uniq, inv
+    v = np.ascontiguousarray(v + 0.0)  # -0.0 -> 0.0 so that both weld
+    inv, first = _group_rows(v.view(np.int64))
+    return v[first], inv
 
 
 def read(path: str | Path, config: IngestConfig | None = None, category: str | None = None) -> Shape:
@@ -397,7 +438,7 @@ def _to_shape(path: Path, scene: dict, facts: dict, cfg: IngestConfig, sha: str,
                     f"only {len(v)} vertices",
                 )
             w = world[i]
-            if not np.allclose(w, np.eye(4)):
+            if not np.array_equal(w, _EYE):
                 v = v @ w[:3, :3].T + w[:3, 3]
             vs.append(v)
             fs.append(f + off)
@@ -427,9 +468,8 @@ def _to_shape(path: Path, scene: dict, facts: dict, cfg: IngestConfig, sha: str,
     area2 = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
     degen |= ~(area2 > 0)
     cand = np.flatnonzero(~degen)
-    key = np.column_stack([fn[cand], fsort[cand]])
-    _, first = np.unique(key, axis=0, return_index=True)
-    keep = np.sort(cand[first])
+    _, first = _group_rows(np.column_stack([fn[cand], fsort[cand]]))
+    keep = cand[first]  # first occurrences, in face order
     dropped = {"degenerate": int(degen.sum()), "duplicate": int(len(cand) - len(keep))}
     if len(keep) == 0:
         raise NoGeometryError(
