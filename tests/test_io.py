@@ -463,6 +463,9 @@ def test_real_quaternius_sportscar_zup(real_data):
     assert s.meta["up_axis"] == "+z" and s.meta["up_axis_source"] == "header"
     ext = s.mesh.bbox[1] - s.mesh.bbox[0]
     assert ext[1] < ext[0] < ext[2]  # upright, long along z
+    # canonical +Y is the file's +Z (the FBX header's UpAxis=2)
+    m = np.array(s.meta["to_file"])[:3, :3]
+    np.testing.assert_allclose(m @ [0, 1, 0] / np.linalg.norm(m[:, 1]), [0, 0, 1], atol=1e-12)
     # wheels below the body's centre
     wheel = np.isin(s.graph.face_node, [2, 3, 4])
     assert s.mesh.face_centroids[wheel, 1].mean() < s.mesh.face_centroids[~wheel, 1].mean()
@@ -513,3 +516,75 @@ def test_real_every_model_file_reads(real_data):
         assert s.mesh.n_faces > 0 and s.mesh.diagonal == pytest.approx(1.0)
         np.testing.assert_allclose(s.mesh.bbox.sum(axis=0), 0, atol=1e-9)  # centred
     assert by_fmt == {"glb": 50, "obj": 50, "fbx-binary": 148, "fbx-ascii": 120}
+
+
+def test_gltf_multi_primitive_node_and_lines(tmp_path, toy_car):
+    """A glTF mesh of several primitives (material splits) is owned whole by its node; point
+    and line primitives are skipped (the binding cannot return them)."""
+    doc, blob = _glb_json(toy_car)
+    body = doc["meshes"][0]
+    body["primitives"].append(doc["meshes"][1]["primitives"][0])  # spoiler geometry into body
+    del doc["nodes"][2]["mesh"]  # the spoiler node is now empty: dropped
+    r = read(_make_glb(tmp_path / "multi.glb", doc, blob))
+    assert tree(r) == [
+        ("car", -1, 72), ("body", 0, 24), ("wheel-front-left", 0, 12), ("wheel-front-right", 0, 12),
+        ("wheel-back-left", 0, 12), ("wheel-back-right", 0, 12),
+    ]
+    assert r.meta["node_meshes"] == [0, 2, 1, 1, 1, 1]
+    # a line primitive on a wheel
+    doc, blob = _glb_json(toy_car)
+    prim = dict(doc["meshes"][3]["primitives"][0])
+    prim["mode"] = 1
+    doc["meshes"][3]["primitives"].append(prim)
+    r = read(_make_glb(tmp_path / "lines.glb", doc, blob))
+    assert tree(r) == tree(read(_make_glb(tmp_path / "plain.glb", *_glb_json(toy_car))))
+
+
+def test_gltf_external_buffer(tmp_path, toy_car):
+    import json
+
+    doc, blob = _glb_json(toy_car)
+    doc["buffers"] = [{"byteLength": len(blob), "uri": "car data.bin"}]
+    (tmp_path / "car data.bin").write_bytes(bytes(blob))
+    (tmp_path / "car.gltf").write_text(json.dumps(doc))
+    r = read(tmp_path / "car.gltf")
+    assert r.meta["format"] == "gltf" and tree(r)[0] == ("car", -1, 72)
+    (tmp_path / "car data.bin").write_bytes(bytes(blob[:100]))
+    _raises(E.CorruptFileError, tmp_path / "car.gltf", "truncated glTF", "needs")
+    (tmp_path / "car data.bin").unlink()
+    _raises(E.CorruptFileError, tmp_path / "car.gltf", "does not exist")
+    (tmp_path / "bad.gltf").write_text("{not json")
+    _raises(E.CorruptFileError, tmp_path / "bad.gltf", "not valid glTF JSON")
+
+
+def test_gltf_node_transforms_applied(tmp_path, toy_car):
+    doc, blob = _glb_json(toy_car)
+    doc["nodes"][2]["translation"] = [0.0, 10.0, 0.0]  # spoiler lifted by 10 (under body)
+    doc["nodes"][1]["scale"] = [2.0, 2.0, 2.0]  # body scaled: the spoiler too
+    r = read(_make_glb(tmp_path / "t.glb", doc, blob))
+    m = np.array(r.meta["to_file"])
+    back = r.mesh.vertices @ m[:3, :3].T + m[:3, 3]
+    sp = back[r.mesh.faces[r.graph.face_node == 2]].reshape(-1, 3)
+    np.testing.assert_allclose(sp.min(axis=0), [-1.6, 22.0, 3.2], atol=1e-5)
+    np.testing.assert_allclose(sp.max(axis=0), [1.6, 22.4, 3.8], atol=1e-5)
+
+
+def test_walk_folds_fbx_pivot_helpers():
+    """assimp's FBX pivot helpers (Name_$AssimpFbx$_Translation ...) vanish into their child."""
+    from types import SimpleNamespace as N
+
+    from partminer.io.reader import _walk
+
+    def t(x):
+        m = np.eye(4)
+        m[0, 3] = x
+        return tuple(map(tuple, m))
+
+    wheel = N(name="wheel", transformation=t(1), children=[], mesh_indices=[0])
+    helper2 = N(name="wheel_$AssimpFbx$_Rotation", transformation=t(10), children=[wheel], mesh_indices=[])
+    helper1 = N(name="wheel_$AssimpFbx$_Translation", transformation=t(100), children=[helper2], mesh_indices=[])
+    body = N(name="body", transformation=t(0), children=[], mesh_indices=[1, 2])
+    root = N(name="RootNode", transformation=t(0), children=[body, helper1], mesh_indices=[])
+    parent, names, local, mesh_ids = _walk(root)
+    assert parent == [-1, 0, 0] and names == ["RootNode", "body", "wheel"]
+    assert local[2][0, 3] == 111 and mesh_ids == [(), (1, 2), (0,)]

@@ -188,12 +188,64 @@ def _import(path: Path, facts: dict) -> dict:
         scene = _assimp(path)
     except (RuntimeError, ValueError, TypeError, OSError) as e:  # what assimp_py raises
         msg = str(e)
-        if fmt == "obj" and "assumes triangulated faces" in msg:
-            return _import_obj_without_lines(path)
+        if "assumes triangulated faces" in msg:
+            if fmt == "obj":
+                return _import_obj_without_lines(path)
+            if fmt in ("glb", "gltf"):
+                return _import_gltf_without_lines(path, fmt)
         if isinstance(e, TypeError):  # the binding trips over a scene without meshes
             raise NoGeometryError(path, f"the {fmt} file has no meshes") from None
         raise _importer_error(path, fmt, msg) from None
     return extract(scene)
+
+
+def _import_gltf_without_lines(path: Path, fmt: str) -> dict:
+    """glTF with point/line primitives (modes 0-3): import a copy without those primitives."""
+    import json
+    import os
+    import struct
+    import tempfile
+
+    data = path.read_bytes()
+    if fmt == "glb":
+        jlen = struct.unpack_from("<I", data, 12)[0]
+        doc = json.loads(data[20 : 20 + jlen])
+        rest = data[20 + jlen :]
+    else:
+        doc = json.loads(data)
+        rest = b""
+    for m in doc.get("meshes", []):
+        m["primitives"] = [p for p in m.get("primitives", []) if p.get("mode", 4) >= 4]
+    empty = {i for i, m in enumerate(doc.get("meshes", [])) if not m["primitives"]}
+    for nd in doc.get("nodes", []):
+        if nd.get("mesh") in empty:
+            del nd["mesh"]
+    if fmt == "gltf":  # external buffers and images: absolute paths, the copy lives elsewhere
+        for key in ("buffers", "images"):
+            for b in doc.get(key, []):
+                uri = b.get("uri")
+                if uri and not uri.startswith("data:"):
+                    from urllib.parse import unquote
+
+                    b["uri"] = (path.parent / unquote(uri)).resolve().as_uri()
+    j = json.dumps(doc).encode()
+    j += b" " * (-len(j) % 4)
+    if fmt == "glb":
+        body = struct.pack("<II", len(j), 0x4E4F534A) + j + rest
+        out = b"glTF" + struct.pack("<II", 2, 12 + len(body)) + body
+    else:
+        out = j
+    fd, tmp = tempfile.mkstemp(suffix="." + fmt)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(out)
+        try:
+            scene = _assimp(Path(tmp))
+        except (RuntimeError, ValueError, TypeError, OSError) as e:
+            raise _importer_error(path, fmt, str(e)) from None
+        return extract(scene)
+    finally:
+        os.unlink(tmp)
 
 
 def _import_obj_without_lines(path: Path) -> dict:
