@@ -588,3 +588,43 @@ def test_walk_folds_fbx_pivot_helpers():
     parent, names, local, mesh_ids = _walk(root)
     assert parent == [-1, 0, 0] and names == ["RootNode", "body", "wheel"]
     assert local[2][0, 3] == 111 and mesh_ids == [(), (1, 2), (0,)]
+
+
+@pytest.mark.slow
+def test_fuzzed_files_never_crash(tmp_path):
+    """Truncated and byte-flipped copies of every test file, read in a child process: the
+    process never dies and every failure is an IngestError (measured on assimp alone: truncated
+    binary PLY crash it with SIGSEGV in 9 of 12 cases)."""
+    import random
+    import subprocess
+    import sys
+
+    rng = random.Random(0)
+    names = []
+    for src in sorted(DATA.glob("*")):
+        if src.suffix.lower() not in SUPPORTED_EXTENSIONS:
+            continue
+        d = src.read_bytes()
+        for t in range(16):
+            if t < 8:
+                x = d[: int(len(d) * rng.random())]
+            else:
+                b = bytearray(d)
+                for _ in range(8):
+                    b[rng.randrange(len(b))] = rng.randrange(256)
+                x = bytes(b)
+            p = tmp_path / f"{src.stem}_{t}{src.suffix}"
+            p.write_bytes(x)
+            names.append(str(p))
+    code = (
+        "import sys\nfrom partminer.io import read\nfrom partminer.errors import IngestError\n"
+        "for p in sys.argv[1:]:\n"
+        "    try:\n        read(p); print('ok')\n"
+        "    except IngestError as e:\n        print('ingest', type(e).__name__)\n"
+        "    except Exception as e:\n        print('OTHER', p, type(e).__name__, e)\n"
+    )
+    r = subprocess.run([sys.executable, "-c", code, *names], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    lines = r.stdout.splitlines()
+    assert len(lines) == len(names)
+    assert not [ln for ln in lines if ln.startswith("OTHER")]

@@ -36,6 +36,7 @@ from __future__ import annotations
 import hashlib
 import logging
 import re
+import struct
 from pathlib import Path
 
 import numpy as np
@@ -402,7 +403,13 @@ def read(path: str | Path, config: IngestConfig | None = None, category: str | N
         data = path.read_bytes()
     except OSError as e:
         raise IngestError(path, f"cannot read the file: {e.strerror or e}") from None
-    facts = precheck(path, data, fmt)
+    try:
+        facts = precheck(path, data, fmt)
+    except IngestError:
+        raise
+    except (KeyError, TypeError, ValueError, AttributeError, IndexError, LookupError,
+            struct.error) as e:  # a malformed header the checks did not anticipate
+        raise CorruptFileError(path, f"malformed {fmt} file ({type(e).__name__}: {e})") from None
     sha = hashlib.sha1(data).hexdigest()[:16]
     if fmt == "collada":
         facts["collada_names"] = _collada_names(path, data)
@@ -417,7 +424,7 @@ def _collada_names(path: Path, data: bytes) -> dict:
 
     try:
         root = ET.fromstring(data)
-    except ET.ParseError as e:
+    except (ET.ParseError, LookupError, ValueError) as e:
         raise CorruptFileError(path, f"corrupt COLLADA: the XML does not parse ({e})") from None
     out = {}
     for el in root.iter():
