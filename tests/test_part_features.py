@@ -408,3 +408,59 @@ def test_bad_shape_is_a_clear_error():
     bad = Shape("bad", "t", Mesh(v, f + 10), SceneGraph.flat(len(f)), source="/data/bad.glb")
     with pytest.raises(ValidationError, match="bad.glb"):
         part_features(bad)
+
+
+# ----------------------------------------------------------------------------- workspace + CLI
+def _toy_workspace(tmp_path, n=3):
+    ws_mod = pytest.importorskip("partminer.workspace")
+    from partminer.io import write_glb
+
+    files = []
+    for i in range(n):
+        s = random_tree_shape(10 + i, 4)
+        p = tmp_path / "models" / f"m{i}.glb"
+        p.parent.mkdir(parents=True, exist_ok=True)
+        write_glb(s, p)
+        files.append(p)
+    ws = ws_mod.Workspace.create(tmp_path / "ws", "test")
+    ws_mod.ingest(files, ws, jobs=1, progress=False)
+    return ws_mod.Workspace.open(tmp_path / "ws")
+
+
+def test_workspace_cache_skip_and_force(tmp_path):
+    from partminer.features.part import STAGE, compute_part_features, load_part_features
+
+    ws = _toy_workspace(tmp_path)
+    ids = ws.shape_ids()
+    assert len(ids) == 3
+    rep = compute_part_features(ws, jobs=1, progress=False)
+    assert rep["computed"] == ids and rep["skipped"] == [] and rep["failed"] == {}
+    feats = load_part_features(ws)
+    for sid in ids:
+        direct = part_features(ws.load_shape(sid))
+        for key in FEATURE_KEYS:
+            np.testing.assert_array_equal(feats[sid][key], direct[key])
+    assert (ws.path / "arrays" / STAGE / f"run_{STAGE}.json").is_file()
+    rep2 = compute_part_features(ws, jobs=1, progress=False)
+    assert rep2["computed"] == [] and rep2["skipped"] == ids
+    rep3 = compute_part_features(ws, jobs=1, force=True, progress=False)
+    assert rep3["computed"] == ids
+    # a different configuration invalidates the cache
+    rep4 = compute_part_features(ws, jobs=1, config=PartFeatureConfig(resolution=64, hog_cell=16), progress=False)
+    assert rep4["computed"] == ids
+
+
+def test_cli_features(tmp_path):
+    from typer.testing import CliRunner
+
+    from partminer.cli import app
+
+    ws = _toy_workspace(tmp_path, 2)
+    runner = CliRunner()
+    res = runner.invoke(app, ["features", str(ws.path), "--jobs", "1"])
+    assert res.exit_code == 0, res.output
+    assert "2 shapes computed" in res.output and "lfd 972" in res.output
+    res = runner.invoke(app, ["features", str(ws.path), "--jobs", "1"])
+    assert res.exit_code == 0 and "0 shapes computed" in res.output and "2 cached" in res.output
+    res = runner.invoke(app, ["features", str(tmp_path / "nope")])
+    assert res.exit_code == 1 and "not a partminer workspace" in res.output

@@ -58,6 +58,8 @@ STAGE = "part_features"
 FEATURE_KEYS: tuple[str, ...] = ("lfd", "pca", "com", "diameter", "area")
 #: relative precision at which covariances are compared (ties between PCA axes)
 _PCA_DECIMALS = 9
+#: upper-triangle entries of a symmetric 3x3 matrix
+_UPPER = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
 
 
 def feature_dims(config: PartFeatureConfig | None = None) -> dict[str, int]:
@@ -101,15 +103,25 @@ def surface_moments(
     k = graph.n_nodes
     tri = vertices[faces]  # (m, 3, 3)
     a = face_areas(vertices, faces)
-    s = tri.sum(axis=1)
-    first_f = a[:, None] * s / 3.0
-    second_f = (np.einsum("mvi,mvj->mij", tri, tri) + s[:, :, None] * s[:, None, :]) * (a / 12.0)[:, None, None]
-    own_a = np.bincount(face_node, weights=a, minlength=k)
-    own_1 = np.stack([np.bincount(face_node, weights=first_f[:, i], minlength=k) for i in range(3)], 1)
-    own_2 = np.stack(
-        [np.bincount(face_node, weights=second_f[:, i, j], minlength=k) for i in range(3) for j in range(3)], 1
-    ).reshape(k, 3, 3)
-    return graph.subtree_sum(own_a), graph.subtree_sum(own_1), graph.subtree_sum(own_2)
+    s = tri[:, 0] + tri[:, 1] + tri[:, 2]
+    # one row per face: area, A * centroid (3), A * E[x x^T] (the 6 upper entries)
+    q = np.empty((len(faces), 10))
+    q[:, 0] = a
+    q[:, 1:4] = s * (a / 3.0)[:, None]
+    w = a / 12.0
+    for c, (i, j) in enumerate(_UPPER):
+        q[:, 4 + c] = (tri[:, 0, i] * tri[:, 0, j] + tri[:, 1, i] * tri[:, 1, j]
+                       + tri[:, 2, i] * tri[:, 2, j] + s[:, i] * s[:, j]) * w
+    own = np.zeros((k, 10))
+    if len(faces):
+        order = np.argsort(face_node, kind="stable")  # no-op cost when faces come grouped
+        owners, starts = np.unique(face_node[order], return_index=True)
+        own[owners] = np.add.reduceat(q[order], starts, axis=0)
+    tot = graph.subtree_sum(own)
+    second = np.empty((k, 3, 3))
+    for c, (i, j) in enumerate(_UPPER):
+        second[:, i, j] = second[:, j, i] = tot[:, 4 + c]
+    return tot[:, 0], tot[:, 1:4], second
 
 
 def pca_frames(cov: np.ndarray, up_axis: int = UP_AXIS) -> np.ndarray:
@@ -204,10 +216,21 @@ def voxel_occupancy(
         return occ
     origin = (lo + hi) / 2 - side / 2
     h = side / G
+
+    def voxel_of(p):
+        idx = np.clip(np.floor((p - origin) / h).astype(np.int64), 0, G - 1)
+        return (idx[..., 0] * G + idx[..., 1]) * G + idx[..., 2]
+
     tri = vertices[faces]
-    edges = np.linalg.norm(tri - np.roll(tri, 1, axis=1), axis=2).max(axis=1)
-    n_sub = np.maximum(np.ceil(edges / (h / 2)), 1).astype(np.int64)
-    for n in np.unique(n_sub).tolist():  # distinct lattice sizes, not faces
+    e2 = np.maximum(np.maximum(((tri[:, 0] - tri[:, 1]) ** 2).sum(1), ((tri[:, 1] - tri[:, 2]) ** 2).sum(1)),
+                    ((tri[:, 2] - tri[:, 0]) ** 2).sum(1))
+    n_sub = np.maximum(np.ceil(np.sqrt(e2) / (h / 2)), 1).astype(np.int64)
+    # n = 1: the lattice is the corners; voxels of the vertices are computed once
+    small = n_sub == 1
+    if small.any():
+        vv = voxel_of(vertices)
+        occ[np.repeat(face_node[small], 3), vv[faces[small]].ravel()] = True
+    for n in np.unique(n_sub[~small]).tolist():  # distinct lattice sizes, not faces
         sel = np.flatnonzero(n_sub == n)
         i, j = np.meshgrid(np.arange(n + 1), np.arange(n + 1), indexing="ij")
         keep = (i + j) <= n
@@ -216,8 +239,7 @@ def voxel_occupancy(
         pts = t[:, None, 0] + bi[None, :, None] * (t[:, None, 1] - t[:, None, 0]) + bj[
             None, :, None
         ] * (t[:, None, 2] - t[:, None, 0])  # (s, p, 3)
-        idx = np.clip(np.floor((pts - origin) / h).astype(np.int64), 0, G - 1)
-        vox = (idx[..., 0] * G + idx[..., 1]) * G + idx[..., 2]
+        vox = voxel_of(pts)
         occ[np.repeat(face_node[sel], vox.shape[1]), vox.ravel()] = True
     _or_up(occ, parent)
     return occ
@@ -398,7 +420,7 @@ def compute_part_features(
 
 def _stage_dir(ws):
     """Folder beside the cached arrays where the run record goes."""
-    p = ws.path / "features"
+    p = ws.path / "arrays" / STAGE
     p.mkdir(parents=True, exist_ok=True)
     return p
 

@@ -111,18 +111,28 @@ def node_frames(
     has_faces : (k,) bool
     """
     k = len(parent)
-    tri = vertices[faces]
     lo = np.full((k, 3), np.inf)
     hi = np.full((k, 3), -np.inf)
     if len(faces):
-        np.minimum.at(lo, face_node, tri.min(axis=1))
-        np.maximum.at(hi, face_node, tri.max(axis=1))
+        fmin, fmax = _face_bounds(vertices[faces])
+        # per owner node: sort faces by node once, reduce contiguous runs
+        order = np.argsort(face_node, kind="stable")
+        owners, starts = np.unique(face_node[order], return_index=True)
+        lo[owners] = np.minimum.reduceat(fmin[order], starts, axis=0)
+        hi[owners] = np.maximum.reduceat(fmax[order], starts, axis=0)
     for i in range(k - 1, 0, -1):  # k-sized, bottom-up (topological order)
         p = parent[i]
         np.minimum(lo[p], lo[i], out=lo[p])
         np.maximum(hi[p], hi[i], out=hi[p])
     has = np.isfinite(lo[:, 0])
     return lo, hi, has
+
+
+def _face_bounds(tri: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per-face min and max corner of ``(m, 3, d)`` triangles (element-wise, no slow axis-1 reduce)."""
+    lo = np.minimum(np.minimum(tri[:, 0], tri[:, 1]), tri[:, 2])
+    hi = np.maximum(np.maximum(tri[:, 0], tri[:, 1]), tri[:, 2])
+    return lo, hi
 
 
 def lfd_normalisation(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -169,6 +179,81 @@ def _ancestor_pairs(face_node: np.ndarray, parent: np.ndarray) -> tuple[np.ndarr
 
 
 # ----------------------------------------------------------------------------- numpy rasterizer
+def _pixel_range(lo: np.ndarray, hi: np.ndarray, R: int) -> tuple[np.ndarray, np.ndarray]:
+    """First and last pixel centre (integer coordinate) inside ``[lo, hi]``, clipped to the image."""
+    first = np.maximum(np.ceil(lo - EDGE_TOLERANCE), 0).astype(np.int64)
+    last = np.minimum(np.floor(hi + EDGE_TOLERANCE), R - 1).astype(np.int64)
+    return first, last
+
+
+def _draw(x, y, tgt, c0, c1, r0, r1, out_flat, R):
+    """Draw 2-D triangles (pixel units) whose pixel bounding boxes are non-empty.
+
+    ``x, y`` are ``(t, 3)`` corner coordinates; ``c0..c1`` and ``r0..r1`` the pixel columns and
+    rows their bounding boxes span; ``out_flat`` the ``(n_targets * R * R,)`` bool output.
+    """
+    if len(x) == 0:
+        return
+    nxt = [1, 2, 0]
+    # edge a->b: e(p) = (bx-ax)(py-ay) - (by-ay)(px-ax) = A*px + B*py + C, oriented so that the
+    # inside is e >= 0, then shifted by the tolerance
+    A = -(y[:, nxt] - y)
+    B = x[:, nxt] - x
+    C = (y[:, nxt] - y) * x - (x[:, nxt] - x) * y
+    area2 = B[:, 0] * (y[:, 2] - y[:, 0]) - (x[:, 2] - x[:, 0]) * (y[:, 1] - y[:, 0])
+    sgn = np.sign(area2)[:, None]
+    A, B, C = A * sgn, B * sgn, C * sgn
+    C = C + EDGE_TOLERANCE * (np.abs(A) + np.abs(B))
+    live = area2 != 0  # zero-area (edge-on) triangles cover nothing
+    # fast path: the bounding box holds a single pixel centre (most triangles of fine meshes)
+    one = live & (c0 == c1) & (r0 == r1)
+    if one.any():
+        i = np.flatnonzero(one)
+        px, py = c0[i], r0[i]
+        e = A[i] * px[:, None] + B[i] * py[:, None] + C[i]
+        inside = (e[:, 0] >= 0) & (e[:, 1] >= 0) & (e[:, 2] >= 0)
+        i = i[inside]
+        out_flat[(tgt[i] * R + r0[i]) * R + c0[i]] = True
+    many = np.flatnonzero(live & ~one)
+    if len(many) == 0:
+        return
+    A, B, C = A[many], B[many], C[many]
+    tg, rs, cmin, cmax = tgt[many], r0[many], c0[many], c1[many]
+    nrow = (r1 - r0 + 1)[many]
+    n_targets = len(out_flat) // (R * R)
+    cover = np.zeros(n_targets * R * (R + 1), dtype=np.int32)
+    csum = np.cumsum(nrow)
+    start = 0
+    while start < len(many):  # chunks of bounded size
+        base = csum[start - 1] if start else 0
+        stop = max(int(np.searchsorted(csum, base + _CHUNK, side="right")), start + 1)
+        n = nrow[start:stop]
+        t = np.repeat(np.arange(start, stop), n)
+        first = np.cumsum(n) - n
+        row = rs[t] + (np.arange(len(t)) - np.repeat(first, n))
+        Ah = A[t]
+        D = B[t] * row[:, None] + C[t]  # row's constraint on px: A*px + D >= 0
+        with np.errstate(divide="ignore", invalid="ignore"):
+            bound = -D / Ah
+        lo_b = np.where(Ah > 0, bound, -np.inf)
+        lo_b = np.maximum(np.maximum(lo_b[:, 0], lo_b[:, 1]), lo_b[:, 2])
+        hi_b = np.where(Ah < 0, bound, np.inf)
+        hi_b = np.minimum(np.minimum(hi_b[:, 0], hi_b[:, 1]), hi_b[:, 2])
+        fo = (Ah != 0) | (D >= 0)
+        flat_ok = fo[:, 0] & fo[:, 1] & fo[:, 2]
+        xl = np.maximum(np.ceil(lo_b), cmin[t])
+        xr = np.minimum(np.floor(hi_b), cmax[t])
+        ok = flat_ok & (xl <= xr)
+        if ok.any():
+            base_idx = (tg[t[ok]] * R + row[ok]) * (R + 1)
+            cover += np.bincount(base_idx + xl[ok].astype(np.int64), minlength=len(cover)).astype(np.int32)
+            cover -= np.bincount(base_idx + xr[ok].astype(np.int64) + 1,
+                                 minlength=len(cover)).astype(np.int32)
+        start = stop
+    filled = cover.reshape(n_targets, R, R + 1).cumsum(axis=2)[:, :, :R] > 0
+    out_flat |= filled.reshape(-1)
+
+
 def rasterize_triangles(
     tri: np.ndarray, target: np.ndarray, n_targets: int, resolution: int
 ) -> np.ndarray:
@@ -192,88 +277,41 @@ def rasterize_triangles(
         drawn into that image. Triangles of zero area draw nothing.
     """
     R = int(resolution)
-    cover = np.zeros(n_targets * R * (R + 1), dtype=np.int32)
-    tri = np.asarray(tri, dtype=np.float64)
+    out = np.zeros(n_targets * R * R, dtype=bool)
+    tri = np.asarray(tri, dtype=np.float64).reshape(-1, 3, 2)
     target = np.asarray(target, dtype=np.int64)
-    if len(tri) == 0:
-        return np.zeros((n_targets, R, R), dtype=bool)
     x, y = tri[..., 0], tri[..., 1]
-    # rows whose centres the triangle spans
-    r0 = np.maximum(np.ceil(y.min(axis=1) - EDGE_TOLERANCE), 0).astype(np.int64)
-    r1 = np.minimum(np.floor(y.max(axis=1) + EDGE_TOLERANCE), R - 1).astype(np.int64)
-    c0 = np.ceil(x.min(axis=1) - EDGE_TOLERANCE)
-    c1 = np.floor(x.max(axis=1) + EDGE_TOLERANCE)
-    area2 = (x[:, 1] - x[:, 0]) * (y[:, 2] - y[:, 0]) - (x[:, 2] - x[:, 0]) * (y[:, 1] - y[:, 0])
-    keep = (r1 >= r0) & (c1 >= 0) & (c0 <= R - 1) & (area2 != 0)
-    idx = np.flatnonzero(keep)
-    if len(idx) == 0:
-        return np.zeros((n_targets, R, R), dtype=bool)
-    # orient counter-clockwise (positive area) so "inside" = every edge function >= 0
-    neg = area2[idx] < 0
-    order = np.where(neg[:, None], np.array([0, 2, 1]), np.array([0, 1, 2]))
-    xs = np.take_along_axis(x[idx], order, axis=1)
-    ys = np.take_along_axis(y[idx], order, axis=1)
-    # edge a->b: e(p) = (bx-ax)(py-ay) - (by-ay)(px-ax) = A*px + B*py + C
-    ax_, ay_ = xs, ys
-    bx_, by_ = np.roll(xs, -1, axis=1), np.roll(ys, -1, axis=1)
-    A = -(by_ - ay_)
-    B = bx_ - ax_
-    C = (by_ - ay_) * ax_ - (bx_ - ax_) * ay_
-    tol = EDGE_TOLERANCE * (np.abs(A) + np.abs(B))
-    tgt = target[idx]
-    nrow = (r1 - r0 + 1)[idx]
-    rs = r0[idx]
-    cmin = np.maximum(c0[idx], 0)
-    cmax = np.minimum(c1[idx], R - 1)
-    # process (triangle, row) pairs in chunks of bounded size
-    csum = np.cumsum(nrow)
-    start = 0
-    while start < len(idx):
-        base = csum[start - 1] if start else 0
-        stop = int(np.searchsorted(csum, base + _CHUNK, side="right"))
-        stop = max(stop, start + 1)
-        sl = slice(start, stop)
-        n = nrow[sl]
-        t = np.repeat(np.arange(stop - start), n)
-        first = np.cumsum(n) - n
-        row = rs[sl][t] + (np.arange(len(t)) - first[t])
-        Ah, Bh, Ch, th = A[sl][t], B[sl][t], C[sl][t], tol[sl][t]
-        D = Bh * row[:, None] + Ch + th  # e(px) + tol = A*px + D >= 0
-        pos, negA = Ah > 0, Ah < 0
-        with np.errstate(divide="ignore", invalid="ignore"):
-            bound = -D / Ah
-        lo_b = np.where(pos, bound, -np.inf).max(axis=1)
-        hi_b = np.where(negA, bound, np.inf).min(axis=1)
-        flat_ok = np.where(Ah == 0, D >= 0, True).all(axis=1)
-        xl = np.maximum(np.ceil(lo_b), cmin[sl][t])
-        xr = np.minimum(np.floor(hi_b), cmax[sl][t])
-        ok = flat_ok & (xl <= xr)
-        if ok.any():
-            base_idx = (tgt[sl][t][ok] * R + row[ok]) * (R + 1)
-            cover += np.bincount(base_idx + xl[ok].astype(np.int64), minlength=len(cover)).astype(np.int32)
-            cover -= np.bincount(base_idx + xr[ok].astype(np.int64) + 1, minlength=len(cover)).astype(np.int32)
-        start = stop
-    cover = cover.reshape(n_targets, R, R + 1).cumsum(axis=2)[:, :, :R]
-    return cover > 0
+    (xlo, ylo), (xhi, yhi) = (b.T for b in _face_bounds(tri))
+    c0, c1 = _pixel_range(xlo, xhi, R)
+    r0, r1 = _pixel_range(ylo, yhi, R)
+    i = np.flatnonzero((c1 >= c0) & (r1 >= r0))
+    _draw(x[i], y[i], target[i], c0[i], c1[i], r0[i], r1[i], out, R)
+    return out.reshape(n_targets, R, R)
 
 
 def _silhouettes_numpy(vertices, faces, face_node, parent, centre, diag, resolution):
     k = len(parent)
     R = int(resolution)
+    out = np.zeros(k * 3 * R * R, dtype=bool)
+    tri = vertices[faces]  # (m, 3, 3), global frame
+    fmin, fmax = _face_bounds(tri)
     fidx, node = _ancestor_pairs(face_node, parent)
-    # corners in each node's pixel space: (x - c) / d in [-0.5, 0.5] -> (u + 0.5) * R - 0.5
-    tri = vertices[faces[fidx]]  # (t, 3, 3)
-    s = (R / diag[node])[:, None, None]
-    p = (tri - centre[node][:, None, :]) * s + (R / 2 - 0.5)
-    out = np.zeros((k, 3, R, R), dtype=bool)
-    views = []
-    targets = []
+    # node frame -> pixel units: (x - c) / d in [-0.5, 0.5] -> (u + 0.5) * R - 0.5
+    s = R / diag[node]
+    off = (R / 2 - 0.5) - centre[node] * s[:, None]  # (t, 3)
+    # per-axis pixel ranges of every (face, node) pair's bounding box (shared by the views)
+    p0, p1 = _pixel_range(fmin[fidx] * s[:, None] + off, fmax[fidx] * s[:, None] + off, R)
+    ok = p1 >= p0
     for a, (cu, cv) in enumerate(VIEW_AXES):
-        views.append(p[:, :, [cu, cv]])
-        targets.append(node * 3 + a)
-    img = rasterize_triangles(np.concatenate(views), np.concatenate(targets), 3 * k, R)
-    out[:] = img.reshape(k, 3, R, R)
-    return out
+        sel = np.flatnonzero(ok[:, cu] & ok[:, cv])  # drops pairs between pixel centres
+        if len(sel) == 0:
+            continue
+        f = fidx[sel]
+        ss = s[sel][:, None]
+        x = tri[f, :, cu] * ss + off[sel, cu][:, None]
+        y = tri[f, :, cv] * ss + off[sel, cv][:, None]
+        _draw(x, y, node[sel] * 3 + a, p0[sel, cu], p1[sel, cu], p0[sel, cv], p1[sel, cv], out, R)
+    return out.reshape(k, 3, R, R)
 
 
 # ----------------------------------------------------------------------------- embree
@@ -294,7 +332,7 @@ def _silhouettes_embree(vertices, faces, face_node, parent, centre, diag, resolu
         tri = vertices[faces[order[s0:s1]]]
         # the scene lives in d's own normalised frame, where float32 is precise enough
         tri_d = (tri - centre[d]) / diag[d]
-        tlo, thi = tri_d.reshape(-1, 3).min(axis=0), tri_d.reshape(-1, 3).max(axis=0)
+        tlo, thi = (b.min(axis=0) if j == 0 else b.max(axis=0) for j, b in enumerate(_face_bounds(tri_d)))
         scene = rtcore_scene.EmbreeScene()
         TriangleMesh(scene, np.ascontiguousarray(tri_d, dtype=np.float32))
         org_all, dir_all, dest = [], [], []
