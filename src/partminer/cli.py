@@ -181,6 +181,35 @@ def tags_apply_cmd(
 # ---------------------------------------------------------------------------- analysis
 
 
+@app.command("features")
+def features_cmd(
+    workspace: Path = typer.Argument(..., help="Workspace folder."),
+    jobs: Optional[int] = typer.Option(None, "--jobs", "-j", help="Worker processes (default: all cores)."),
+    force: bool = typer.Option(False, "--force", help="Recompute shapes whose features are cached."),
+    scheduler: Optional[str] = typer.Option(None, "--scheduler", help="Dask scheduler tcp://HOST:PORT."),
+    backend: str = typer.Option("auto", "--backend", help="Silhouettes: auto, embree or numpy."),
+):
+    """Compute the part features x (App. A) of every shape and cache them in the workspace."""
+    from .config import PartFeatureConfig
+    from .errors import PartminerError
+    from .features.part import compute_part_features
+
+    try:
+        rep = compute_part_features(workspace, jobs=jobs, scheduler=scheduler, force=force,
+                                    config=PartFeatureConfig(backend=backend))
+    except (PartminerError, ValueError) as e:
+        typer.echo(f"error: {e}", err=True)
+        raise typer.Exit(1)
+    dims = ", ".join(f"{k} {v}" for k, v in rep["dims"].items())
+    typer.echo(f"part features: {len(rep['computed'])} shapes computed ({rep['nodes']} nodes), "
+               f"{len(rep['skipped'])} cached, {len(rep['failed'])} failed; back end {rep['backend']}")
+    typer.echo(f"dimensions: {dims}")
+    for sid, msg in sorted(rep["failed"].items()):
+        typer.echo(f"  failed {sid}: {msg}", err=True)
+    if rep["failed"]:
+        raise typer.Exit(1)
+
+
 def _analysis_error(err: Exception):
     typer.echo(f"error: {err}", err=True)
     raise typer.Exit(2)
