@@ -51,6 +51,17 @@ def _node_meshes(shape):
     return out
 
 
+def _plain(extras, node: int) -> dict:
+    """``extras`` as plain JSON data (numpy scalars and arrays converted)."""
+    import json
+
+    from ..runinfo import to_json
+
+    if not isinstance(extras, dict):
+        raise ValidationError("node_extras", [f"entry {node} is a {type(extras).__name__}, not a dict"])
+    return json.loads(to_json(extras, indent=None))
+
+
 def glb_bytes(shape, node_extras: list[dict] | None = None) -> bytes:
     """The GLB file :func:`write_glb` writes, as bytes.
 
@@ -102,7 +113,7 @@ def glb_bytes(shape, node_extras: list[dict] | None = None) -> bytes:
     nodes = []
     for n in range(k):
         nm = shape.graph.name[n]
-        extras = {} if node_extras is None or node_extras[n] is None else dict(node_extras[n])
+        extras = {} if node_extras is None or node_extras[n] is None else _plain(node_extras[n], n)
         nodes.append(g.Node(name=None if nm is None else str(nm), mesh=mesh_of_node.get(n),
                             children=[int(c) for c in shape.graph.children(n)], extras=extras))
     gl = g.GLTF2(
