@@ -27,7 +27,9 @@ Pipeline (vectorised: no per-face Python loops)
    samples of ``global_level`` against ``sc_points`` reference samples. With
    ``evaluate="samples"`` (or ``"auto"`` and more than ``samples_mode_ratio * n_samples``
    requested faces) the fine levels are handled the same way. PP and PN always come from the
-   face itself. Which sites are used depends only on the config (and, in "auto", on the number
+   face itself. The face -> sample maps of the coarse levels are mostly read off the level-0
+   neighbour lists already found (levels are prefixes, :func:`map_from_neighbors`); only the
+   faces left undecided get a query of their own. Which sites are used depends only on the config (and, in "auto", on the number
    of requested faces), so the rows of a subset equal the same faces' rows of the full result.
 5. Histograms use ``np.bincount`` on flattened ``row * n_bins + bin`` indices; moments and
    normal equations use batched ``matmul``.
@@ -410,16 +412,16 @@ class PointCloud:
         self.center, self.scale = (lo + hi) / 2, 1.0 / diag
         self.vertices = (v - self.center) * self.scale
         self.faces = f
-        areas = geometry.face_areas(self.vertices, f)
-        self.area = float(areas.sum())
+        cross = geometry.face_cross(self.vertices, f)
+        dbl_area = np.linalg.norm(cross, axis=1)
+        self.area = float(dbl_area.sum()) / 2
         if not self.area > 0:
             raise ValidationError("Mesh", ["cannot compute face features: the surface area is zero"])
         pts, fi = geometry.sample_surface(self.vertices, f, c.n_samples, rng)
-        self.face_normals = geometry.face_normals(self.vertices, f)
+        self.face_normals = np.divide(cross, dbl_area[:, None], out=np.zeros_like(cross), where=dbl_area[:, None] > 0)
         self.points = pts.astype(self.dtype)
         self.normals = self.face_normals[fi].astype(self.dtype)
         self._trees: dict[int, cKDTree] = {}
-        self._maps: dict[tuple[int, int], np.ndarray] = {}
 
     def level_size(self, level: int) -> int:
         """Number of samples of a pyramid level: ``n_samples // 4**level``, at least k + 1."""
@@ -429,16 +431,6 @@ class PointCloud:
         if level not in self._trees:
             self._trees[level] = cKDTree(self.points[: self.level_size(level)])
         return self._trees[level]
-
-    def faces_to_level(self, level: int, q: np.ndarray, n: np.ndarray) -> np.ndarray:
-        """Sample of ``level`` that stands for every query face (cached per level)."""
-        key = (level, len(q))
-        if key not in self._maps:
-            n_l = self.level_size(level)
-            self._maps[key] = map_faces_to_samples(
-                self.tree(level), q, n, self.normals[:n_l], self.config
-            )
-        return self._maps[key]
 
 
 def map_faces_to_samples(
@@ -464,12 +456,20 @@ def map_faces_to_samples(
 
 
 def scale_features(
-    cloud: PointCloud, level: int, q: np.ndarray, n: np.ndarray, exclude_self: bool
+    cloud: PointCloud,
+    level: int,
+    q: np.ndarray,
+    n: np.ndarray,
+    exclude_self: bool,
+    keep_neighbors: bool = False,
 ) -> dict[str, np.ndarray]:
     """Curvature, LPCA, LVar and SI of one scale level at query points ``q`` (normals ``n``).
 
     ``exclude_self``: the queries are samples of the level itself; their own point (the first
     neighbour) is dropped so that every query sees k other samples, as a face centroid does.
+    ``keep_neighbors``: also return ``"_idx"`` (m, k), the neighbours' sample indices nearest
+    first, and ``"_cos"`` (m, k), their normals' cosines with ``n`` (used to map faces to the
+    samples of coarser levels without another query, see :func:`map_from_neighbors`).
     """
     c = cloud.config
     n_l = cloud.level_size(level)
@@ -485,13 +485,44 @@ def scale_features(
     np.clip(kap, -c.curvature_clip, c.curvature_clip, out=kap)
     curv = np.empty((len(q), _CURV_PER_SCALE), dtype=cloud.dtype)
     curv[:, :3] = kap
-    curv[:, 3] = normal_variation(cloud.normals[idx], n)
-    return {
+    cos = np.matmul(cloud.normals[idx], n[:, :, None])[:, :, 0]
+    curv[:, 3] = 1 - np.abs(cos).mean(axis=1)  # = normal_variation(cloud.normals[idx], n)
+    out = {
         "curvature": curv,
         "lpca": lpca_ratios(cov, c.lpca_eps),
         "lvar": lvar_features(mu, cov, (rho / rho_exp).astype(cloud.dtype)),
         "si": spin_images(local, c.si_alpha_bins, c.si_beta_bins).astype(cloud.dtype),
     }
+    if keep_neighbors:
+        out["_idx"], out["_cos"] = idx, cos
+    return out
+
+
+def map_from_neighbors(
+    idx: np.ndarray, cos: np.ndarray, n_level: int, config: FaceFeatureConfig
+) -> tuple[np.ndarray, np.ndarray]:
+    """The rule of :func:`map_faces_to_samples`, decided from already known nearest samples.
+
+    ``idx`` are the nearest samples of a finer level (nearest first); the samples of a level
+    of ``n_level`` points are those with ``idx < n_level`` (levels are prefixes), and those
+    within the known ball are the level's nearest. The answer is determined when a compatible
+    sample occurs among the first ``map_neighbors`` level samples, or when at least
+    ``map_neighbors`` level samples are known (none compatible: the nearest one).
+
+    Returns
+    -------
+    src : (m,) int
+        The chosen sample (valid where ``known``).
+    known : (m,) bool
+    """
+    cand = idx < n_level
+    rank = np.cumsum(cand, axis=1)
+    allowed = cand & (cos >= config.map_min_cos) & (rank <= config.map_neighbors)
+    has = allowed.any(axis=1)
+    enough = rank[:, -1] >= config.map_neighbors
+    col = np.where(has, allowed.argmax(axis=1), cand.argmax(axis=1))
+    src = idx[np.arange(len(idx)), col].astype(np.int64)
+    return src, has | enough
 
 
 def _chunked(fn: Callable[..., dict], m: int, chunk: int, *arrays: np.ndarray) -> dict:
@@ -576,17 +607,37 @@ def face_features(
     fine_at_samples = c.evaluate == "samples" or (
         c.evaluate == "auto" and mq > c.samples_mode_ratio * c.n_samples
     )
+    at_faces = sorted(lev for lev in set(c.scale_levels) if lev < c.coarse_from_level and not fine_at_samples)
+    known: dict[str, np.ndarray] = {}  # nearest samples of the finest level evaluated at faces
+    maps: dict[int, np.ndarray] = {}
+
+    def face_map(level: int) -> np.ndarray:
+        if level not in maps:
+            n_l = cloud.level_size(level)
+            if known and n_l <= cloud.level_size(at_faces[0]):
+                src, ok = map_from_neighbors(known["_idx"], known["_cos"], n_l, c)
+                if not ok.all():
+                    rest = ~ok
+                    src[rest] = map_faces_to_samples(cloud.tree(level), q[rest], n[rest], cloud.normals[:n_l], c)
+            else:
+                src = map_faces_to_samples(cloud.tree(level), q, n, cloud.normals[:n_l], c)
+            maps[level] = src
+        return maps[level]
+
     per_level = []
     for lev in c.scale_levels:
-        if lev < c.coarse_from_level and not fine_at_samples:
-            f = _chunked(lambda a, b: scale_features(cloud, lev, a, b, False), mq, c.chunk_size, q, n)
+        if lev in at_faces:
+            keep = lev == at_faces[0] and not known
+            f = _chunked(lambda a, b: scale_features(cloud, lev, a, b, False, keep), mq, c.chunk_size, q, n)
+            if keep:
+                known["_idx"], known["_cos"] = f.pop("_idx"), f.pop("_cos")
         else:
             n_l = cloud.level_size(lev)
             at = _chunked(
                 lambda a, b: scale_features(cloud, lev, a, b, True),
                 n_l, c.chunk_size, cloud.points[:n_l], cloud.normals[:n_l],
             )
-            src = cloud.faces_to_level(lev, q, n)
+            src = face_map(lev)
             f = {g: a[src] for g, a in at.items()}
         per_level.append(f)
     out = {g: np.concatenate([f[g] for f in per_level], axis=1) for g in SCALE_GROUPS}
@@ -598,7 +649,7 @@ def face_features(
     else:
         n_l = cloud.level_size(gl)
         at = _chunked(sc_fn, n_l, c.chunk_size, cloud.points[:n_l])
-        src = cloud.faces_to_level(gl, q, n)
+        src = face_map(gl)
         out.update({g: a[src] for g, a in at.items()})
     out["pp"] = q
     out["pn"] = n
