@@ -8,7 +8,6 @@ import numpy as np
 import pytest
 
 from partminer.io import SUPPORTED_EXTENSIONS, read, write_glb, write_obj
-from partminer.scene import Mesh, SceneGraph, Shape
 
 from .conftest import boxes_shape
 
@@ -218,7 +217,7 @@ def test_naive_reference_weld_and_drop(tmp_path):
 
 
 # ------------------------------------------------------------------------------ bad input
-from partminer import errors as E  # noqa: E402
+from partminer import errors as E
 
 
 def _raises(cls, path, *words):
@@ -308,10 +307,10 @@ def test_importer_crash_is_isolated(tmp_path):
     v = np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)], "<f4")
     q = [[0, 1, 3, 2], [4, 6, 7, 5], [0, 4, 5, 1], [2, 3, 7, 6], [0, 2, 6, 4], [1, 5, 7, 3]]
     hdr = (
-        "ply\nformat binary_little_endian 1.0\nelement vertex 8\nproperty float x\n"
-        "property float y\nproperty float z\nelement face 6\n"
-        "property list uchar int vertex_indices\nend_header\n"
-    ).encode()
+        b"ply\nformat binary_little_endian 1.0\nelement vertex 8\nproperty float x\n"
+        b"property float y\nproperty float z\nelement face 6\n"
+        b"property list uchar int vertex_indices\nend_header\n"
+    )
     body = v.tobytes() + b"".join(struct.pack("<B4i", 4, *f) for f in q)
     (tmp_path / "quads.ply").write_bytes(hdr + body)
     assert tree(read(tmp_path / "quads.ply")) == [(None, -1, 12)]
@@ -623,7 +622,8 @@ def test_fuzzed_files_never_crash(tmp_path):
         "    except IngestError as e:\n        print('ingest', type(e).__name__)\n"
         "    except Exception as e:\n        print('OTHER', p, type(e).__name__, e)\n"
     )
-    r = subprocess.run([sys.executable, "-c", code, *names], capture_output=True, text=True, timeout=600)
+    r = subprocess.run([sys.executable, "-c", code, *names], capture_output=True, text=True,
+                       timeout=600, check=False)
     assert r.returncode == 0, r.stderr[-2000:]
     lines = r.stdout.splitlines()
     assert len(lines) == len(names)

@@ -12,4 +12,4 @@ from .formats import SUPPORTED_EXTENSIONS
 from .reader import read
 from .writers import write_glb, write_obj
 
-__all__ = ["read", "write_glb", "write_obj", "SUPPORTED_EXTENSIONS"]
+__all__ = ["SUPPORTED_EXTENSIONS", "read", "write_glb", "write_obj"]

@@ -16,7 +16,7 @@ def main(path: str) -> int:
 
     try:
         out = (True, extract(_assimp(path)))
-    except Exception as e:  # reported to the parent, which raises the matching IngestError
+    except Exception as e:  # noqa: BLE001 - reported to the parent, which raises the IngestError
         out = (False, str(e) or type(e).__name__)
     sys.stdout.buffer.write(pickle.dumps(out, protocol=pickle.HIGHEST_PROTOCOL))
     sys.stdout.flush()

@@ -56,7 +56,7 @@ from .formats import SUPPORTED_EXTENSIONS, format_of, precheck
 
 log = logging.getLogger(__name__)
 
-__all__ = ["read", "SUPPORTED_EXTENSIONS", "up_rotation"]
+__all__ = ["SUPPORTED_EXTENSIONS", "read", "up_rotation"]
 
 _FBX_HELPER = "_$AssimpFbx$_"
 _GLTF_UNNAMED = re.compile(r"^nodes\[\d+\]$")
@@ -151,7 +151,7 @@ def _import_isolated(path: Path, fmt: str) -> dict:
 
     cmd = [sys.executable, "-m", "partminer.io._sandbox", str(path)]
     try:
-        r = subprocess.run(cmd, capture_output=True, timeout=600)
+        r = subprocess.run(cmd, capture_output=True, timeout=600, check=False)
     except subprocess.TimeoutExpired:
         raise CorruptFileError(path, f"the {fmt} importer did not finish within 600 s") from None
     if r.returncode != 0:

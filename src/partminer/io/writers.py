@@ -30,7 +30,7 @@ from ..runinfo import atomic_write_bytes
 
 log = logging.getLogger(__name__)
 
-__all__ = ["write_glb", "write_obj", "glb_bytes", "obj_text"]
+__all__ = ["glb_bytes", "obj_text", "write_glb", "write_obj"]
 
 _GENERATOR = "partminer"
 
@@ -101,7 +101,7 @@ def glb_bytes(shape, node_extras: list[dict] | None = None) -> bytes:
         blob += pos
         blob += b"\0" * (-len(blob) % 4)
         accessors.append(g.Accessor(bufferView=len(views) - 1, componentType=g.FLOAT,
-                                    count=int(len(used)), type=g.VEC3,
+                                    count=len(used), type=g.VEC3,
                                     min=[float(x) for x in pos_arr.min(axis=0)],
                                     max=[float(x) for x in pos_arr.max(axis=0)]))
         p_acc = len(accessors) - 1
