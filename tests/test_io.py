@@ -628,3 +628,13 @@ def test_fuzzed_files_never_crash(tmp_path):
     lines = r.stdout.splitlines()
     assert len(lines) == len(names)
     assert not [ln for ln in lines if ln.startswith("OTHER")]
+
+
+def test_obj_object_names_with_spaces(tmp_path):
+    """assimp alone reads `o Front Wheel` as 'Front' and merges it with `o Front Bumper`."""
+    (tmp_path / "o.obj").write_text(
+        "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\n"
+        "o Front Wheel\nf 1 2 3\no Front Bumper\nf 1 2 4\no Body\nf 1 3 4\nf 2 3 4\n"
+    )
+    r = read(tmp_path / "o.obj")
+    assert tree(r) == [(None, -1, 4), ("Front Wheel", 0, 1), ("Front Bumper", 0, 1), ("Body", 0, 2)]

@@ -111,7 +111,10 @@ def precheck(path: Path, data: bytes, fmt: str) -> dict:
     if fmt == "obj":
         if b"\0" in data[:4096]:
             raise CorruptFileError(path, "not a text OBJ file (binary data)")
-        return {"format": "obj"}
+        # assimp cuts `o` names at the first space (and merges objects whose first words
+        # agree): the reader then imports a copy with those spaces protected
+        spaced = re.search(rb"(?m)^[ \t]*o[ \t]+\S+[ \t]+\S", data) is not None
+        return {"format": "obj", "obj_spaced_names": spaced}
     return {"format": fmt}
 
 

@@ -185,6 +185,8 @@ def _import(path: Path, facts: dict) -> dict:
     fmt = facts["format"]
     if facts.get("isolate"):
         return _import_isolated(path, fmt)
+    if facts.get("obj_spaced_names"):
+        return _import_obj_copy(path, protect_spaces=True)
     try:
         scene = _assimp(path)
     except (RuntimeError, ValueError, TypeError, OSError) as e:  # what assimp_py raises
@@ -249,15 +251,37 @@ def _import_gltf_without_lines(path: Path, fmt: str) -> dict:
         os.unlink(tmp)
 
 
+_SPACE = "\u2423pm\u2423"  # stands for a space inside a protected OBJ object name
+
+
 def _import_obj_without_lines(path: Path) -> dict:
     """OBJ with ``l``/``p`` elements (or faces of < 3 vertices): import a copy without them."""
+    return _import_obj_copy(path, drop_lines=True)
+
+
+def _import_obj_copy(path: Path, protect_spaces: bool = False, drop_lines: bool = False) -> dict:
+    """Import a rewritten copy of an OBJ file (regex passes over the text, no per-line Python).
+
+    ``protect_spaces``: ``o`` names with spaces get a marker instead (assimp would cut them at
+    the first space and merge objects that share their first word); the marker is turned back
+    into spaces in the node names. ``drop_lines``: point/line elements and faces of fewer than
+    three vertices are removed (the binding cannot return them).
+    """
     import os
     import tempfile
 
     text = path.read_bytes()
-    # drop point and line elements and faces with fewer than three vertex references
-    text = re.sub(rb"(?m)^[ \t]*(?:l|p)[ \t][^\n]*\n?", b"", text)
-    text = re.sub(rb"(?m)^[ \t]*f[ \t]+\S+(?:[ \t]+\S+)?[ \t]*(?:\r?\n|$)", b"", text)
+    if drop_lines or protect_spaces:  # (a copy is being made anyway: strip these too)
+        # drop point and line elements and faces with fewer than three vertex references
+        text = re.sub(rb"(?m)^[ \t]*(?:l|p)[ \t][^\n]*\n?", b"", text)
+        text = re.sub(rb"(?m)^[ \t]*f[ \t]+\S+(?:[ \t]+\S+)?[ \t]*(?:\r?\n|$)", b"", text)
+    if protect_spaces:
+        mark = _SPACE.encode("utf-8")
+
+        def protect(m):
+            return m.group(1) + re.sub(rb"[ \t]", mark, m.group(2).rstrip(b" \t\r"))
+
+        text = re.sub(rb"(?m)^([ \t]*o[ \t]+)([^\r\n]*)", protect, text)
     fd, tmp = tempfile.mkstemp(suffix=".obj", dir=None)
     try:
         with os.fdopen(fd, "wb") as fh:
@@ -271,6 +295,8 @@ def _import_obj_without_lines(path: Path) -> dict:
         os.unlink(tmp)
     if data["name"]:
         data["name"][0] = path.name
+        if protect_spaces:
+            data["name"] = [n.replace(_SPACE, " ") for n in data["name"]]
     return data
 
 
