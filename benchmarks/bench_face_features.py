@@ -25,22 +25,23 @@ import os
 for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS"):
     os.environ[_v] = "1"
 
-import argparse  # noqa: E402
-import cProfile  # noqa: E402
-import io  # noqa: E402
-import platform  # noqa: E402
-import pstats  # noqa: E402
-import statistics  # noqa: E402
-import sys  # noqa: E402
-import time  # noqa: E402
-from pathlib import Path  # noqa: E402
+import argparse
+import cProfile
+import io
+import platform
+import pstats
+import statistics
+import sys
+import time
+from functools import partial
+from pathlib import Path
 
-import numpy as np  # noqa: E402
+import numpy as np
 
-from partminer.config import FaceFeatureConfig  # noqa: E402
-from partminer.features.face import face_feature_dims, face_features  # noqa: E402
-from partminer.runinfo import atomic_write_json, write_run_record  # noqa: E402
-from partminer.scene import Mesh  # noqa: E402
+from partminer.config import FaceFeatureConfig
+from partminer.features.face import face_feature_dims, face_features
+from partminer.runinfo import atomic_write_json, write_run_record
+from partminer.scene import Mesh
 
 SEED = 0
 
@@ -70,7 +71,7 @@ def prisms(n_components: int, sides: int = 6, seed: int = SEED) -> Mesh:
 
 def uv_sphere(n_faces: int) -> Mesh:
     """A closed UV sphere with about ``n_faces`` faces."""
-    n_lat = max(3, int(round(np.sqrt(n_faces / 4))))
+    n_lat = max(3, round(np.sqrt(n_faces / 4)))
     n_lon = 2 * n_lat
     th = np.linspace(0, np.pi, n_lat + 1)[1:-1]
     ph = np.linspace(0, 2 * np.pi, n_lon, endpoint=False)
@@ -130,7 +131,7 @@ def main(argv=None):
     for n in args.sizes:
         for kind, mesh in (("components", prisms(max(1, n // 20))), ("sphere", uv_sphere(n))):
             row = {"mesh": kind, "faces": mesh.n_faces, "components": int(mesh.n_components)}
-            row.update(timed(lambda: face_features(mesh, cfg), args.repeat))
+            row.update(timed(partial(face_features, mesh, cfg), args.repeat))
             rows.append(row)
             print(f"{kind:10s} {mesh.n_faces:7d} faces {row['components']:5d} cc: "
                   f"wall best {row['best_s']:.3f} s median {row['median_s']:.3f} s | "
@@ -141,7 +142,9 @@ def main(argv=None):
     extra["training_1000_of_10k"] = timed(lambda: face_features(m10, cfg, face_index=sub), args.repeat)
     m100 = prisms(5000)
     for mode in ("faces", "samples"):
-        extra[f"100k_{mode}"] = timed(lambda: face_features(m100, cfg.replace(evaluate=mode)), max(1, args.repeat // 2))
+        extra[f"100k_{mode}"] = timed(
+            partial(face_features, m100, cfg.replace(evaluate=mode)), max(1, args.repeat // 2)
+        )
     print("extra:", extra)
     prof = profile_top(lambda: face_features(m10, cfg))
     load = os.getloadavg() if hasattr(os, "getloadavg") else None

@@ -48,7 +48,7 @@ def uv_sphere(n_lat=40, n_lon=80, r=1.0):
     v = np.concatenate([v, [[0, r, 0], [0, -r, 0]]])
     top, bot = len(v) - 2, len(v) - 1
     faces = []
-    ring = lambda i, j: i * n_lon + (j % n_lon)  # noqa: E731
+    ring = lambda i, j: i * n_lon + (j % n_lon)
     for j in range(n_lon):
         faces.append([top, ring(0, j + 1), ring(0, j)])
         faces.append([bot, ring(n_lat - 2, j), ring(n_lat - 2, j + 1)])
@@ -69,7 +69,7 @@ def cylinder(r=0.05, h=1.0, n_around=64, n_along=64):
     x = np.linspace(-h / 2, h / 2, n_along + 1)
     X, A = np.meshgrid(x, a, indexing="ij")
     v = np.stack([X.ravel(), r * np.cos(A).ravel(), r * np.sin(A).ravel()], 1)
-    idx = lambda i, j: i * n_around + (j % n_around)  # noqa: E731
+    idx = lambda i, j: i * n_around + (j % n_around)
     f = []
     for i in range(n_along):
         for j in range(n_around):
@@ -212,8 +212,8 @@ def naive_face_features(mesh, c, seed, fine_at_samples=False):
                 r = _naive_scale(P, N, P[s], N[s], c.n_neighbors, s, area, c)
             for g in row:
                 row[g] += list(r[g])
-        for g in row:
-            out[g].append(row[g])
+        for g, val in row.items():
+            out[g].append(val)
         n_l = min(c.n_samples, max(c.n_neighbors + 1, c.n_samples // 4**c.global_level))
         s = _naive_map(q, nq, pts[:n_l], pnorm[:n_l], c)
         sc, dd = _naive_sc_dd(pts[s], refs, c)

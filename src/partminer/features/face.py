@@ -38,7 +38,9 @@ Pipeline (vectorised: no per-face Python loops)
 from __future__ import annotations
 
 import logging
-from typing import Any, Callable
+from collections.abc import Callable
+from functools import partial
+from typing import Any
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -214,7 +216,7 @@ def quadric_curvature(local: np.ndarray, ridge: float = 1e-6) -> np.ndarray:
         ``kappa_max, kappa_min, (kappa_max + kappa_min) / 2``.
     """
     m, k, _ = local.shape
-    u, v, h = local[:, :, 0], local[:, :, 1], local[:, :, 2]
+    u, v = local[:, :, 0], local[:, :, 1]
     x = np.empty((m, k, 6), dtype=local.dtype)
     x[:, :, 0] = u * u
     x[:, :, 1] = u * v
@@ -266,7 +268,7 @@ def spin_images(local: np.ndarray, alpha_bins: int, beta_bins: int) -> np.ndarra
     si : (m, alpha_bins * beta_bins) float
         Row-major ``[alpha, beta]`` image, each row summing to 1.
     """
-    m, k, _ = local.shape
+    k = local.shape[1]
     u, v = local[:, :, 0], local[:, :, 1]
     alpha = np.sqrt(u * u + v * v)
     return bilinear_histogram(alpha, local[:, :, 2], alpha_bins, beta_bins) / k
@@ -628,21 +630,23 @@ def face_features(
     for lev in c.scale_levels:
         if lev in at_faces:
             keep = lev == at_faces[0] and not known
-            f = _chunked(lambda a, b: scale_features(cloud, lev, a, b, False, keep), mq, c.chunk_size, q, n)
+            fn = partial(scale_features, cloud, lev, exclude_self=False, keep_neighbors=keep)
+            f = _chunked(fn, mq, c.chunk_size, q, n)
             if keep:
                 known["_idx"], known["_cos"] = f.pop("_idx"), f.pop("_cos")
         else:
             n_l = cloud.level_size(lev)
-            at = _chunked(
-                lambda a, b: scale_features(cloud, lev, a, b, True),
-                n_l, c.chunk_size, cloud.points[:n_l], cloud.normals[:n_l],
-            )
+            fn = partial(scale_features, cloud, lev, exclude_self=True)
+            at = _chunked(fn, n_l, c.chunk_size, cloud.points[:n_l], cloud.normals[:n_l])
             src = face_map(lev)
             f = {g: a[src] for g, a in at.items()}
         per_level.append(f)
     out = {g: np.concatenate([f[g] for f in per_level], axis=1) for g in SCALE_GROUPS}
     refs = cloud.points[-min(c.sc_points, len(cloud.points)) :]
-    sc_fn = lambda a: dict(zip(("sc", "dd"), shape_context_dd(a, refs, c)))  # noqa: E731
+
+    def sc_fn(a: np.ndarray) -> dict[str, np.ndarray]:
+        return dict(zip(("sc", "dd"), shape_context_dd(a, refs, c)))
+
     gl = c.global_level
     if gl < 0:
         out.update(_chunked(sc_fn, mq, c.chunk_size, q))
