@@ -237,6 +237,26 @@ def test_simulated_crash_leaves_a_consistent_workspace(models, tmp_path):
     rep = ingest([models], ws, jobs=1, progress=False)
     assert rep.ingested == [] and len(rep.skipped) == 3
     assert not (ws_path / "records" / ".0123456789abcdef.json.x1.tmp").exists()
+    # arrays cut short (power loss after the record was written): the shape is read again
+    p = ws_path / "arrays" / "mesh" / f"{SEDAN_ID}.npz"
+    p.write_bytes(p.read_bytes()[:100])
+    rep = ingest([models], ws, jobs=1, progress=False)
+    assert rep.ingested == [SEDAN_ID] and len(rep.skipped) == 2
+    Workspace.open(ws_path).load_shape(SEDAN_ID).validate()
+
+
+def test_npz_bytes_deterministic_and_loadable():
+    import io
+
+    from partminer.workspace import npz_bytes
+
+    a = {"x": np.arange(12, dtype=np.int32).reshape(4, 3), "s": np.array('["a", null]')}
+    b1, b2 = npz_bytes(**a), npz_bytes(**a)
+    assert b1 == b2
+    with np.load(io.BytesIO(b1), allow_pickle=False) as z:
+        assert sorted(z.files) == ["s", "x"]
+        assert np.array_equal(z["x"], a["x"]) and z["x"].dtype == np.int32
+        assert json.loads(str(z["s"])) == ["a", None]
 
 
 _SLOW_INGEST = textwrap.dedent("""

@@ -84,6 +84,7 @@ GENERIC_NAMES = frozenset(
     material materials mat submesh subset line curve spline nurbs patch
     collada visual sketchup fbx obj gltf blender maya max copy tmp temp new low high
     lowpoly highpoly hipoly lod g o
+    small big large little tall long short wide narrow simple basic
     """.split()
 )
 

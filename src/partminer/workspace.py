@@ -551,9 +551,7 @@ def _ingest_one_inner(path: str, config: dict, category: str, sha1: str) -> dict
     areas = mesh.face_areas
     names = [None if n is None else str(n) for n in g.name]
     idt = np.int32 if max(mesh.n_vertices, mesh.n_faces, g.n_nodes) < 2**31 - 1 else np.int64
-    buf = _io.BytesIO()
-    np.savez_compressed(
-        buf,
+    npz = npz_bytes(
         vertices=np.asarray(mesh.vertices, dtype=np.float64),
         faces=mesh.faces.astype(idt),
         face_node=g.face_node.astype(idt),
@@ -571,6 +569,7 @@ def _ingest_one_inner(path: str, config: dict, category: str, sha1: str) -> dict
         "sha1": sha1,
         "size_bytes": os.path.getsize(path),
         "config": config,
+        "arrays_bytes": len(npz),
         "meta": meta,
         "shape": {
             "shape_id": shape.id,
@@ -601,7 +600,48 @@ def _ingest_one_inner(path: str, config: dict, category: str, sha1: str) -> dict
             "area": g.subtree_area(areas).tolist(),
         },
     }
-    return {"status": "ok", "path": path, "record": rec, "npz": buf.getvalue()}
+    return {"status": "ok", "path": path, "record": rec, "npz": npz}
+
+
+def npz_bytes(level: int = 1, **arrays: np.ndarray) -> bytes:
+    """An ``.npz`` file's bytes (readable by ``np.load``): deterministic, fast deflate.
+
+    ``np.savez_compressed`` deflates at level 6 and stamps the current time; level 1 is about 3x
+    faster for mesh arrays at a few percent more bytes, and fixed timestamps make the bytes a
+    function of the arrays alone.
+    """
+    import zipfile
+
+    buf = _io.BytesIO()
+    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=level) as zf:
+        for name, arr in arrays.items():
+            zi = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
+            zi.compress_type = zipfile.ZIP_DEFLATED
+            for attr in ("compress_level", "_compresslevel"):  # 3.13+ / older name
+                try:
+                    setattr(zi, attr, level)
+                except AttributeError:
+                    pass
+            with zf.open(zi, "w", force_zip64=True) as fh:
+                np.lib.format.write_array(fh, np.asanyarray(arr), allow_pickle=False)
+    return buf.getvalue()
+
+
+def _write_nosync(path: Path, data: bytes) -> None:
+    """Atomic (temporary file + rename) but without fsync: safe against a killed process.
+
+    Durability against power loss comes from :func:`_sync` at checkpoints and from the size
+    check on re-runs (a record whose arrays do not have the recorded size is read again).
+    """
+    tmp = path.parent / f".{path.name}.{os.getpid()}.tmp"
+    with open(tmp, "wb") as fh:
+        fh.write(data)
+    os.replace(tmp, path)
+
+
+def _sync() -> None:
+    if hasattr(os, "sync"):
+        os.sync()
 
 
 def ingest(
@@ -691,7 +731,7 @@ def ingest(
                 rejected.pop(fs, None)
                 continue
             seen[sha] = fs
-            if rec is not None and rec.get("config") == cfg_d and ws.has_arrays("mesh", sid):
+            if rec is not None and rec.get("config") == cfg_d and _arrays_intact(ws, sid, rec):
                 report.skipped.append(fs)
                 rejected.pop(fs, None)
                 continue
@@ -718,18 +758,20 @@ def ingest(
                 rec = res["record"]
                 sid = rec["shape_id"]
                 # arrays first, record second: the record marks the shape as stored
-                atomic_write_bytes(ws._array_path("mesh", sid), res["npz"])
-                atomic_write_bytes(ws.path / "records" / f"{sid}.json", to_json(rec).encode())
+                _write_nosync(ws._array_path("mesh", sid), res["npz"])
+                _write_nosync(ws.path / "records" / f"{sid}.json", to_json(rec).encode())
                 records[sid] = rec
                 rejected.pop(path, None)
                 report.ingested.append(sid)
                 report.n_faces += rec["shape"]["n_faces"]
                 if time.monotonic() - last_ckpt > CHECKPOINT_SECONDS:
+                    _sync()
                     ws._write_tables(*ws._build_tables(records), records=records)
                     atomic_write_json(ws.path / "rejected.json", _sorted_rejections(rejected))
                     last_ckpt = time.monotonic()
         finally:
             # tables, manifest and rejections always describe what is stored, even on an error
+            _sync()
             ws._write_tables(*ws._build_tables(records), records=records)
             atomic_write_json(ws.path / "rejected.json", _sorted_rejections(rejected))
             mine = {str(f) for f in files} | {m["path"] for m in missing}
@@ -751,6 +793,15 @@ class _IngestTask:
 
     def __call__(self, item: tuple[str, str]) -> dict:
         return _ingest_one(item[0], self.config, self.category, item[1])
+
+
+def _arrays_intact(ws: Workspace, sid: str, rec: dict) -> bool:
+    p = ws._array_path("mesh", sid)
+    try:
+        size = p.stat().st_size
+    except FileNotFoundError:
+        return False
+    return rec.get("arrays_bytes") in (None, size)
 
 
 def _sorted_rejections(rejected: dict[str, dict]) -> list[dict]:
