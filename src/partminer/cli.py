@@ -178,6 +178,39 @@ def tags_apply_cmd(
 # ---------------------------------------------------------------------------- synth
 
 
+@app.command("synth")
+def synth_cmd(
+    category: Optional[str] = typer.Option(None, "--category", "-c", help="car, airplane, chair, table, sofa, "
+                                           "rifle, bus, guitar, motorbike, or all."),
+    n: int = typer.Option(2000, "--n", "-n", help="Shapes per category."),
+    seed: int = typer.Option(0, "--seed", help="Random seed (each shape is seeded from seed, category, index)."),
+    noise: str = typer.Option("paper", "--noise", help="clean | paper | hard (docs/synth.md)."),
+    out: Optional[Path] = typer.Option(None, "--out", "-o", help="Output folder (gets <category>/models, ...)."),
+    fmt: str = typer.Option("glb", "--format", help="glb (node tree with names) or obj (flat groups)."),
+    jobs: Optional[int] = typer.Option(None, "--jobs", "-j", help="Worker processes (default: all cores)."),
+    weld: bool = typer.Option(False, "--weld", help="Weld parts together (components span parts)."),
+    describe: Optional[str] = typer.Option(None, "--describe", help="Print a category's grammar, synonyms and "
+                                           "noise figures, and exit."),
+    measure: int = typer.Option(0, "--measure", help="With --describe: also measure tag frequencies on N shapes."),
+):
+    """Generate a synthetic online repository with ground truth (issue 3)."""
+    from . import synth
+
+    if describe:
+        try:
+            typer.echo(synth.describe(describe, measure=measure, seed=seed))
+        except (KeyError, ValueError) as e:
+            _fail(e)
+        return
+    if category is None or out is None:
+        _fail("synth needs --category and --out (or --describe CATEGORY)")
+    try:
+        path = synth.generate(category, n, out, seed=seed, noise=noise, fmt=fmt, jobs=jobs, weld=weld)
+    except (KeyError, ValueError) as e:
+        _fail(e)
+    typer.echo(f"wrote {n} shapes per category under {path}")
+
+
 # ---------------------------------------------------------------------------- analysis
 
 

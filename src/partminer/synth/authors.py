@@ -69,11 +69,11 @@ EXTRA_NODES = ("Camera", "Light", "Lamp", "Sun", "Camera.001", "Point Light", "S
 #: noise presets: how each habit is scaled (documented in docs/synth.md)
 PRESETS = {
     "clean": dict(carry=None, diligence=1.0, cross=0.0, merge=0.0, absorb=0.0, per_component=0.0, misspell=0.0,
-                  blank=0.0, wrong=0.0, foreign=0.0, wrappers=0.0, extras=0.0, unconstrained_wrong=0.0),
+                  blank=0.0, wrong=0.0, foreign=0.0, wrappers=0.0, extras=0.0, unconstrained_wrong=0.0, soup=0.0),
     "paper": dict(carry=1.0, diligence=None, cross=1.0, merge=1.0, absorb=1.0, per_component=1.0, misspell=1.0,
-                  blank=1.0, wrong=1.0, foreign=1.0, wrappers=1.0, extras=1.0, unconstrained_wrong=0.0),
+                  blank=1.0, wrong=1.0, foreign=1.0, wrappers=1.0, extras=1.0, unconstrained_wrong=0.0, soup=1.0),
     "hard": dict(carry=0.5, diligence=0.6, cross=2.0, merge=1.5, absorb=1.5, per_component=1.6, misspell=2.0,
-                 blank=1.5, wrong=2.0, foreign=1.5, wrappers=1.2, extras=2.0, unconstrained_wrong=0.03),
+                 blank=1.5, wrong=2.0, foreign=1.5, wrappers=1.2, extras=2.0, unconstrained_wrong=0.01, soup=1.5),
 }
 RHO = 0.5  # copula correlation between the tags of one shape
 
@@ -109,6 +109,8 @@ class Author:
     wrong: float
     extras: float  #: chance of camera/light nodes
     res: float  #: resolution preference (face counts)
+    soup: float  #: chance that a shape is exported as a cracked "polygon soup" (many tiny components)
+    patch: float  #: mean faces per patch of such a soup
     separator: str
 
 
@@ -149,6 +151,7 @@ def make_authors(category: str, seed: int, preset: str = "paper") -> list[Author
             wrong=min(1.0, 0.03 * pr["wrong"]),
             extras=min(1.0, 0.15 * pr["extras"]),
             res=float(np.exp(rng.normal(0, 0.45))),
+            soup=min(1.0, 0.45 * pr["soup"]), patch=float(np.exp(rng.normal(np.log(6.0), 0.8))),
             separator=str(rng.choice(["_", "", "-", " ", "."], p=[0.45, 0.25, 0.1, 0.1, 0.1])),
         ))
     return out

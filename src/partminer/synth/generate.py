@@ -57,6 +57,21 @@ class SynthShape:
     carried: list[str]
     kinds: list[str]  #: node kinds (object, wrapper, group, unit, component, cross, extra)
 
+    def expected_graph(self) -> SceneGraph:
+        """The scene graph a reader should give back: nodes without geometry (cameras, lights) pruned."""
+        return prune_empty(self.shape.graph)
+
+
+def prune_empty(graph: SceneGraph) -> SceneGraph:
+    """Drop nodes whose subtree owns no face (order kept; the graph must be in preorder)."""
+    keep = graph.face_count > 0
+    keep[0] = True
+    idx = np.flatnonzero(keep)
+    new = np.full(graph.n_nodes, -1)
+    new[idx] = np.arange(len(idx))
+    parent = np.where(graph.parent[idx] >= 0, new[np.maximum(graph.parent[idx], 0)], -1)
+    return SceneGraph(parent, [graph.name[i] for i in idx], new[graph.face_node])
+
 
 @dataclass
 class GroundTruth:
@@ -126,8 +141,10 @@ def make_shape(category: str, index: int, seed: int = 0, noise: str = "paper", w
     v = (v - (lo + hi) / 2) / np.linalg.norm(hi - lo)
     if weld:
         v = _weld_components(v, f, comp, len(comps))
-    nv = np.array([len(c[0]) for c in comps])
-    vcomp = np.repeat(np.arange(len(comps)), nv)
+    elif rng.random() < author.soup:
+        v, f = _soup(v, f, comp, author.patch, rng)
+    vcomp = np.zeros(len(v), dtype=np.int64)
+    vcomp[f.ravel()] = np.repeat(comp, 3)
     comp_box = np.stack([np.full((len(comps), 3), np.inf), np.full((len(comps), 3), -np.inf)], 1)
     np.minimum.at(comp_box[:, 0], vcomp, v)
     np.maximum.at(comp_box[:, 1], vcomp, v)
@@ -151,6 +168,24 @@ def make_shape(category: str, index: int, seed: int = 0, noise: str = "paper", w
                              "variants": dict(b.chosen), "res": res}})
     node_label = node_labels(graph, face_leaf, hier)
     return SynthShape(shape, face_leaf, node_label, author.id, tagged, [n.kind for n in nodes])
+
+
+def _soup(v, f, comp, patch: float, rng):
+    """Crack every component into patches of about ``patch`` faces (a "polygon soup" export).
+
+    Each patch gets its own vertices, shifted by a few 1e-4 of the diagonal (above the weld
+    tolerance), so connected components become small, as in ShapeNet (Sec. 6: 4169 per shape).
+    """
+    m = len(f)
+    starts = np.flatnonzero(np.r_[True, comp[1:] != comp[:-1]])
+    local = np.arange(m) - np.repeat(starts, np.diff(np.r_[starts, m]))
+    size = max(1, int(rng.poisson(patch)) + 1)
+    key = comp * (m + 1) + local // size
+    _, pid = np.unique(key, return_inverse=True)
+    d = rng.normal(size=(pid.max() + 1, 3))
+    d *= (rng.uniform(2e-4, 6e-4, len(d)) / np.linalg.norm(d, axis=1))[:, None]
+    nv = (v[f] + d[pid][:, None, :]).reshape(-1, 3)
+    return nv, np.arange(3 * m, dtype=np.int64).reshape(m, 3)
 
 
 def _weld_components(v: np.ndarray, f: np.ndarray, comp: np.ndarray, n_comp: int) -> np.ndarray:
@@ -214,12 +249,12 @@ def node_labels(graph: SceneGraph, face_leaf: np.ndarray, hierarchy) -> np.ndarr
 def _npz_bytes(arrays: dict) -> bytes:
     """A deterministic .npz (fixed zip timestamps), loadable with numpy.load."""
     buf = io.BytesIO()
-    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED) as z:
+    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_STORED) as z:
         for key in sorted(arrays):
             a = io.BytesIO()
             np.lib.format.write_array(a, np.asarray(arrays[key]), allow_pickle=False)
             info = zipfile.ZipInfo(key + ".npy", date_time=(1980, 1, 1, 0, 0, 0))
-            info.compress_type = zipfile.ZIP_DEFLATED
+            info.compress_type = zipfile.ZIP_STORED  # deflate costs more than the whole shape
             z.writestr(info, a.getvalue())
     return buf.getvalue()
 
@@ -384,3 +419,38 @@ def ground_truth(shape: Shape, root) -> GroundTruth:
             f"(worst: face {bad} is {d[bad]:.2e} from the nearest sidecar face; tolerance {CENTROID_TOLERANCE})"])
     face_leaf = leaf[j]
     return GroundTruth(face_leaf, node_labels(shape.graph, face_leaf, hier), hier)
+
+
+# ---------------------------------------------------------------------------- description
+def measure_tags(category: str, n: int, seed: int = 0, noise: str = "paper", start: int = 0) -> dict[str, float]:
+    """Percent of ``n`` generated shapes with a node whose name maps to each tag (in memory)."""
+    d = _dictionary(category)
+    names = [list(make_shape(category, i, seed, noise).shape.graph.name) for i in range(start, start + n)]
+    return d.frequency(names)
+
+
+def describe(category: str, measure: int = 0, seed: int = 0) -> str:
+    """The grammar, the dictionary synonyms and the noise figures of a category, as text."""
+    from .authors import PRESETS
+
+    g = get(category)
+    lines = [g.describe(), "", "tag dictionary (tags.yaml; foreign words and misspellings mostly NOT in it):"]
+    for t, syn in g.synonyms.items():
+        lines.append(f"  {t:<12} {', '.join(syn)}")
+    if g.exclude:
+        lines.append(f"  exclude: {', '.join(g.exclude)}")
+    lines += ["", "target % of shapes carrying each tag (paper = Table tab:labelfrequency Init; "
+                  "hard = half; clean = every present part named):"]
+    meas = {p: measure_tags(category, measure, seed, p) for p in PRESETS} if measure else {}
+    head = f"  {'tag':<12} {'paper':>6} {'hard':>6}" + (f"   measured on {measure}: " + " ".join(f"{p:>6}" for p in PRESETS)
+                                                        if measure else "")
+    lines.append(head)
+    for t, v in g.init.items():
+        row = f"  {t:<12} {v:6.1f} {v * PRESETS['hard']['carry']:6.1f}"
+        if meas:
+            row += "   " + " " * 13 + " ".join(f"{meas[p].get(t, 0.0):6.1f}" for p in PRESETS)
+        lines.append(row)
+    lines += ["", "noise presets (multipliers on the author habits, docs/synth.md):"]
+    for p, v in PRESETS.items():
+        lines.append(f"  {p:<6} " + ", ".join(f"{k}={x}" for k, x in v.items()))
+    return "\n".join(lines)

@@ -264,16 +264,17 @@ def _name_nodes(grammar, nodes, a: Author, rng, dictionary, carried, preset) -> 
 
 
 def _topological(nodes: list[Node]) -> list[Node]:
-    """Reorder so that parents come first (BFS from the root), children in creation order."""
+    """Reorder into DFS preorder from the root (children in creation order), the order readers use."""
     kids: dict[int, list[int]] = {}
     root = next(i for i, n in enumerate(nodes) if n.parent < 0)
     for i, n in enumerate(nodes):
         if n.parent >= 0:
             kids.setdefault(n.parent, []).append(i)
-    order, head = [root], 0
-    while head < len(order):
-        order.extend(kids.get(order[head], []))
-        head += 1
+    order, stack = [], [root]
+    while stack:
+        x = stack.pop()
+        order.append(x)
+        stack.extend(reversed(kids.get(x, [])))
     new_of = {old: k for k, old in enumerate(order)}
     out = []
     for old in order:
