@@ -638,3 +638,29 @@ def test_obj_object_names_with_spaces(tmp_path):
     )
     r = read(tmp_path / "o.obj")
     assert tree(r) == [(None, -1, 4), ("Front Wheel", 0, 1), ("Front Bumper", 0, 1), ("Body", 0, 2)]
+
+
+@pytest.mark.parametrize("binary", [False, True])
+def test_fbx_not_a_tree(tmp_path, binary):
+    """An FBX Model connected to two parents (assimp would duplicate it) or lying on a cycle
+    (assimp fails without a message)."""
+    if not binary:
+        src = (DATA / "kenney-desk.fbx").read_text()
+        drawer = '\tC: "OO",4925854567612379860,4704211377263120710\n'
+        (tmp_path / "two.fbx").write_text(src.replace(drawer, drawer + '\tC: "OO",4925854567612379860,0\n'))
+        (tmp_path / "cyc.fbx").write_text(src.replace(
+            '\tC: "OO",4704211377263120710,0\n', '\tC: "OO",4704211377263120710,4925854567612379860\n'))
+    else:
+        import struct
+
+        d = bytearray((DATA / "kenney-debris-spoiler-b.fbx").read_bytes())
+        root_model = struct.pack("<q", 2261095647184)
+        # the first C "OO" record links the model to the scene root (0): point it at itself
+        i = d.find(b"\x02\x00\x00\x00OOL" + root_model + b"L" + struct.pack("<q", 0))
+        assert i > 0
+        j = i + len(b"\x02\x00\x00\x00OOL") + 8 + 1
+        d[j : j + 8] = root_model
+        (tmp_path / "cyc.fbx").write_bytes(bytes(d))
+    if not binary:
+        _raises(E.NotATreeError, tmp_path / "two.fbx", "FBX model 4925854567612379860 has 2 parents")
+    _raises(E.NotATreeError, tmp_path / "cyc.fbx", "cycle")

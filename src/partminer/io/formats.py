@@ -9,7 +9,8 @@ message (or, for some inputs, a crash). :func:`precheck` does these checks per f
 * glTF (GLB and ``.gltf``): ``KHR_draco_mesh_compression`` (assimp cannot decode Draco), the
   node hierarchy is a tree (no node with two parents, no cycle), node/mesh references in range,
   external buffers present and long enough;
-* FBX: binary magic or ASCII header, the binary footer (truncation);
+* FBX: binary magic or ASCII header, the binary footer (truncation), the Model hierarchy of
+  the ``Connections`` is a tree;
 * PLY/OFF/STL/OBJ/COLLADA/AC3D: magic words and non-empty content.
 """
 
@@ -356,6 +357,7 @@ def _check_fbx(path: Path, data: bytes) -> dict:
             raise CorruptFileError(
                 path, f"truncated or corrupt binary FBX {version}: the file footer is missing"
             )
+        check_fbx_tree(path, data, binary=True)
         return {"format": "fbx-binary", "fbx_version": int(version)}
     head = data[:2048]
     try:
@@ -369,6 +371,7 @@ def _check_fbx(path: Path, data: bytes) -> dict:
             raise UnsupportedFormatError(
                 path, f"ASCII FBX version {ver}; FBX before 7.0 (2011) is not supported"
             )
+        check_fbx_tree(path, data, binary=False)
         return {"format": "fbx-ascii", "fbx_version": ver}
     raise CorruptFileError(path, "not an FBX file (neither the binary magic nor an ASCII FBX header)")
 
@@ -460,3 +463,98 @@ def _check_ply(path: Path, data: bytes) -> dict:
             path, f"truncated binary PLY: the header's elements need {pos} bytes, the file has {len(data)}"
         )
     return {"format": "ply-binary"}
+
+
+# ---------------------------------------------------------------------------------- FBX tree
+def fbx_model_links(data: bytes, binary: bool) -> tuple[set[int], list[tuple[int, int]]]:
+    """Model ids and object-object connections ``(child, parent)`` of an FBX file.
+
+    Parent 0 is the scene root. Only ``Objects/Model`` records and ``Connections/C "OO"``
+    records are decoded (a few hundred per file); geometry arrays are skipped by offset.
+    """
+    if not binary:
+        text = data.decode("utf-8", errors="replace")
+        models = {int(m) for m in re.findall(r'(?m)^\s*Model:\s*(-?\d+)\s*,\s*"Model::', text)}
+        links = [(int(c), int(p)) for c, p in
+                 re.findall(r'(?m)^\s*C:\s*"OO"\s*,\s*(-?\d+)\s*,\s*(-?\d+)', text)]
+        return models, links
+    version = struct.unpack_from("<I", data, 23)[0]
+    wide = version >= 7500
+    head = struct.Struct("<QQQB" if wide else "<IIIB")
+    null = head.size
+
+    def records(start: int, stop: int):
+        pos = start
+        while pos + null <= stop:
+            end, nprops, plen, nlen = head.unpack_from(data, pos)
+            if end == 0:
+                return
+            if end > len(data) or end <= pos:
+                raise ValueError(f"record at {pos} ends at {end}")
+            name = data[pos + null : pos + null + nlen]
+            props = pos + null + nlen
+            yield name, nprops, props, props + plen, end
+            pos = end
+
+    def first_props(p: int, n: int) -> list:
+        out = []
+        for _ in range(n):
+            t = data[p : p + 1]
+            if t == b"L":
+                out.append(struct.unpack_from("<q", data, p + 1)[0])
+                p += 9
+            elif t in (b"S", b"R"):
+                ln = struct.unpack_from("<I", data, p + 1)[0]
+                out.append(data[p + 5 : p + 5 + ln])
+                p += 5 + ln
+            else:
+                break
+        return out
+
+    models: set[int] = set()
+    links: list[tuple[int, int]] = []
+    for name, _n, _p, _pe, end in records(27, len(data)):
+        if name == b"Objects":
+            for cname, n, p, pe, cend in records(_pe, end):
+                if cname == b"Model" and n:
+                    pr = first_props(p, 1)
+                    if pr:
+                        models.add(int(pr[0]))
+        elif name == b"Connections":
+            for cname, n, p, pe, cend in records(_pe, end):
+                if cname == b"C" and n >= 3:
+                    pr = first_props(p, 3)
+                    if len(pr) == 3 and pr[0] == b"OO":
+                        links.append((int(pr[1]), int(pr[2])))
+    return models, links
+
+
+def check_fbx_tree(path: Path, data: bytes, binary: bool) -> None:
+    """Raise NotATreeError when a Model has two parent Models or the Models form a cycle.
+
+    assimp would silently duplicate a node with two parents (and its geometry), and fail
+    without a message on a cycle.
+    """
+    try:
+        models, links = fbx_model_links(data, binary)
+    except (ValueError, struct.error, IndexError):
+        return  # unparsable structure: the importer's own error will say so
+    parents: dict[int, list[int]] = {}
+    for c, p in links:
+        if c in models and (p in models or p == 0):
+            parents.setdefault(c, []).append(p)
+    for c, ps in parents.items():
+        if len(set(ps)) > 1:
+            raise NotATreeError(
+                path, f"the scene graph is not a tree: FBX model {c} has {len(set(ps))} parents "
+                f"({', '.join(map(str, sorted(set(ps))))}; 0 is the scene root)"
+            )
+    parent = {c: ps[0] for c, ps in parents.items()}
+    for c in parent:
+        seen = {c}
+        j = parent.get(c, 0)
+        while j in parent:
+            if j in seen:
+                raise NotATreeError(path, f"the scene graph is not a tree: FBX model {c} lies on a cycle")
+            seen.add(j)
+            j = parent[j]
