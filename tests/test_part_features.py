@@ -121,17 +121,28 @@ def voxel_loop(v, f, fnode, parent, G):
     h = side / G
     k = len(parent)
     sets = [set() for _ in range(k)]
-    for t, (a, b, c) in enumerate(v[f]):
-        longest = max(np.linalg.norm(a - b), np.linalg.norm(b - c), np.linalg.norm(c - a))
-        n = max(int(math.ceil(longest / (h / 2))), 1)
-        for i in range(n + 1):
-            for j in range(n + 1 - i):
-                p = a + (i / n) * (b - a) + (j / n) * (c - a)
-                x, y, z = (min(max(int(math.floor(q)), 0), G - 1) for q in (p - origin) / h)
-                node = fnode[t]
-                while node >= 0:
-                    sets[node].add((x * G + y) * G + z)
-                    node = parent[node]
+    for t, corners in enumerate(v[f]):
+        lens = [np.linalg.norm(corners[(e + 1) % 3] - corners[e]) for e in range(3)]
+        e = int(np.argmax(lens))
+        q0, q1, q2 = corners[e], corners[(e + 1) % 3], corners[(e + 2) % 3]
+        L = lens[e]
+        pts = []
+        if L <= h / 2:
+            pts = list(corners)
+        else:
+            height = np.linalg.norm(np.cross(q1 - q0, q2 - q0)) / L
+            nh = max(int(math.ceil(height / (h / 2))), 1)
+            for j in range(nh + 1):
+                tt = j / nh
+                a, b = q0 + tt * (q2 - q0), q1 + tt * (q2 - q1)
+                nj = max(int(math.ceil(L * (1 - tt) / (h / 2))), 1)
+                pts += [a + (i / nj) * (b - a) for i in range(nj + 1)]
+        for p in pts:
+            x, y, z = (min(max(int(math.floor(c)), 0), G - 1) for c in (p - origin) / h)
+            node = fnode[t]
+            while node >= 0:
+                sets[node].add((x * G + y) * G + z)
+                node = parent[node]
     return sets
 
 
@@ -336,9 +347,19 @@ def test_embree_and_numpy_silhouettes_agree(seed):
     np.testing.assert_array_equal(a, b)
 
 
+def test_chunked_paths_give_the_same_images(monkeypatch):
+    shape = random_tree_shape(4)
+    g, m = shape.graph, shape.mesh
+    whole = node_silhouettes(m.vertices, m.faces, g.face_node, g.parent, 32, "numpy")
+    monkeypatch.setattr(render, "_CHUNK", 7)  # many chunks of (face, node) pairs and of rows
+    np.testing.assert_array_equal(node_silhouettes(m.vertices, m.faces, g.face_node, g.parent, 32, "numpy"), whole)
+
+
 def test_backend_selection():
     assert render.silhouette_backend("numpy") == "numpy"
-    assert render.silhouette_backend("auto") == ("embree" if render.has_embree() else "numpy")
+    assert render.silhouette_backend("auto") == "numpy"  # measured faster, same images
+    if render.has_embree():
+        assert render.silhouette_backend("embree") == "embree"
     with pytest.raises(ValueError, match="back end"):
         render.silhouette_backend("opengl")
 

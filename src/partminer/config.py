@@ -107,6 +107,8 @@ class SegmentationConfig(StageConfig):
     #: components whose closest samples are within this fraction of the bounding-box diagonal
     #: count as adjacent for bottom-up grouping
     adjacency_tolerance: float = 0.02
+    #: nearest components examined per component for that adjacency
+    adjacency_k: int = 16
     # ---- large meshes
     #: face features are computed on at most this many faces (a subsample with every
     #: component represented); labels propagate to the other faces (see docs)
@@ -240,7 +242,6 @@ class FaceFeatureConfig(StageConfig):
             raise ConfigError(f"workers must be -1 or >= 1, got {self.workers}")
 
 
-
 @dataclass(frozen=True)
 class PartFeatureConfig(StageConfig):
     """Part features x of App. A (``partminer.features.part``).
@@ -259,7 +260,8 @@ class PartFeatureConfig(StageConfig):
     hog_bins: int = 9
     #: voxels per side of the whole-object grid for the approximate area (App. A: 30)
     voxel_grid: int = 30
-    #: silhouette back end: "auto" (embree when embreex imports, else numpy), "embree", "numpy"
+    #: silhouette back end: "auto" (the faster: numpy, see features/render.py), "embree", "numpy";
+    #: all give the same images
     backend: str = "auto"
 
     def __post_init__(self):
@@ -309,16 +311,16 @@ class AnalysisConfig(StageConfig):
     learning_rate: float = 1e-3
     center_learning_rate: float = 0.05
     m_steps: int = 5
-    #: epochs of Es + Ed alone before the initialisation of Sec. 4.2 (0 = the paper's init)
-    warmup_epochs: int = 2
+    #: Adam steps on Es + Ed alone before the initialisation of Sec. 4.2 (0 = the paper's init)
+    warmup_steps: int = 300
     #: untagged centres: "normal" (Sec. 4.2) or "kmeans++"
     init_centers: str = "normal"
     #: feature groups compared by the ||x - x'||^2 <= delta rule (None = all)
     near_groups: Any = ("lfd", "pca", "diameter", "area")
     #: relative change of the per-epoch objective below which the fit counts as converged
     tol: float = 1e-2
-    #: torch threads during the fit (None = torch's default)
-    n_threads: Any = None
+    #: torch threads during the fit (None = torch's default; 1 is fastest on a shared 2-core box)
+    n_threads: Any = 1
 
     def __post_init__(self):
         nc = self.n_clusters

@@ -64,16 +64,15 @@ def hog(images: np.ndarray, cell: int = 8, block: int = 2, bins: int = 9) -> np.
     gc = np.zeros_like(img)
     gr[:, 1:-1, :] = img[:, 2:, :] - img[:, :-2, :]
     gc[:, :, 1:-1] = img[:, :, 2:] - img[:, :, :-2]
-    mag = np.hypot(gr, gc)
-    ori = np.rad2deg(np.arctan2(gr, gc)) % 180.0
+    # only pixels with a gradient contribute (for silhouettes: the few near the outline)
+    W = nc * cell  # pixels outside whole cells are dropped
+    bi, ri, ci = np.nonzero((gr[:, :W, :W] != 0) | (gc[:, :W, :W] != 0))
+    g_r, g_c = gr[bi, ri, ci].astype(np.float64), gc[bi, ri, ci].astype(np.float64)
+    mag = np.hypot(g_r, g_c)
+    ori = np.rad2deg(np.arctan2(g_r, g_c)) % 180.0
     sector = (ori // (180.0 / bins)).astype(np.int64) % bins  # 180.0 from rounding -> 0
-    # cell index of every pixel (pixels outside whole cells are dropped)
-    W = nc * cell
-    mag, sector = mag[:, :W, :W], sector[:, :W, :W]
-    cr = np.arange(W) // cell
-    cell_id = (cr[:, None] * nc + cr[None, :])  # (W, W)
-    key = ((np.arange(b)[:, None, None] * (nc * nc) + cell_id[None]) * bins + sector)
-    hist = np.bincount(key.ravel(), weights=mag.ravel().astype(np.float64), minlength=b * nc * nc * bins)
+    key = ((bi * nc + ri // cell) * nc + ci // cell) * bins + sector
+    hist = np.bincount(key, weights=mag, minlength=b * nc * nc * bins)
     hist = (hist / (cell * cell)).reshape(b, nc, nc, bins)
     nb = nc - block + 1
     # blocks: (b, nb, nb, block, block, bins)

@@ -183,10 +183,12 @@ def voxel_occupancy(
 
     The grid is a cube of ``grid^3`` voxels, centred at the bounding-box centre of all
     ``vertices``, with side the box's longest extent (cubic voxels of side ``h``). A triangle
-    occupies the voxels that contain a point of its barycentric lattice
-    ``a + (i (b - a) + j (c - a)) / n`` (``i, j >= 0``, ``i + j <= n``), with ``n`` the smallest
-    integer making every lattice step at most ``h / 2`` (for triangles smaller than that: its
-    corners). Points on the grid's far faces belong to the last voxel.
+    occupies the voxels that contain one of its sample points: rows parallel to its longest edge
+    (the edge itself, then ``nh`` equal steps to the opposite corner, the corner included;
+    ``nh`` the fewest steps of at most ``h / 2``), each row sampled from end to end in the fewest
+    equal steps of at most ``h / 2``. Every point of the triangle is then within ``h / 2`` of a
+    sample; a triangle whose longest edge is at most ``h / 2`` is sampled at its corners. Points
+    on the grid's far faces belong to the last voxel.
 
     Parameters
     ----------
@@ -224,25 +226,58 @@ def voxel_occupancy(
     tri = vertices[faces]
     e2 = np.maximum(np.maximum(((tri[:, 0] - tri[:, 1]) ** 2).sum(1), ((tri[:, 1] - tri[:, 2]) ** 2).sum(1)),
                     ((tri[:, 2] - tri[:, 0]) ** 2).sum(1))
-    n_sub = np.maximum(np.ceil(np.sqrt(e2) / (h / 2)), 1).astype(np.int64)
-    # n = 1: the lattice is the corners; voxels of the vertices are computed once
-    small = n_sub == 1
+    # triangles whose longest edge is at most h / 2: the samples are the corners, whose voxels
+    # are computed once per vertex
+    small = e2 <= (h / 2) ** 2
     if small.any():
         vv = voxel_of(vertices)
         occ[np.repeat(face_node[small], 3), vv[faces[small]].ravel()] = True
-    for n in np.unique(n_sub[~small]).tolist():  # distinct lattice sizes, not faces
-        sel = np.flatnonzero(n_sub == n)
-        i, j = np.meshgrid(np.arange(n + 1), np.arange(n + 1), indexing="ij")
-        keep = (i + j) <= n
-        bi, bj = i[keep] / n, j[keep] / n  # (p,)
-        t = tri[sel]
-        pts = t[:, None, 0] + bi[None, :, None] * (t[:, None, 1] - t[:, None, 0]) + bj[
-            None, :, None
-        ] * (t[:, None, 2] - t[:, None, 0])  # (s, p, 3)
-        vox = voxel_of(pts)
-        occ[np.repeat(face_node[sel], vox.shape[1]), vox.ravel()] = True
+    big = np.flatnonzero(~small)
+    if len(big):
+        pts, owner = _row_samples(tri[big], face_node[big], h / 2)
+        occ[owner, voxel_of(pts)] = True
     _or_up(occ, parent)
     return occ
+
+
+def _row_samples(tri: np.ndarray, owner: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarray]:
+    """Sample points of triangles in rows parallel to their longest edge (see voxel_occupancy).
+
+    Parameters
+    ----------
+    tri : (s, 3, 3) float
+    owner : (s,) int
+        A label carried to every sample (the owning node).
+    step : float
+        Largest spacing between rows and between the points of a row.
+
+    Returns
+    -------
+    points : (p, 3) float
+    owner : (p,) int
+    """
+    lens = np.stack([((tri[:, 1] - tri[:, 0]) ** 2).sum(1), ((tri[:, 2] - tri[:, 1]) ** 2).sum(1),
+                     ((tri[:, 0] - tri[:, 2]) ** 2).sum(1)], 1)
+    l = np.argmax(lens, axis=1)  # base edge (q0, q1) = the longest, q2 the opposite corner
+    perm = np.array([[0, 1, 2], [1, 2, 0], [2, 0, 1]])[l]
+    q = np.take_along_axis(tri, perm[:, :, None], axis=1)
+    base = q[:, 1] - q[:, 0]
+    L = np.sqrt((base**2).sum(1))
+    height = np.linalg.norm(np.cross(base, q[:, 2] - q[:, 0]), axis=1) / np.maximum(L, 1e-300)
+    nh = np.maximum(np.ceil(height / step), 1).astype(np.int64)
+    # rows j = 0..nh at t = j / nh between the base and the opposite corner
+    rt = np.repeat(np.arange(len(tri)), nh + 1)
+    first = np.cumsum(nh + 1) - (nh + 1)
+    j = np.arange(len(rt)) - np.repeat(first, nh + 1)
+    t = (j / nh[rt])[:, None]
+    a = q[rt, 0] + t * (q[rt, 2] - q[rt, 0])
+    b = q[rt, 1] + t * (q[rt, 2] - q[rt, 1])
+    nj = np.maximum(np.ceil(L[rt] * (1 - t[:, 0]) / step), 1).astype(np.int64)
+    pr = np.repeat(np.arange(len(rt)), nj + 1)
+    first = np.cumsum(nj + 1) - (nj + 1)
+    i = (np.arange(len(pr)) - np.repeat(first, nj + 1)) / nj[pr]
+    pts = a[pr] + i[:, None] * (b[pr] - a[pr])
+    return pts, owner[rt[pr]]
 
 
 def _or_up(rows: np.ndarray, parent: np.ndarray) -> None:

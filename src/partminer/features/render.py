@@ -30,7 +30,9 @@ Two back ends give the same images:
     array. Pixel centres closer than ``1e-9`` pixel to an edge count as covered, so shared edges
     never leave cracks.
 
-:func:`silhouette_backend` tells which one ``"auto"`` picks.
+:func:`silhouette_backend` tells which one ``"auto"`` picks (``"numpy"``, measured faster).
+Embree is used only where asked for (``backend="embree"``), and then really used: embreex is
+imported directly, never trimesh's fallback intersector.
 """
 
 from __future__ import annotations
@@ -69,7 +71,10 @@ def silhouette_backend(requested: str = "auto") -> str:
     Parameters
     ----------
     requested : {"auto", "embree", "numpy"}
-        ``"auto"`` is ``"embree"`` when embreex imports, else ``"numpy"``.
+        ``"auto"`` is the faster one, which measured on every shape size we tried (1k to 650k
+        faces; ``benchmarks/bench_part_features.py``) is ``"numpy"``: one Embree scene per
+        owner node costs about 0.5 ms to build, more than rasterizing its faces. Both back ends
+        give the same images (a test asserts it), so the choice only changes the speed.
 
     Raises
     ------
@@ -78,15 +83,14 @@ def silhouette_backend(requested: str = "auto") -> str:
     """
     if requested not in _BACKENDS:
         raise ValueError(f"silhouette back end must be one of {_BACKENDS}, got {requested!r}")
-    if requested == "numpy":
-        return "numpy"
-    ok = has_embree()
-    if requested == "embree" and not ok:
-        raise ValueError(
-            "silhouette back end 'embree' needs the embreex package (pip install embreex); "
-            "use backend='numpy' or 'auto'"
-        )
-    return "embree" if ok else "numpy"
+    if requested == "embree":
+        if not has_embree():
+            raise ValueError(
+                "silhouette back end 'embree' needs the embreex package (pip install embreex); "
+                "use backend='numpy' or 'auto'"
+            )
+        return "embree"
+    return "numpy"
 
 
 # ----------------------------------------------------------------------------- frames
@@ -295,22 +299,24 @@ def _silhouettes_numpy(vertices, faces, face_node, parent, centre, diag, resolut
     out = np.zeros(k * 3 * R * R, dtype=bool)
     tri = vertices[faces]  # (m, 3, 3), global frame
     fmin, fmax = _face_bounds(tri)
-    fidx, node = _ancestor_pairs(face_node, parent)
-    # node frame -> pixel units: (x - c) / d in [-0.5, 0.5] -> (u + 0.5) * R - 0.5
-    s = R / diag[node]
-    off = (R / 2 - 0.5) - centre[node] * s[:, None]  # (t, 3)
-    # per-axis pixel ranges of every (face, node) pair's bounding box (shared by the views)
-    p0, p1 = _pixel_range(fmin[fidx] * s[:, None] + off, fmax[fidx] * s[:, None] + off, R)
-    ok = p1 >= p0
-    for a, (cu, cv) in enumerate(VIEW_AXES):
-        sel = np.flatnonzero(ok[:, cu] & ok[:, cv])  # drops pairs between pixel centres
-        if len(sel) == 0:
-            continue
-        f = fidx[sel]
-        ss = s[sel][:, None]
-        x = tri[f, :, cu] * ss + off[sel, cu][:, None]
-        y = tri[f, :, cv] * ss + off[sel, cv][:, None]
-        _draw(x, y, node[sel] * 3 + a, p0[sel, cu], p1[sel, cu], p0[sel, cv], p1[sel, cv], out, R)
+    fidx_all, node_all = _ancestor_pairs(face_node, parent)
+    for c in range(0, len(fidx_all), _CHUNK):  # bounded memory for huge meshes
+        fidx, node = fidx_all[c : c + _CHUNK], node_all[c : c + _CHUNK]
+        # node frame -> pixel units: (x - c) / d in [-0.5, 0.5] -> (u + 0.5) * R - 0.5
+        s = R / diag[node]
+        off = (R / 2 - 0.5) - centre[node] * s[:, None]  # (t, 3)
+        # per-axis pixel ranges of every (face, node) pair's bounding box (shared by the views)
+        p0, p1 = _pixel_range(fmin[fidx] * s[:, None] + off, fmax[fidx] * s[:, None] + off, R)
+        ok = p1 >= p0
+        for a, (cu, cv) in enumerate(VIEW_AXES):
+            sel = np.flatnonzero(ok[:, cu] & ok[:, cv])  # drops pairs between pixel centres
+            if len(sel) == 0:
+                continue
+            f = fidx[sel]
+            ss = s[sel][:, None]
+            x = tri[f, :, cu] * ss + off[sel, cu][:, None]
+            y = tri[f, :, cv] * ss + off[sel, cv][:, None]
+            _draw(x, y, node[sel] * 3 + a, p0[sel, cu], p1[sel, cu], p0[sel, cv], p1[sel, cv], out, R)
     return out.reshape(k, 3, R, R)
 
 
