@@ -107,8 +107,6 @@ class SegmentationConfig(StageConfig):
     #: components whose closest samples are within this fraction of the bounding-box diagonal
     #: count as adjacent for bottom-up grouping
     adjacency_tolerance: float = 0.02
-    #: nearest components examined per component for that adjacency
-    adjacency_k: int = 16
     # ---- large meshes
     #: face features are computed on at most this many faces (a subsample with every
     #: component represented); labels propagate to the other faces (see docs)
@@ -242,6 +240,7 @@ class FaceFeatureConfig(StageConfig):
             raise ConfigError(f"workers must be -1 or >= 1, got {self.workers}")
 
 
+
 @dataclass(frozen=True)
 class PartFeatureConfig(StageConfig):
     """Part features x of App. A (``partminer.features.part``).
@@ -311,16 +310,16 @@ class AnalysisConfig(StageConfig):
     learning_rate: float = 1e-3
     center_learning_rate: float = 0.05
     m_steps: int = 5
-    #: Adam steps on Es + Ed alone before the initialisation of Sec. 4.2 (0 = the paper's init)
-    warmup_steps: int = 300
+    #: epochs of Es + Ed alone before the initialisation of Sec. 4.2 (0 = the paper's init)
+    warmup_epochs: int = 2
     #: untagged centres: "normal" (Sec. 4.2) or "kmeans++"
     init_centers: str = "normal"
     #: feature groups compared by the ||x - x'||^2 <= delta rule (None = all)
     near_groups: Any = ("lfd", "pca", "diameter", "area")
     #: relative change of the per-epoch objective below which the fit counts as converged
     tol: float = 1e-2
-    #: torch threads during the fit (None = torch's default; 1 is fastest on a shared 2-core box)
-    n_threads: Any = 1
+    #: torch threads during the fit (None = torch's default)
+    n_threads: Any = None
 
     def __post_init__(self):
         nc = self.n_clusters
