@@ -401,3 +401,28 @@ def test_dask_cluster_ingest_equals_in_process(tmp_path):
     assert len(rep.ingested) == 7 and [Path(r["path"]).name for r in rep.rejected] == ["broken.glb"]
     assert_same_workspace(tmp_path / "serial", tmp_path / "dask")
     assert Workspace.open(tmp_path / "serial").rejected() == Workspace.open(tmp_path / "dask").rejected()
+
+
+def test_second_ingest_is_refused_while_one_runs(models, tmp_path):
+    from partminer.workspace import _Lock
+
+    ws = Workspace.create(tmp_path / "ws", "car")
+    with _Lock(ws.path / ".lock"):
+        with pytest.raises(WorkspaceError, match="another ingest is writing to this workspace .pid"):
+            ingest([models], ws, jobs=1, progress=False)
+    assert len(ingest([models], ws, jobs=1, progress=False).ingested) == 3
+
+
+def test_extra_node_columns_survive_a_rebuild(models, tmp_path):
+    ingest([models], tmp_path / "ws", jobs=1, category="car", progress=False)
+    ws = Workspace.open(tmp_path / "ws")
+    nodes = ws.nodes_table()
+    nodes["label"] = np.arange(len(nodes))
+    ws.write_nodes_table(nodes)
+    toy_file(models, 9)
+    ingest([models], ws, jobs=1, progress=False)
+    new = Workspace.open(ws.path).nodes_table()
+    old_rows = new.merge(nodes[["shape_id", "node", "label"]], on=["shape_id", "node"],
+                         suffixes=("", "_before"))
+    assert len(old_rows) == len(nodes) and (old_rows["label"] == old_rows["label_before"]).all()
+    assert new["label"].isna().sum() == 3  # the new shape's three nodes have no label yet
