@@ -405,12 +405,14 @@ def read(path: str | Path, config: IngestConfig | None = None, category: str | N
     Returns
     -------
     Shape
-        ``id`` = first 16 hex digits of the SHA-1 of the file's bytes. Faces ordered by node
-        (depth-first, children in file order), then by mesh within a node, then file order.
-        ``meta``: ``format``, ``to_file`` (4x4 canonical -> file), ``up_axis`` (the file's, signed
-        axis), ``up_axis_source`` (``"spec"``, ``"header"``, ``"assumed"`` or ``"config"``),
-        ``dropped_faces`` {``degenerate``, ``duplicate``}, ``n_source_meshes``,
-        ``skipped_primitives`` (points/lines), ``norm_names`` (per node).
+        ``id`` = first 16 hex digits of the SHA-1 of the file's bytes (of a ``.gltf``: its JSON
+        file). Faces ordered by node (depth-first, children in file order), then by mesh within
+        a node, then file order.
+        ``meta``: ``format``, ``to_file`` (4x4 canonical -> file, list of lists), ``up_axis``
+        (the file's, signed axis), ``up_axis_source`` (``"spec"``, ``"header"``, ``"assumed"``
+        or ``"config"``), ``dropped_faces`` {``degenerate``, ``duplicate``},
+        ``n_source_meshes``, ``node_meshes`` (meshes per node), ``skipped_primitives``
+        (points/lines), ``norm_names`` (per node, ``""`` for unnamed nodes).
 
     Raises
     ------
