@@ -137,12 +137,12 @@ def make_shape(category: str, index: int, seed: int = 0, noise: str = "paper", w
         comps.extend(inst.components)
     v, f, comp = sg.concat(comps)
     # canonical frame: bounding box centred at the origin, unit diagonal (partminer.geometry)
-    lo, hi = v.min(axis=0), v.max(axis=0)
-    v = (v - (lo + hi) / 2) / np.linalg.norm(hi - lo)
+    v = _normalise(v)
     if weld:
-        v = _weld_components(v, f, comp, len(comps))
+        v = _normalise(_weld_components(v, f, comp, len(comps)))
     elif rng.random() < author.soup:
         v, f = _soup(v, f, comp, author.patch, rng)
+        v = _normalise(v)
     vcomp = np.zeros(len(v), dtype=np.int64)
     vcomp[f.ravel()] = np.repeat(comp, 3)
     comp_box = np.stack([np.full((len(comps), 3), np.inf), np.full((len(comps), 3), -np.inf)], 1)
@@ -168,6 +168,11 @@ def make_shape(category: str, index: int, seed: int = 0, noise: str = "paper", w
                              "variants": dict(b.chosen), "res": res}})
     node_label = node_labels(graph, face_leaf, hier)
     return SynthShape(shape, face_leaf, node_label, author.id, tagged, [n.kind for n in nodes])
+
+
+def _normalise(v: np.ndarray) -> np.ndarray:
+    lo, hi = v.min(axis=0), v.max(axis=0)
+    return (v - (lo + hi) / 2) / np.linalg.norm(hi - lo)
 
 
 def _soup(v, f, comp, patch: float, rng):
