@@ -1,6 +1,7 @@
 """Benchmark of :func:`partminer.workspace.ingest`: files/s, faces/s, peak memory, jobs=1 and jobs=2.
 
-The whole ingest is measured (hashing, reading, connected components, compressing the arrays,
+After a one-file warm-up ingest (imports; reported as ``startup_s``), the whole ingest is
+measured (hashing, reading, connected components, compressing the arrays,
 atomic writes, tables), on two workloads:
 
 * ``real``: every model file under the real-data folder (../shared/data/real: Kenney GLB, OBJ,
@@ -122,6 +123,13 @@ def run_one(paths: list[str], ws: str, jobs: int) -> dict:
     """One ingest in this process (called in a fresh subprocess)."""
     from partminer.workspace import ingest
 
+    # warm-up: imports (assimp, pandas, pyarrow, torch for the run record) are a one-off cost
+    t0 = time.perf_counter()
+    warm = Path(ws).parent / f"warm_{Path(ws).name}"
+    write_typical(warm / "src", 1)
+    ingest([warm / "src"], warm / "ws", jobs=1, category="bench", progress=False)
+    startup = time.perf_counter() - t0
+
     c0 = os.times()
     t0 = time.perf_counter()
     with _ChildSampler() as kids:
@@ -148,6 +156,7 @@ def run_one(paths: list[str], ws: str, jobs: int) -> dict:
         "faces_per_cpu_s": round(rep.n_faces / max(cpu + cpu_children, 1e-9)),
         "peak_rss_parent_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
         "peak_rss_worker_mb": round(kids.rss_max / 2**20, 1),
+        "startup_s": round(startup, 3),
         "rerun_s": round(rerun, 3),
         "rerun_skipped": len(rep2.skipped),
         "workspace_mb": round(sum(f.stat().st_size for f in Path(ws).rglob("*") if f.is_file()) / 2**20, 2),

@@ -261,3 +261,33 @@ def test_yaml_errors(tmp_path):
         TagDictionary.from_yaml("tagz: {}\n")
     with pytest.raises(ConfigError, match="missing.yaml: tag dictionary file not found"):
         TagDictionary.from_yaml(tmp_path / "missing.yaml")
+
+
+# ---------------------------------------------------------------------------- real files
+@pytest.mark.realdata
+def test_real_files_through_the_reader(real_data):
+    """Names as partminer.io.read gives them (cameras and lights dropped, invented roots None)."""
+    import partminer.io as pio
+
+    q = real_data / "quaternius" / "FreeModels by Quaternius[Patreon]" / "Vehicles"
+    k = real_data / "kenney-car-kit" / "Models"
+    files = [q / "Basic Car Pack - Jan 2017" / "FBX" / f"{n}.fbx" for n in ("BasicCar", "CopCar", "RaceCar")]
+    files += [q / "Realistic Car Pack - Nov 2018" / "FBX" / f"{n}.fbx"
+              for n in ("SportsCar", "SUV", "Cop_SUV")]
+    files += [k / "GLB format" / "sedan-sports.glb", k / "OBJ format" / "sedan-sports.obj",
+              k / "FBX format" / "sedan-sports.fbx"]
+    names = {f.parent.parent.name + "/" + f.name: list(pio.read(f).graph.name) for f in files}
+    assert names["Realistic Car Pack - Nov 2018/Cop_SUV.fbx"][1] == "Cop _SUV_BackWheels"
+    assert names["Basic Car Pack - Jan 2017/RaceCar.fbx"] == [None, "FrontWheels.001", "Cube", "FrontWheels"]
+    d = TagDictionary.suggest(names, category="car", min_shapes=2)
+    assert d.n_shapes == 9
+    assert d.counts == {"wheel": 9, "body": 3, "car": 3, "spoiler": 3, "cop": 2, "sport": 2, "suv": 2}
+    assert d.tags["wheel"] == ["wheel", "wheels"] and d.tags["sport"] == ["sport", "sports"]
+    car = TagDictionary.from_yaml(
+        "category: car\ntags:\n  wheel: [wheel, wheels]\n  body: [body]\n  spoiler: []\n")
+    tagged = {key: [car.tag_of(n) for n in ns] for key, ns in names.items()}
+    assert tagged["Basic Car Pack - Jan 2017/RaceCar.fbx"] == [None, "wheel", None, "wheel"]
+    assert tagged["Realistic Car Pack - Nov 2018/Cop_SUV.fbx"] == [None, "wheel", None, "wheel", "wheel"]
+    assert tagged["Models/sedan-sports.fbx"] == [None, "wheel", "body", "spoiler", "wheel", "wheel", "wheel"]
+    assert car.frequency(names) == {"wheel": 100.0, "body": pytest.approx(100 / 3),
+                                    "spoiler": pytest.approx(100 / 3)}
