@@ -143,11 +143,11 @@ def make_shape(category: str, index: int, seed: int = 0, noise: str = "paper", w
     elif rng.random() < author.soup:
         v, f = _soup(v, f, comp, author.patch, rng)
         v = _normalise(v)
+    # vertices of one component are contiguous (concatenation order, kept by the soup)
     vcomp = np.zeros(len(v), dtype=np.int64)
     vcomp[f.ravel()] = np.repeat(comp, 3)
-    comp_box = np.stack([np.full((len(comps), 3), np.inf), np.full((len(comps), 3), -np.inf)], 1)
-    np.minimum.at(comp_box[:, 0], vcomp, v)
-    np.maximum.at(comp_box[:, 1], vcomp, v)
+    vstart = np.searchsorted(vcomp, np.arange(len(comps)))
+    comp_box = np.stack([np.minimum.reduceat(v, vstart), np.maximum.reduceat(v, vstart)], 1)
     nodes = realise(grammar, b.instances, comp_of, comp_box, author, rng, dictionary, carried, noise,
                     shape_name(category, index))
     node_of_comp = np.full(len(comps), -1, dtype=np.int64)
@@ -233,8 +233,7 @@ def node_labels(graph: SceneGraph, face_leaf: np.ndarray, hierarchy) -> np.ndarr
     (k,) int
     """
     k, L = graph.n_nodes, hierarchy.n_labels
-    own = np.zeros((k, L), dtype=np.int64)
-    np.add.at(own, (graph.face_node, face_leaf), 1)
+    own = np.bincount(np.asarray(graph.face_node) * L + face_leaf, minlength=k * L).reshape(k, L)
     has = graph.subtree_sum(own) > 0  # (k, L): leaf labels present in each subtree
     anc = np.asarray(hierarchy.ancestor_matrix, dtype=bool)  # anc[b, a]: b is a or an ancestor of a
     in_shape = np.zeros(L, dtype=bool)

@@ -234,7 +234,10 @@ def tube(path, radius, segments: int, caps: bool = True) -> Component:
     p = np.asarray(path, dtype=np.float64)
     k = len(p)
     r = np.broadcast_to(np.asarray(radius, dtype=np.float64), (k,))
-    t = np.gradient(p, axis=0)
+    t = np.empty_like(p)  # central differences (np.gradient is slow on short arrays)
+    t[1:-1] = p[2:] - p[:-2]
+    t[0] = p[1] - p[0]
+    t[-1] = p[-1] - p[-2]
     t /= np.maximum(np.linalg.norm(t, axis=1, keepdims=True), 1e-12)
     ref = np.where(np.abs(t[:, 1:2]) < 0.9, [[0.0, 1.0, 0.0]], [[1.0, 0.0, 0.0]])
     n = _cross(t, ref)
