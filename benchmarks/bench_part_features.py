@@ -126,18 +126,25 @@ def procedural_shape(seed: int) -> Shape:
     return Shape(f"proc{seed}", "bench", Mesh(v, np.concatenate(fs)), g, source=f"procedural:{seed}")
 
 
+SYNTH_CATEGORIES = ("car", "airplane", "chair", "table", "motorbike", "bus", "guitar", "rifle", "sofa")
+
+
 def synth_shapes(n: int, tmp: Path) -> tuple[list[Shape], str]:
+    """``n`` shapes of the synthetic repository, spread over its nine categories."""
     try:
         from partminer import io as pio
         from partminer.synth import generate
     except Exception as e:  # not landed yet
         return [], f"synth unavailable: {type(e).__name__}: {e}"
+    per = max(1, -(-n // len(SYNTH_CATEGORIES)))
+    shapes = []
     try:
-        out = generate("car", n, tmp, seed=SEED, noise="paper", fmt="glb", jobs=1)
-        files = sorted((Path(out) / "car" / "models").glob("*.glb")) or sorted(Path(out).rglob("*.glb"))
-        return [pio.read(p) for p in files[:n]], f"{len(files)} synth car shapes"
+        for c in SYNTH_CATEGORIES:
+            out = Path(generate(c, per, tmp, seed=SEED, noise="paper", fmt="glb", jobs=1))
+            shapes += [pio.read(p) for p in sorted(out.rglob("*.glb"))[:per]]
     except Exception as e:
-        return [], f"synth failed: {type(e).__name__}: {e}"
+        return shapes[:n], f"synth failed after {len(shapes)} shapes: {type(e).__name__}: {e}"
+    return shapes[:n], f"{min(n, len(shapes))} synth shapes (noise 'paper'), {per} per category"
 
 
 def real_shapes(n: int) -> tuple[list[Shape], str]:
