@@ -337,3 +337,11 @@ def test_cli_synth(tmp_path):
     assert (tmp_path / "rifle" / "tags.yaml").is_file() and (tmp_path / "rifle" / "hierarchy.json").is_file()
     r = CliRunner().invoke(app, ["synth", "--category", "boat", "--n", "1", "--out", str(tmp_path)])
     assert r.exit_code != 0 and "unknown synthetic category 'boat'" in r.output
+
+
+@pytest.mark.parametrize("category", CATEGORIES)
+def test_shipped_tag_yaml_matches_grammar(category):
+    g = GRAMMARS[category]
+    shipped = g.dictionary()
+    assert shipped == g.grammar_dictionary()
+    assert shipped.category == category and set(shipped.tags) == set(PAPER_INIT[category])

@@ -320,7 +320,11 @@ def generate(category: str, n: int, out, seed: int = 0, noise: str = "paper", fm
     (root / "models").mkdir(parents=True, exist_ok=True)
     (root / "groundtruth").mkdir(parents=True, exist_ok=True)
     _hierarchy(category).save(root / "hierarchy.json")
-    atomic_write_bytes(root / "tags.yaml", _dictionary(category).to_yaml().encode())
+    from importlib import resources
+
+    shipped = resources.files("partminer") / "data" / "tags" / f"{category}.yaml"
+    text = shipped.read_text() if shipped.is_file() else _dictionary(category).to_yaml()
+    atomic_write_bytes(root / "tags.yaml", text.encode())
     items = [(category, i, seed, noise, fmt, str(out), weld) for i in range(start, start + n)]
     stats = []
     errors = []

@@ -160,7 +160,22 @@ class CategoryGrammar:
         return out
 
     def dictionary(self):
-        """The category's curated :class:`~partminer.tags.TagDictionary`."""
+        """The category's curated :class:`~partminer.tags.TagDictionary`.
+
+        Read from the shipped ``partminer/data/tags/<category>.yaml`` (a test keeps it equal to
+        :meth:`grammar_dictionary`).
+        """
+        from importlib import resources
+
+        from ..tags import TagDictionary
+
+        res = resources.files("partminer") / "data" / "tags" / f"{self.name}.yaml"
+        if res.is_file():
+            return TagDictionary.from_yaml(res.read_text())
+        return self.grammar_dictionary()
+
+    def grammar_dictionary(self):
+        """The dictionary built from :attr:`synonyms` and :attr:`exclude`."""
         from ..tags import TagDictionary
 
         return TagDictionary(
