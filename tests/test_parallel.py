@@ -90,8 +90,9 @@ def test_missing_dask_names_the_extra(monkeypatch):
         list(map_shapes(pid_of, [1], scheduler="tcp://127.0.0.1:8786", progress=False))
 
 
-def test_unreachable_scheduler_is_a_clear_error():
+def test_unreachable_scheduler_is_a_clear_error(monkeypatch):
     pytest.importorskip("distributed")
+    monkeypatch.setenv("PARTMINER_SCHEDULER_TIMEOUT", "1")
     with pytest.raises(PartminerError, match="cannot reach the Dask scheduler at tcp://127.0.0.1:9"):
         list(map_shapes(pid_of, [1], scheduler="tcp://127.0.0.1:9", progress=False))
 

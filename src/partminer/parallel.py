@@ -34,6 +34,8 @@ log = logging.getLogger(__name__)
 SCHEDULER_ENV = "PARTMINER_SCHEDULER"
 #: environment variable overriding the process start method (fork, forkserver, spawn)
 START_METHOD_ENV = "PARTMINER_START_METHOD"
+#: seconds to wait for a Dask scheduler to answer (env PARTMINER_SCHEDULER_TIMEOUT overrides)
+CONNECT_TIMEOUT = 20.0
 
 # thread pools of numeric libraries: one thread per worker process, or N workers oversubscribe
 _THREAD_VARS = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "NUMEXPR_NUM_THREADS")
@@ -200,7 +202,8 @@ def _map_dask(fn, items, scheduler, desc, progress):
     own = isinstance(scheduler, str)
     if own:
         try:
-            client = distributed.Client(scheduler, timeout="20s", set_as_default=False)
+            timeout = float(os.environ.get("PARTMINER_SCHEDULER_TIMEOUT", CONNECT_TIMEOUT))
+            client = distributed.Client(scheduler, timeout=f"{timeout}s", set_as_default=False)
         except OSError as e:
             raise PartminerError(f"cannot reach the Dask scheduler at {scheduler}: {e}") from e
     else:

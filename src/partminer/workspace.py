@@ -742,6 +742,7 @@ def ingest(
         ws._manifest["config"] = cfg_d
         ws._manifest["partminer_version"] = __version__
         last_ckpt = time.monotonic()
+        interval = CHECKPOINT_SECONDS
         fn = _IngestTask(cfg_d, ws.category)
         try:
             for (path, _sha), res, err in map_shapes(fn, todo, jobs=jobs, scheduler=scheduler,
@@ -764,11 +765,14 @@ def ingest(
                 rejected.pop(path, None)
                 report.ingested.append(sid)
                 report.n_faces += rec["shape"]["n_faces"]
-                if time.monotonic() - last_ckpt > CHECKPOINT_SECONDS:
+                if time.monotonic() - last_ckpt > interval:
+                    t_ck = time.monotonic()
                     _sync()
                     ws._write_tables(*ws._build_tables(records), records=records)
                     atomic_write_json(ws.path / "rejected.json", _sorted_rejections(rejected))
                     last_ckpt = time.monotonic()
+                    # a checkpoint rewrites whole tables: keep it under ~10% of the time
+                    interval = max(CHECKPOINT_SECONDS, 10 * (last_ckpt - t_ck))
         finally:
             # tables, manifest and rejections always describe what is stored, even on an error
             _sync()
