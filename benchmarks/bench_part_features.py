@@ -32,18 +32,18 @@ import os
 for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS"):
     os.environ[_v] = "1"
 
-import argparse  # noqa: E402
-import platform  # noqa: E402
-import statistics  # noqa: E402
-import sys  # noqa: E402
-import time  # noqa: E402
-from pathlib import Path  # noqa: E402
+import argparse
+import platform
+import statistics
+import sys
+import time
+from pathlib import Path
 
-import numpy as np  # noqa: E402
+import numpy as np
 
-from partminer.config import PartFeatureConfig  # noqa: E402
-from partminer.features import render  # noqa: E402
-from partminer.features.part import (  # noqa: E402
+from partminer.config import PartFeatureConfig
+from partminer.features import render
+from partminer.features.part import (
     feature_dims,
     lfd_descriptors,
     part_features,
@@ -51,9 +51,9 @@ from partminer.features.part import (  # noqa: E402
     surface_moments,
     voxel_occupancy,
 )
-from partminer.geometry import apply_transform, normalization_matrix  # noqa: E402
-from partminer.runinfo import atomic_write_json, write_run_record  # noqa: E402
-from partminer.scene import Mesh, SceneGraph, Shape  # noqa: E402
+from partminer.geometry import apply_transform, normalization_matrix
+from partminer.runinfo import atomic_write_json, write_run_record
+from partminer.scene import Mesh, SceneGraph, Shape
 
 SEED = 0
 REPO = Path(__file__).resolve().parents[1]
@@ -92,7 +92,7 @@ def _part(rng, n_faces):
     def sbox(u, v):
         t, p = 2 * np.pi * u, np.pi * v
         e = 0.2
-        sg = lambda x: np.sign(x) * np.abs(x) ** e  # noqa: E731
+        sg = lambda x: np.sign(x) * np.abs(x) ** e
         return np.stack([sg(np.sin(p)) * sg(np.cos(t)), sg(np.cos(p)), sg(np.sin(p)) * sg(np.sin(t))], 1)
     return _grid_tube(n, n, sbox)
 
@@ -134,7 +134,7 @@ def synth_shapes(n: int, tmp: Path) -> tuple[list[Shape], str]:
     try:
         from partminer import io as pio
         from partminer.synth import generate
-    except Exception as e:  # not landed yet
+    except Exception as e:  # noqa: BLE001 -- synth not available: reported, skipped
         return [], f"synth unavailable: {type(e).__name__}: {e}"
     per = max(1, -(-n // len(SYNTH_CATEGORIES)))
     shapes = []
@@ -142,7 +142,7 @@ def synth_shapes(n: int, tmp: Path) -> tuple[list[Shape], str]:
         for c in SYNTH_CATEGORIES:
             out = Path(generate(c, per, tmp, seed=SEED, noise="paper", fmt="glb", jobs=1))
             shapes += [pio.read(p) for p in sorted(out.rglob("*.glb"))[:per]]
-    except Exception as e:
+    except Exception as e:  # noqa: BLE001 -- a synth failure is reported, not fatal
         return shapes[:n], f"synth failed after {len(shapes)} shapes: {type(e).__name__}: {e}"
     return shapes[:n], f"{min(n, len(shapes))} synth shapes (noise 'paper'), {per} per category"
 
@@ -150,7 +150,7 @@ def synth_shapes(n: int, tmp: Path) -> tuple[list[Shape], str]:
 def real_shapes(n: int) -> tuple[list[Shape], str]:
     try:
         from partminer import io as pio
-    except Exception as e:
+    except Exception as e:  # noqa: BLE001 -- io not available: reported, skipped
         return [], f"io unavailable: {e}"
     if not REAL.is_dir():
         return [], f"no real data at {REAL}"
@@ -163,7 +163,7 @@ def real_shapes(n: int) -> tuple[list[Shape], str]:
             break
         try:
             out.append(pio.read(p))
-        except Exception:
+        except Exception:  # noqa: BLE001 -- unreadable files are counted and skipped
             bad += 1
     return out, f"{len(out)} real files ({bad} unreadable skipped)"
 
@@ -171,7 +171,6 @@ def real_shapes(n: int) -> tuple[list[Shape], str]:
 # ----------------------------------------------------------------------------- timing
 def stage_times(shape: Shape, cfg: PartFeatureConfig) -> dict[str, float]:
     """The stages of part_features, timed separately (same code path)."""
-    t = {}
     m, g = shape.mesh, shape.graph
     t0 = time.perf_counter()
     v = apply_transform(m.vertices, normalization_matrix(m.vertices))

@@ -9,7 +9,6 @@ import math
 import numpy as np
 import pytest
 
-from .conftest import box, boxes_shape
 from partminer.config import PartFeatureConfig
 from partminer.errors import ConfigError, ValidationError
 from partminer.features import render
@@ -24,6 +23,8 @@ from partminer.features.part import (
 )
 from partminer.features.render import node_silhouettes, rasterize_triangles
 from partminer.scene import Mesh, SceneGraph, Shape
+
+from .conftest import box, boxes_shape
 
 needs_embree = pytest.mark.skipif(not render.has_embree(), reason="embreex is not installed")
 BACKENDS = ["numpy", pytest.param("embree", marks=needs_embree)]
@@ -131,14 +132,14 @@ def voxel_loop(v, f, fnode, parent, G):
             pts = list(corners)
         else:
             height = np.linalg.norm(np.cross(q1 - q0, q2 - q0)) / L
-            nh = max(int(math.ceil(height / (h / 2))), 1)
+            nh = max(math.ceil(height / (h / 2)), 1)
             for j in range(nh + 1):
                 tt = j / nh
                 a, b = q0 + tt * (q2 - q0), q1 + tt * (q2 - q1)
-                nj = max(int(math.ceil(L * (1 - tt) / (h / 2))), 1)
+                nj = max(math.ceil(L * (1 - tt) / (h / 2)), 1)
                 pts += [a + (i / nj) * (b - a) for i in range(nj + 1)]
         for p in pts:
-            x, y, z = (min(max(int(math.floor(c)), 0), G - 1) for c in (p - origin) / h)
+            x, y, z = (min(max(math.floor(c), 0), G - 1) for c in (p - origin) / h)
             node = fnode[t]
             while node >= 0:
                 sets[node].add((x * G + y) * G + z)
@@ -265,7 +266,6 @@ def test_inner_node_is_union_of_children():
     v = m.vertices
     v = (v - (v.min(0) + v.max(0)) / 2) / np.linalg.norm(v.max(0) - v.min(0))
     occ = voxel_occupancy(v, m.faces, g.face_node, g.parent, 30)
-    area, first, _ = surface_moments(v, m.faces, g.face_node, g)
     for n in range(g.n_nodes):
         fa = g.faces_of(n)
         own = np.flatnonzero(g.face_node == n)
@@ -485,3 +485,18 @@ def test_cli_features(tmp_path):
     assert res.exit_code == 0 and "0 shapes computed" in res.output and "2 cached" in res.output
     res = runner.invoke(app, ["features", str(tmp_path / "nope")])
     assert res.exit_code == 1 and "not a partminer workspace" in res.output
+
+
+@pytest.mark.realdata
+def test_real_models_give_finite_features(real_data):
+    from partminer import io as pio
+
+    files = sorted(real_data.glob("kenney-car-kit/**/*.glb"))[:4] + sorted(real_data.glob("quaternius/**/*.fbx"))[:2]
+    assert files
+    for p in files:
+        s = pio.read(p)
+        x = part_features(s)
+        for key in FEATURE_KEYS:
+            assert np.isfinite(x[key]).all(), (p, key)
+        assert x["diameter"][0, 0] == pytest.approx(1.0, abs=1e-6)  # the root in its own frame
+        assert (x["area"] > 0).all() and (x["area"] <= x["area"][0, 0] + 1e-7).all()

@@ -46,7 +46,7 @@ from typing import Any
 import numpy as np
 
 from ..config import PartFeatureConfig
-from ..geometry import FRONT_AXIS, UP_AXIS, face_areas, normalization_matrix, apply_transform
+from ..geometry import FRONT_AXIS, UP_AXIS, apply_transform, face_areas, normalization_matrix
 from .hog import hog, hog_dim
 from .render import lfd_normalisation, node_frames, node_silhouettes, silhouette_backend
 
@@ -145,7 +145,6 @@ def pca_frames(cov: np.ndarray, up_axis: int = UP_AXIS) -> np.ndarray:
         than floating-point noise. All-zero covariances give zero frames.
     """
     cov = np.asarray(cov, dtype=np.float64)
-    k = len(cov)
     tr = np.trace(cov, axis1=1, axis2=2)
     ok = tr > 0
     scale = np.where(ok, tr, 1.0)[:, None, None]
@@ -360,8 +359,7 @@ def part_features(shape, config: PartFeatureConfig | None = None) -> dict[str, n
     empty = ~has_faces
     if empty.any():
         log.debug("shape %s: %d node(s) without faces get zero features", shape.id, int(empty.sum()))
-        for key in out:
-            out[key] = np.where(empty[:, None], 0.0, out[key])
+        out = {key: np.where(empty[:, None], 0.0, val) for key, val in out.items()}
     return {key: np.ascontiguousarray(out[key], dtype=np.float32) for key in FEATURE_KEYS}
 
 
@@ -489,8 +487,8 @@ __all__ = [
     "STAGE",
     "compute_part_features",
     "feature_dims",
-    "load_part_features",
     "lfd_descriptors",
+    "load_part_features",
     "part_features",
     "pca_frames",
     "surface_moments",

@@ -60,7 +60,7 @@ def has_embree() -> bool:
     try:
         from embreex import rtcore_scene  # noqa: F401
         from embreex.mesh_construction import TriangleMesh  # noqa: F401
-    except Exception:  # ImportError, or a broken binary wheel
+    except Exception:  # noqa: BLE001 -- ImportError, or a broken binary wheel
         return False
     return True
 
