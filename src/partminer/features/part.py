@@ -218,22 +218,23 @@ def voxel_occupancy(
     origin = (lo + hi) / 2 - side / 2
     h = side / G
 
-    def voxel_of(p):
-        idx = np.clip(np.floor((p - origin) / h).astype(np.int64), 0, G - 1)
+    def voxel_of(p):  # p in voxel units
+        idx = np.minimum(np.maximum(np.floor(p).astype(np.int64), 0), G - 1)
         return (idx[..., 0] * G + idx[..., 1]) * G + idx[..., 2]
 
-    tri = vertices[faces]
+    vu = (vertices - origin) / h  # voxel units: voxel (x, y, z) is [x, x+1) x [y, y+1) x [z, z+1)
+    tri = vu[faces]
     e2 = np.maximum(np.maximum(((tri[:, 0] - tri[:, 1]) ** 2).sum(1), ((tri[:, 1] - tri[:, 2]) ** 2).sum(1)),
                     ((tri[:, 2] - tri[:, 0]) ** 2).sum(1))
     # triangles whose longest edge is at most h / 2: the samples are the corners, whose voxels
     # are computed once per vertex
-    small = e2 <= (h / 2) ** 2
+    small = e2 <= 0.25
     if small.any():
-        vv = voxel_of(vertices)
+        vv = voxel_of(vu)
         occ[np.repeat(face_node[small], 3), vv[faces[small]].ravel()] = True
     big = np.flatnonzero(~small)
     if len(big):
-        pts, owner = _row_samples(tri[big], face_node[big], h / 2)
+        pts, owner = _row_samples(tri[big], face_node[big], 0.5)
         occ[owner, voxel_of(pts)] = True
     _or_up(occ, parent)
     return occ
@@ -258,24 +259,24 @@ def _row_samples(tri: np.ndarray, owner: np.ndarray, step: float) -> tuple[np.nd
     lens = np.stack([((tri[:, 1] - tri[:, 0]) ** 2).sum(1), ((tri[:, 2] - tri[:, 1]) ** 2).sum(1),
                      ((tri[:, 0] - tri[:, 2]) ** 2).sum(1)], 1)
     l = np.argmax(lens, axis=1)  # base edge (q0, q1) = the longest, q2 the opposite corner
-    perm = np.array([[0, 1, 2], [1, 2, 0], [2, 0, 1]])[l]
-    q = np.take_along_axis(tri, perm[:, :, None], axis=1)
-    base = q[:, 1] - q[:, 0]
-    L = np.sqrt((base**2).sum(1))
-    height = np.linalg.norm(np.cross(base, q[:, 2] - q[:, 0]), axis=1) / np.maximum(L, 1e-300)
+    ar = np.arange(len(tri))
+    q0, q1, q2 = tri[ar, l], tri[ar, (l + 1) % 3], tri[ar, (l + 2) % 3]
+    base = q1 - q0
+    L = np.sqrt(lens[ar, l])
+    height = np.linalg.norm(np.cross(base, q2 - q0), axis=1) / np.maximum(L, 1e-300)
     nh = np.maximum(np.ceil(height / step), 1).astype(np.int64)
-    # rows j = 0..nh at t = j / nh between the base and the opposite corner
-    rt = np.repeat(np.arange(len(tri)), nh + 1)
+    # rows j = 0..nh at t = j / nh, from a = q0 + t (q2 - q0) to b = q1 + t (q2 - q1) = a + (1 - t) base
+    rt = np.repeat(ar, nh + 1)
     first = np.cumsum(nh + 1) - (nh + 1)
     j = np.arange(len(rt)) - np.repeat(first, nh + 1)
-    t = (j / nh[rt])[:, None]
-    a = q[rt, 0] + t * (q[rt, 2] - q[rt, 0])
-    b = q[rt, 1] + t * (q[rt, 2] - q[rt, 1])
-    nj = np.maximum(np.ceil(L[rt] * (1 - t[:, 0]) / step), 1).astype(np.int64)
+    t = j / nh[rt]
+    a = q0[rt] + t[:, None] * (q2 - q0)[rt]
+    d = base[rt] * (1 - t)[:, None]
+    nj = np.maximum(np.ceil(L[rt] * (1 - t) / step), 1).astype(np.int64)
     pr = np.repeat(np.arange(len(rt)), nj + 1)
     first = np.cumsum(nj + 1) - (nj + 1)
     i = (np.arange(len(pr)) - np.repeat(first, nj + 1)) / nj[pr]
-    pts = a[pr] + i[:, None] * (b[pr] - a[pr])
+    pts = a[pr] + i[:, None] * d[pr]
     return pts, owner[rt[pr]]
 
 
