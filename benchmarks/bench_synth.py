@@ -117,6 +117,28 @@ def main() -> None:
                        "shapes_per_second": round(args.n / dt, 2), "target": "2000 shapes in <= 120 s",
                        "seconds_per_2000": round(2000 * dt / args.n, 1)}
     shutil.rmtree(tmp / "speed", ignore_errors=True)
+    # 1b. CPU time per shape and stage, serial in this process (robust to other load on the machine)
+    from partminer.io.writers import glb_bytes
+    from partminer.synth.generate import _npz_bytes, make_shape, sidecar_arrays
+
+    cpu = {"make_shape": 0.0, "glb": 0.0, "sidecar": 0.0}
+    m = min(args.n, 100)
+    for i in range(m):
+        t0 = time.process_time()
+        s = make_shape(args.category, i)
+        t1 = time.process_time()
+        glb_bytes(s.shape)
+        t2 = time.process_time()
+        _npz_bytes(sidecar_arrays(s))
+        t3 = time.process_time()
+        cpu["make_shape"] += t1 - t0
+        cpu["glb"] += t2 - t1
+        cpu["sidecar"] += t3 - t2
+    per = {k: round(1000 * v / m, 1) for k, v in cpu.items()}
+    total = sum(cpu.values()) / m
+    result["speed"]["cpu_ms_per_shape"] = per
+    result["speed"]["cpu_ms_per_shape_total"] = round(1000 * total, 1)
+    result["speed"]["estimated_seconds_per_2000_on_2_idle_cores"] = round(2000 * total / 2, 1)
     # 2. per category: rate and statistics of the files read back
     per_cat, all_shapes = {}, []
     for c in CATEGORIES:

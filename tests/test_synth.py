@@ -345,3 +345,12 @@ def test_shipped_tag_yaml_matches_grammar(category):
     shipped = g.dictionary()
     assert shipped == g.grammar_dictionary()
     assert shipped.category == category and set(shipped.tags) == set(PAPER_INIT[category])
+
+
+def test_bars_match_bar():
+    p0 = np.array([[0, 0, 0], [1, 2, 3], [0, 1, 0]], float)
+    p1 = np.array([[1, 0, 0], [1, 2, 4], [0, 3, 0]], float)
+    many = sg.bars(p0, p1, 0.1, 7)
+    for i in range(3):
+        v, f = sg.bar(p0[i], p1[i], 0.1, 7)
+        assert np.allclose(many[i][0], v) and np.array_equal(many[i][1], f)

@@ -259,6 +259,37 @@ def tube(path, radius, segments: int, caps: bool = True) -> Component:
     return np.concatenate(verts), np.concatenate(faces)
 
 
+def bars(p0, p1, radius: float, segments: int = 8) -> list[Component]:
+    """Many straight capped tubes at once (one vectorised computation, one component each).
+
+    Parameters
+    ----------
+    p0, p1 : (b, 3) float
+        End points.
+    radius : float
+    segments : int
+
+    Returns
+    -------
+    list of b components, equal to ``[bar(p0[i], p1[i], radius, segments) for i in range(b)]``.
+    """
+    p0 = np.asarray(p0, dtype=np.float64).reshape(-1, 3)
+    p1 = np.asarray(p1, dtype=np.float64).reshape(-1, 3)
+    s = max(3, int(segments))
+    t = p1 - p0
+    t = t / np.maximum(np.linalg.norm(t, axis=1, keepdims=True), 1e-12)
+    ref = np.where(np.abs(t[:, 1:2]) < 0.9, [[0.0, 1.0, 0.0]], [[1.0, 0.0, 0.0]])
+    n = _cross(t, ref)
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
+    b = _cross(t, n)
+    cs, sn = _circle(s)
+    off = radius * (cs[None, :, None] * n[:, None, :] + sn[None, :, None] * b[:, None, :])  # (b, s, 3)
+    verts = np.concatenate([p0[:, None] + off, p1[:, None] + off, p0[:, None], p1[:, None]], axis=1)
+    faces = np.concatenate([grid_faces(s, 1, wrap_u=True), _fan(2 * s, np.arange(s), reverse=True),
+                            _fan(2 * s + 1, np.arange(s) + s)])
+    return [(verts[i], faces) for i in range(len(p0))]
+
+
 def bar(p0, p1, radius: float, segments: int = 8) -> Component:
     """A straight capped tube from ``p0`` to ``p1``."""
     return tube(np.stack([np.asarray(p0, float), np.asarray(p1, float)]), radius, segments)

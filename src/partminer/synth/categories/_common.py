@@ -28,12 +28,11 @@ def rim_parts(b, center, radius: float, width: float, spokes: int, axis=AXLE_X, 
     axis = np.asarray(axis)
     e1, e2, axle = axis @ np.array([1.0, 0, 0]), axis @ np.array([0, 0, 1.0]), axis @ np.array([0, 1.0, 0])
     ang0 = b.uniform(0, np.pi)
-    for k in range(spokes):  # a handful of spokes, each its own component
-        a = ang0 + 2 * np.pi * k / spokes
-        d = np.cos(a) * e1 + np.sin(a) * e2  # in the wheel plane
-        p0 = np.asarray(center) + 0.22 * rim_r * d
-        p1 = np.asarray(center) + 0.9 * rim_r * d
-        out.append(g.bar(p0, p1, 0.06 * rim_r, b.seg(6, 4)))
+    if spokes:  # each spoke its own component, built in one vectorised call
+        a = ang0 + 2 * np.pi * np.arange(spokes) / spokes
+        d = np.cos(a)[:, None] * e1 + np.sin(a)[:, None] * e2  # in the wheel plane
+        c = np.asarray(center, dtype=np.float64)
+        out += g.bars(c + 0.22 * rim_r * d, c + 0.9 * rim_r * d, 0.06 * rim_r, b.seg(6, 4))
     if bolts and b.res > 1.2:
         for k in range(5):
             a = 2 * np.pi * k / 5
