@@ -45,7 +45,9 @@ def _sphere(n_lat: int, n_lon: int, centre, r: float):
     v = np.stack([np.sin(t) * np.cos(p), np.cos(t), np.sin(t) * np.sin(p)], -1).reshape(-1, 3)
     v = np.concatenate([[[0, 1, 0]], v, [[0, -1, 0]]]) * r + np.asarray(centre, float)
     nb = len(th)
-    idx = lambda i, j: 1 + i * n_lon + (j % n_lon)  # noqa: E731
+    def idx(i, j):
+        return 1 + i * n_lon + (j % n_lon)
+
     f = []
     for j in range(n_lon):
         f.append([0, idx(0, j + 1), idx(0, j)])
@@ -155,7 +157,7 @@ def run_one(paths: list[str], ws: str, jobs: int) -> dict:
         "files_per_cpu_s": round(n / max(cpu + cpu_children, 1e-9), 2),
         "faces_per_cpu_s": round(rep.n_faces / max(cpu + cpu_children, 1e-9)),
         "peak_rss_parent_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
-        "peak_rss_worker_mb": round(kids.rss_max / 2**20, 1),
+        "peak_rss_worker_mb": round(kids.rss_max / 2**20, 1) if kids.cpu else None,
         "startup_s": round(startup, 3),
         "rerun_s": round(rerun, 3),
         "rerun_skipped": len(rep2.skipped),
@@ -182,6 +184,7 @@ def main() -> None:
     results = {"partminer_version": __version__, "python": sys.version.split()[0],
                "platform": platform.platform(), "cpu_count": os.cpu_count(),
                "time": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+               "load_average_before": list(os.getloadavg()),
                "command": "python benchmarks/bench_ingest.py " + " ".join(sys.argv[1:]),
                "runs": {}}
     with tempfile.TemporaryDirectory() as tmp:
@@ -211,6 +214,7 @@ def main() -> None:
                       f"peak RSS parent {r['peak_rss_parent_mb']} MB, worker "
                       f"{r['peak_rss_worker_mb']} MB; re-run {r['rerun_s']:.2f}s "
                       f"({r['rerun_skipped']} skipped)", flush=True)
+    results["load_average_after"] = list(os.getloadavg())
     a.out.parent.mkdir(parents=True, exist_ok=True)
     a.out.write_text(json.dumps(results, indent=2) + "\n")
     print(f"wrote {a.out}")

@@ -170,7 +170,7 @@ def test_suggest_counts_real_names():
     for bad in ["sun", "lamp", "camera", "cube", "root", "rootnode", "front", "back", "left"]:
         assert bad not in d.tags, bad
     # most frequent first
-    assert list(d.tags)[0] == "wheel"
+    assert next(iter(d.tags)) == "wheel"
     # the dictionary it suggests maps the real names back
     assert d.tag_of("SportsCar_FrontLeftWheel") == "wheel"
     assert d.tag_of("Sun.001") is None

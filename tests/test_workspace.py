@@ -407,9 +407,10 @@ def test_second_ingest_is_refused_while_one_runs(models, tmp_path):
     from partminer.workspace import _Lock
 
     ws = Workspace.create(tmp_path / "ws", "car")
-    with _Lock(ws.path / ".lock"):
-        with pytest.raises(WorkspaceError, match="another ingest is writing to this workspace .pid"):
-            ingest([models], ws, jobs=1, progress=False)
+    with _Lock(ws.path / ".lock"), pytest.raises(
+        WorkspaceError, match="another ingest is writing to this workspace .pid"
+    ):
+        ingest([models], ws, jobs=1, progress=False)
     assert len(ingest([models], ws, jobs=1, progress=False).ingested) == 3
 
 

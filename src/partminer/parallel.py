@@ -132,7 +132,7 @@ def _map_serial(fn, items, desc, progress):
         for item in items:
             try:
                 res, err = fn(item), None
-            except Exception as e:  # returned, not raised: one bad item never stops a batch
+            except Exception as e:  # noqa: BLE001 - returned, not raised: one bad item never stops a batch
                 res, err = None, e
             bar.update(1)
             yield item, res, err
@@ -178,7 +178,7 @@ def _map_pool(fn, items, workers, desc, progress):
                     item = pending.pop(fut)
                     try:
                         res, err = fut.result(), None
-                    except Exception as e:  # includes BrokenProcessPool when a worker died
+                    except Exception as e:  # noqa: BLE001 - includes BrokenProcessPool when a worker died
                         res, err = None, e
                     bar.update(1)
                     yield item, res, err
@@ -219,7 +219,7 @@ def _map_dask(fn, items, scheduler, desc, progress):
                 item = item_of[fut.key]
                 try:
                     res, err = fut.result(), None
-                except Exception as e:
+                except Exception as e:  # noqa: BLE001 - the task's own error, re-raised by dask
                     res, err = None, e
                 fut.release()
                 bar.update(1)

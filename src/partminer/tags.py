@@ -61,8 +61,12 @@ from .errors import ConfigError
 
 log = logging.getLogger(__name__)
 
+def _wordset(text: str) -> frozenset[str]:
+    return frozenset(text.split())
+
+
 #: words that say where a part is, not what it is; set aside by :func:`tokenize`
-QUALIFIERS = frozenset(
+QUALIFIERS = _wordset(
     """
     left right front back rear top bottom upper lower up down inner outer middle mid center centre
     side l r f b lt rt lh rh fl fr rl rr bl br lf rf lr lb rb ft bk frt
@@ -70,11 +74,11 @@ QUALIFIERS = frozenset(
     gauche droite droit avant arriere haut bas
     izquierda izquierdo derecha derecho delantera delantero trasera trasero
     sinistra sinistro destra destro anteriore posteriore
-    """.split()
+    """
 )
 
 #: names that say nothing about the part (modelling-tool defaults, primitives, containers)
-GENERIC_NAMES = frozenset(
+GENERIC_NAMES = _wordset(
     """
     mesh meshes object objects obj cube box cylinder sphere plane polysurface poly surface pcube
     pcylinder psphere pplane ptorus torus cone circle disc disk capsule icosphere ico prism pyramid
@@ -85,15 +89,15 @@ GENERIC_NAMES = frozenset(
     collada visual sketchup fbx obj gltf blender maya max copy tmp temp new low high
     lowpoly highpoly hipoly lod g o
     small big large little tall long short wide narrow simple basic
-    """.split()
+    """
 )
 
 #: nodes that are not parts of the object (cameras, lights, helpers of the scene)
-NON_PART_NAMES = frozenset(
+NON_PART_NAMES = _wordset(
     """
     camera cameras cam lamp lamps light lights sun spot spotlight point hemi omni area target
     world sky skydome environment env ambient directional illumination
-    """.split()
+    """
 )
 
 #: opposite qualifiers: a compound such as ``backpillow`` is only suggested when its mirror

@@ -532,7 +532,7 @@ def _ingest_one(path: str, config: dict, category: str, sha1: str) -> dict:
         return {"status": "rejected", "path": path, "reason": f"{path}: {e}", "kind": "invalid"}
     except MemoryError:
         return {"status": "rejected", "path": path, "reason": f"{path}: out of memory", "kind": "memory"}
-    except Exception as e:  # an importer or reader bug: still one line naming the file
+    except Exception as e:  # noqa: BLE001 - an importer or reader bug: one line naming the file
         return {"status": "rejected", "path": path,
                 "reason": f"{path}: unexpected {type(e).__name__}: {e}", "kind": "error"}
 
