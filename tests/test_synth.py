@@ -354,3 +354,21 @@ def test_bars_match_bar():
     for i in range(3):
         v, f = sg.bar(p0[i], p1[i], 0.1, 7)
         assert np.allclose(many[i][0], v) and np.array_equal(many[i][1], f)
+
+
+def test_ingest_gives_intended_trees_and_ground_truth(tmp_path):
+    from partminer.workspace import Workspace, ingest
+
+    generate("bus", 3, tmp_path / "repo", seed=0, jobs=1, progress=False)
+    ws = Workspace.create(tmp_path / "ws", "bus")
+    ingest([tmp_path / "repo" / "bus" / "models"], ws, jobs=1)
+    ids = ws.shape_ids()
+    assert len(ids) == 3
+    for sid in ids:
+        sh = ws.load_shape(sid)
+        i = int(Path(sh.source).stem.rsplit("_", 1)[1])
+        s = make_shape("bus", i)
+        exp = s.expected_graph()
+        assert sh.graph.parent.tolist() == exp.parent.tolist() and list(sh.graph.name) == list(exp.name)
+        gt = ground_truth(sh, tmp_path / "repo")
+        assert np.array_equal(gt.node_label, s.node_label[s.shape.graph.face_count > 0])
