@@ -37,6 +37,10 @@ START_METHOD_ENV = "PARTMINER_START_METHOD"
 #: seconds to wait for a Dask scheduler to answer (env PARTMINER_SCHEDULER_TIMEOUT overrides)
 CONNECT_TIMEOUT = 20.0
 
+#: modules the forkserver imports once, so that every worker starts with them loaded
+FORKSERVER_PRELOAD = ["numpy", "scipy.sparse", "scipy.spatial", "partminer.scene", "partminer.io",
+                      "partminer.workspace"]
+
 # thread pools of numeric libraries: one thread per worker process, or N workers oversubscribe
 _THREAD_VARS = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "NUMEXPR_NUM_THREADS")
 
@@ -150,11 +154,19 @@ def _start_method() -> str:
     return "forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn"
 
 
+def _module_of(fn) -> str:
+    f = getattr(fn, "func", fn)  # functools.partial
+    return getattr(f, "__module__", None) or type(f).__module__
+
+
 def _map_pool(fn, items, workers, desc, progress):
     import multiprocessing as mp
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
     ctx = mp.get_context(_start_method())
+    if ctx.get_start_method() == "forkserver":
+        # set before the server starts (no effect later); import errors there are ignored
+        ctx.set_forkserver_preload(list(dict.fromkeys([*FORKSERVER_PRELOAD, _module_of(fn)])))
     window = 4 * workers  # bounded number of submitted-but-unfinished items
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init)
     log.debug("process pool: %d workers (%s), %d items", workers, ctx.get_start_method(), len(items))
