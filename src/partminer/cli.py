@@ -126,8 +126,11 @@ def tags_suggest_cmd(
     min_fraction: float = typer.Option(0.0, "--min-fraction", help="... and in this fraction of shapes."),
     max_tags: int = typer.Option(100, "--max-tags", help="Keep at most this many tags."),
 ):
-    """Count the names of every shape (percentage of shapes, the paper's 'Init') and write an
-    editable tag dictionary; generic names and cameras/lights are left out."""
+    """Suggest an editable tag dictionary from the node names of every shape.
+
+    Counts each name token by the percentage of shapes having it (the paper's 'Init' column);
+    generic names (Mesh, Cube, Group, ...) and cameras/lights are left out.
+    """
     from .errors import PartminerError
     from .runinfo import write_run_record
     from .tags import TagDictionary, names_by_shape
