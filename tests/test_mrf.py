@@ -91,7 +91,7 @@ def _three_boxes():
 
 def test_component_distances_closest_points():
     v, f, cc = _three_boxes()
-    pts, pcc = mrf.sample_components(v, f, cc, 400, rng=0)
+    pts, pcc = mrf.sample_components(v, f, cc, 400, rng=0, n_total=0)
     assert pts.shape == (1200, 3) and np.bincount(pcc).tolist() == [400, 400, 400]
     pairs, d = mrf.component_distances(pts, pcc, 3, 2)
     got = {(int(a), int(b)): float(x) for (a, b), x in zip(pairs, d)}
@@ -100,6 +100,25 @@ def test_component_distances_closest_points():
     assert abs(got[(0, 1)] - 0.5) < 0.1 and abs(got[(1, 2)] - 7.5) < 0.1 and abs(got[(0, 2)] - 9.0) < 0.1
     e, dist, K = mrf.component_graph(v, f, cc, k_max=30, k_fraction=0.01, n_samples=50, rng=0)
     assert K == 1 and e.tolist() == [[0, 1], [1, 2]]
+
+
+def test_sample_counts_follow_area():
+    v, f, cc = _three_boxes()
+    _, pcc = mrf.sample_components(v, f, cc, 4, rng=0, n_total=300)
+    assert np.bincount(pcc).tolist() == [100, 100, 100]
+    _, pcc = mrf.sample_components(v, f, cc, 150, rng=0, n_total=300)
+    assert np.bincount(pcc).tolist() == [150, 150, 150]
+
+
+def test_adjacent_components_grid():
+    pts = np.array([[0.0, 0, 0], [0.05, 0, 0], [0.5, 0, 0], [0.58, 0, 0], [3.0, 0, 0]])
+    pcc = np.array([0, 1, 1, 2, 3])
+    # h = 0.1: 0-1 (0.05 apart) and 1-2 (0.08 apart) adjacent, 3 alone
+    assert mrf.adjacent_components(pts, pcc, 0.1).tolist() == [[0, 1], [1, 2]]
+    assert mrf.adjacent_components(pts, pcc, 0.01).tolist() == []
+    v, f, cc = _three_boxes()
+    e, d, K, adj = mrf.component_graph(v, f, cc, rng=0, adjacency_distance=0.6)
+    assert adj.tolist() == [[0, 1]]
 
 
 def test_face_graph_weights_naive_reference():

@@ -104,15 +104,17 @@ class SegmentationConfig(StageConfig):
     min_probability: float = 1e-6
     #: surface samples per connected component for component distances
     cc_samples: int = 24
-    #: components whose closest samples are within this fraction of the bounding-box diagonal
-    #: count as adjacent for bottom-up grouping
+    #: components with surface samples in neighbouring grid cells of this size (fraction of the
+    #: bounding-box diagonal) count as adjacent for bottom-up grouping
     adjacency_tolerance: float = 0.02
+    #: area-weighted surface samples (at least 4 per component) for that adjacency test
+    adjacency_samples: int = 10000
     # ---- large meshes
     #: face features are computed on at most this many faces (a subsample with every
     #: component represented); labels propagate to the other faces (see docs)
     max_feature_faces: int = 20000
-    #: number of CPU threads torch may use (0 = torch's default)
-    torch_threads: int = 0
+    #: CPU threads torch may use (0 = torch default; 1 is much faster on a loaded machine)
+    torch_threads: int = 1
 
     def __post_init__(self):
         if self.mode not in {"cc", "face", "auto"}:

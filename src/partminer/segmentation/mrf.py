@@ -5,11 +5,17 @@
 * **CC mode** — sites are connected components, ``w_uv = 1``, and ``E`` joins every component
   to its ``K = min(30, ceil(0.01 N_cc))`` nearest components (:func:`component_graph`).
   *Component distance* is the distance between the closest points of the two components,
-  measured on ``cc_samples`` area-weighted surface samples per component with a cKDTree: every sample
+  measured on area-weighted surface samples (10,000 over the surface, at least ``cc_samples``
+  per component) with a cKDTree: every sample
   queries its k nearest samples, the minimum over sample pairs gives the component distance,
   and k doubles for the components that have not yet found K other components. This is exact
   for touching or interpenetrating components up to the sampling density, and an
   approximation (a slight over-estimate) otherwise.
+* **Adjacency for grouping** — components are *adjacent* when dense surface samples of the two
+  (10,000 over the surface, area-weighted, at least 4 per component) fall into the same or
+  neighbouring cells of a grid of ``adjacency_tolerance`` x the bbox diagonal
+  (:func:`adjacent_components`): closest points within one cell size are always adjacent,
+  beyond 3.5 cell sizes never.
 * **Face mode** — sites are faces; ``E`` joins faces whose centroids are among each other's K
   nearest (either direction) plus all faces sharing an edge, with the weight after
   ``eqn:mrfseg``: ``w_uv = lambda_t exp(-kappa1 2 phi/pi - d^2 / (2 (kappa2 d_r)^2))``,
@@ -198,13 +204,18 @@ def neighbour_count(n: int, k_max: int = 30, k_fraction: float = 0.01) -> int:
 
 
 def sample_components(vertices: np.ndarray, faces: np.ndarray, face_cc: np.ndarray,
-                      n_per_cc: int = 24, rng=None) -> tuple[np.ndarray, np.ndarray]:
-    """``n_per_cc`` area-weighted surface samples on every connected component.
+                      n_per_cc: int = 24, rng=None, n_total: int = 10000
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """Area-weighted surface samples on every connected component.
+
+    Component ``c`` gets ``max(n_per_cc, round(n_total * area_c / area))`` samples, so that
+    large components are sampled densely enough for closest-point distances (the spacing of
+    ``n_total`` samples over the whole surface) and small ones still get ``n_per_cc``.
 
     Returns
     -------
-    points : (n_cc * n_per_cc, 3) float
-    point_cc : (n_cc * n_per_cc,) int
+    points : (p, 3) float
+    point_cc : (p,) int, sorted
     """
     from .. import geometry
 
@@ -215,25 +226,27 @@ def sample_components(vertices: np.ndarray, faces: np.ndarray, face_cc: np.ndarr
     order = np.argsort(face_cc, kind="stable")
     a = area[order]
     cc_sorted = face_cc[order]
-    # zero-area components: sample their faces uniformly instead
     cc_area = np.bincount(face_cc, weights=area, minlength=n_cc)
-    flat = cc_area[cc_sorted] <= 0
+    flat = cc_area[cc_sorted] <= 0  # zero-area components: sample their faces uniformly
     a = np.where(flat, 1.0, a)
     cum = np.cumsum(a)
     start = np.searchsorted(cc_sorted, np.arange(n_cc), side="left")
     end = np.searchsorted(cc_sorted, np.arange(n_cc), side="right")
     base = np.where(start > 0, cum[np.maximum(start - 1, 0)], 0.0)
-    base[start == 0] = 0.0
     tot = cum[end - 1] - base
-    u = base[:, None] + rng.random((n_cc, n_per_cc)) * tot[:, None]
-    pos = np.searchsorted(cum, u.ravel(), side="right")
-    pos = np.clip(pos, np.repeat(start, n_per_cc), np.repeat(end - 1, n_per_cc))
+    total_area = cc_area.sum()
+    share = cc_area / total_area if total_area > 0 else np.full(n_cc, 1.0 / n_cc)
+    counts = np.maximum(int(n_per_cc), np.round(n_total * share).astype(np.int64))
+    point_cc = np.repeat(np.arange(n_cc), counts)
+    u = base[point_cc] + rng.random(len(point_cc)) * tot[point_cc]
+    pos = np.searchsorted(cum, u, side="right")
+    pos = np.clip(pos, start[point_cc], end[point_cc] - 1)
     fi = order[pos]
     r1 = np.sqrt(rng.random(len(fi)))
     r2 = rng.random(len(fi))
     v = np.asarray(vertices)[np.asarray(faces)[fi]]
     pts = (1 - r1)[:, None] * v[:, 0] + (r1 * (1 - r2))[:, None] * v[:, 1] + (r1 * r2)[:, None] * v[:, 2]
-    return pts, np.repeat(np.arange(n_cc), n_per_cc)
+    return pts, point_cc
 
 
 def component_distances(points: np.ndarray, point_cc: np.ndarray, n_cc: int, k: int
@@ -293,10 +306,56 @@ def _min_per_pair(a, b, d, n):
     return key // n, key % n, d
 
 
+def adjacent_components(points: np.ndarray, point_cc: np.ndarray, h: float) -> np.ndarray:
+    """Component pairs with samples in the same or neighbouring grid cells of size ``h``.
+
+    Two samples closer than ``h`` always fall in neighbouring cells, and samples in
+    neighbouring cells are less than ``2 sqrt(3) h`` apart: pairs whose closest samples are
+    within ``h`` are always found, pairs farther than ``3.5 h`` never.
+
+    Returns
+    -------
+    (p, 2) int, ``u < v``, sorted.
+    """
+    import pandas as pd
+
+    point_cc = np.asarray(point_cc, dtype=np.int64)
+    if len(points) == 0 or h <= 0:
+        return np.zeros((0, 2), np.int64)
+    cell = np.floor((points - points.min(axis=0)) / h).astype(np.int64) + 1
+    dims = cell.max(axis=0) + 2
+    key = (cell[:, 0] * dims[1] + cell[:, 1]) * dims[2] + cell[:, 2]
+    occ = pd.DataFrame({"key": key, "cc": point_cc}).drop_duplicates()
+    out = []
+    for dx in (-1, 0, 1):
+        for dy in (-1, 0, 1):
+            for dz in (-1, 0, 1):
+                off = (dx * dims[1] + dy) * dims[2] + dz
+                if off < 0:
+                    continue  # each unordered cell pair once (self cell: off == 0)
+                sh = occ.assign(key=occ["key"].to_numpy() + off)
+                mg = occ.merge(sh, on="key", suffixes=("_a", "_b"))
+                a, b = mg["cc_a"].to_numpy(), mg["cc_b"].to_numpy()
+                out.append(np.stack([a, b], axis=1)[a != b])
+    pairs = np.concatenate(out) if out else np.zeros((0, 2), np.int64)
+    pairs, _ = _canonical_edges(pairs, np.zeros(len(pairs)))
+    return pairs
+
+
 def component_graph(vertices: np.ndarray, faces: np.ndarray, face_cc: np.ndarray,
                     k_max: int = 30, k_fraction: float = 0.01, n_samples: int = 24,
-                    rng=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                    rng=None, adjacency_distance: float | None = None,
+                    adjacency_samples: int = 10000):
     """The CC-mode edge set of Eq. ``eqn:mrfseg`` (see the module docstring).
+
+    Parameters
+    ----------
+    n_samples : int
+        Samples per component for the K-nearest distances.
+    adjacency_distance : float, optional
+        Also return the *adjacent* component pairs for grouping (:func:`adjacent_components`
+        on ``adjacency_samples`` area-weighted samples, at least 4 per component, with cells of
+        this size). The MRF's K is often 1, too few to find every touching neighbour.
 
     Returns
     -------
@@ -305,16 +364,27 @@ def component_graph(vertices: np.ndarray, faces: np.ndarray, face_cc: np.ndarray
     dist : (e,) float
         Closest-sample distance of each pair.
     K : int
+    adjacency : (p, 2) int
+        Only when ``adjacency_distance`` is given.
     """
+    rng = np.random.default_rng(rng)
     face_cc = np.asarray(face_cc, dtype=np.int64)
     n_cc = int(face_cc.max()) + 1 if len(face_cc) else 0
     K = neighbour_count(n_cc, k_max, k_fraction)
+    empty = np.zeros((0, 2), np.int64)
     if K == 0:
-        return np.zeros((0, 2), np.int64), np.zeros(0), 0
-    pts, pcc = sample_components(vertices, faces, face_cc, n_samples, rng)
-    pairs, dist = component_distances(pts, pcc, n_cc, K)
-    e, dist = _canonical_edges(pairs, -dist)  # keep the smallest distance per pair
-    return e, -dist, K
+        e, d = empty, np.zeros(0)
+    else:
+        pts, pcc = sample_components(vertices, faces, face_cc, n_samples, rng, n_total=0)
+        pairs, dist = component_distances(pts, pcc, n_cc, K)
+        e, nd = _canonical_edges(pairs, -dist)  # keep the smallest distance per pair
+        d = -nd
+    if adjacency_distance is None:
+        return e, d, K
+    if n_cc <= 1:
+        return e, d, K, empty
+    pts, pcc = sample_components(vertices, faces, face_cc, 4, rng, n_total=adjacency_samples)
+    return e, d, K, adjacent_components(pts, pcc, adjacency_distance)
 
 
 def face_graph(centroids: np.ndarray, normals: np.ndarray, adjacency: np.ndarray | None = None,

@@ -12,7 +12,7 @@ a face agrees when its predicted leaf lies below its deepest known label).
 per-face leaf labels, a labeled scene graph (bottom-up grouping) and per-face probabilities.
 
 Large meshes: features are computed on at most ``max_feature_faces`` faces (one random face of
-every component first, then a random area-weighted subsample); in CC mode Eq. ``eq:segunary``
+every component first, then a uniform random subsample of the rest); in CC mode Eq. ``eq:segunary``
 averages the subsample's faces of each component; in face mode the MRF runs on the subsample
 and every other face takes the label of the nearest subsampled face centroid. Meshes larger
 than ``IngestConfig.max_faces`` are refused when read.
@@ -340,11 +340,13 @@ class HierarchicalSegmenter:
                 "timing": {"features_s": t_feat, "classifier_s": t_clf}}
         t1 = time.perf_counter()
         if n_cc > 1:
-            cc_edges, cc_dist, _ = mrf.component_graph(mesh.vertices, mesh.faces, face_cc, cfg.k_max,
-                                                       cfg.k_fraction, cfg.cc_samples, rng)
+            cc_edges, cc_dist, _, cc_adj = mrf.component_graph(
+                mesh.vertices, mesh.faces, face_cc, cfg.k_max, cfg.k_fraction, cfg.cc_samples, rng,
+                adjacency_distance=cfg.adjacency_tolerance * mesh.diagonal,
+                adjacency_samples=cfg.adjacency_samples)
         else:
-            cc_edges, cc_dist = np.zeros((0, 2), np.int64), np.zeros(0)
-        prep["cc_adjacency"] = cc_edges[cc_dist <= cfg.adjacency_tolerance * max(mesh.diagonal, 1e-12)]
+            cc_edges, cc_adj = np.zeros((0, 2), np.int64), np.zeros((0, 2), np.int64)
+        prep["cc_adjacency"] = cc_adj
         if mode == "cc":
             Pcc = cc_probabilities(P, face_cc[sub], n_cc)
             prep.update(unary=mrf.unary_from_proba(Pcc, cfg.min_probability), edges=cc_edges,
@@ -533,13 +535,11 @@ def _feature_subset(mesh: Mesh, max_faces: int, rng) -> np.ndarray:
     order = np.lexsort((key, cc))
     first = order[np.r_[True, cc[order][1:] != cc[order][:-1]]]
     rest = max(max_faces - n_cc, 0)
-    if rest:
+    if rest:  # uniform over faces: Eq. segunary is a plain mean over a component's faces
         mask = np.ones(m, dtype=bool)
         mask[first] = False
         cand = np.flatnonzero(mask)
-        w = mesh.face_areas[cand]
-        w = w / w.sum() if w.sum() > 0 else None
-        extra = rng.choice(cand, size=min(rest, len(cand)), replace=False, p=w)
+        extra = rng.choice(cand, size=min(rest, len(cand)), replace=False)
         first = np.concatenate([first, extra])
     return np.sort(first)
 

@@ -1,0 +1,140 @@
+"""HierarchicalSegmenter: fit/predict on toy cars, persistence, export round trips, large meshes."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from partminer.config import SegmentationConfig
+from partminer.errors import NotFittedError, ValidationError, WorkspaceError
+from partminer.io.partnet import read_partnet_json
+from partminer.segmentation.segmenter import HierarchicalSegmenter, Segmentation
+
+from ._seg_toy import HIER, toy_car, toy_collection
+
+EXPECTED_TREE = (
+    "root\n  body\n  wheel\n    tire\n    rim\n  wheel\n    tire\n    rim\n"
+    "  wheel\n    tire\n    rim\n  wheel\n    tire\n    rim"
+)
+
+
+@pytest.fixture(scope="module")
+def data():
+    return toy_collection(10, seed=0)
+
+
+@pytest.fixture(scope="module")
+def fitted(data):
+    cfg = SegmentationConfig(mode="auto", epochs=12, faces_per_shape=2000, patience=4)
+    seg = HierarchicalSegmenter(cfg, features="basic", progress=False)
+    return seg.fit([d[0] for d in data], [d[1] for d in data], HIER)
+
+
+@pytest.fixture(scope="module")
+def test_car():
+    return toy_car(np.random.default_rng(99), sid="test")
+
+
+def test_cc_mode_exact_on_toy(fitted, test_car):
+    shape, _, gt = test_car
+    res = fitted.predict(shape)
+    assert isinstance(res, Segmentation) and res.mode == "cc"  # auto: 9 components >= 8
+    assert (res.face_label == gt).all()
+    assert res.graph.describe(face_count=False) == EXPECTED_TREE
+    assert res.node_label.tolist() == [0, 1, 2, 2, 2, 2, 3, 4, 3, 4, 3, 4, 3, 4]  # BFS order
+    assert res.face_proba.shape == (shape.mesh.n_faces, 3)
+    assert ((res.node_confidence > 0) & (res.node_confidence <= 1 + 1e-9)).all()
+    assert res.node_confidence[0] == pytest.approx(1.0)
+    res.graph.validate(shape.mesh.n_faces)
+    assert set(fitted.lambda_) == {"cc", "face"} and fitted.lambda_["cc"] in SegmentationConfig().lambda_grid
+
+
+def test_face_mode_and_auto(fitted, test_car):
+    shape, _, gt = test_car
+    res = fitted.predict(shape.mesh, mode="face")
+    # per-face stand-in features are weaker than the component means: rims are the hard part
+    assert res.mode == "face" and (res.face_label == gt).mean() > 0.85
+    # 9 components >= auto_min_components (8): auto picks cc
+    assert fitted.predict(shape, mode="auto").mode == "cc"
+
+
+def test_save_load_same_prediction(fitted, test_car, tmp_path):
+    shape = test_car[0]
+    fitted.save(tmp_path / "m")
+    doc = json.loads((tmp_path / "m" / "model.json").read_text())
+    assert doc["hierarchy"]["labels"] == HIER.labels and doc["features"] == "basic"
+    seg2 = HierarchicalSegmenter.load(tmp_path / "m")
+    a, b = fitted.predict(shape), seg2.predict(shape)
+    np.testing.assert_array_equal(a.face_label, b.face_label)
+    np.testing.assert_allclose(a.face_proba, b.face_proba, atol=1e-6)
+    assert seg2.lambda_ == fitted.lambda_
+    with pytest.raises(WorkspaceError, match="no segmentation model"):
+        HierarchicalSegmenter.load(tmp_path / "nothing")
+
+
+def test_not_fitted_and_bad_input(data):
+    seg = HierarchicalSegmenter(features="basic", progress=False)
+    with pytest.raises(NotFittedError):
+        seg.predict(data[0][0])
+    with pytest.raises(ValidationError, match="labels for"):
+        seg.fit([data[0][0]], [np.array([0, 1])], HIER)
+    with pytest.raises(ValidationError, match="shapes but"):
+        seg.fit([data[0][0]], [], HIER)
+    with pytest.raises(ValidationError, match="no face has a known label"):
+        seg.fit([data[0][0]], [np.full(data[0][0].graph.n_nodes, -1)], HIER)
+
+
+def test_large_mesh_subsample_path(fitted, test_car):
+    shape, _, gt = test_car
+    small = HierarchicalSegmenter(fitted.config.replace(max_feature_faces=200), features="basic")
+    small.classifier_, small.hierarchy_, small.lambda_ = fitted.classifier_, fitted.hierarchy_, fitted.lambda_
+    res = small.predict(shape)
+    assert res.info["n_feature_faces"] == 200
+    assert (res.face_label == gt).all()
+    resf = small.predict(shape, mode="face")
+    assert resf.info["n_feature_faces"] == 200 and (resf.face_label == gt).mean() > 0.75
+    assert resf.face_proba.shape == (shape.mesh.n_faces, 3)
+
+
+def test_partnet_json_round_trip(fitted, test_car, tmp_path):
+    shape, _, gt = test_car
+    res = fitted.predict(shape)
+    res.write_json(tmp_path / "result.json")
+    doc = json.loads((tmp_path / "result.json").read_text())
+    assert doc[0]["name"] == "root" and [c["name"] for c in doc[0]["children"]] == ["body"] + ["wheel"] * 4
+    tire = doc[0]["children"][1]["children"][0]
+    assert tire["text"] == "Tire" and tire["label_path"] == "root/wheel/tire" and "faces" in tire
+    parent, names, face_node = read_partnet_json(tmp_path / "result.json")
+    assert parent.tolist() == res.graph.parent.tolist() or len(parent) == res.graph.n_nodes
+    assert sorted(names) == sorted(res.graph.name)
+    np.testing.assert_array_equal(np.array(names)[face_node], np.array(res.graph.name)[res.graph.face_node])
+    res.write_npy(tmp_path / "labels.npy")
+    np.testing.assert_array_equal(np.load(tmp_path / "labels.npy"), gt)
+
+
+def test_glb_export_round_trip(fitted, test_car, tmp_path):
+    from partminer.io import read
+
+    shape, _, gt = test_car
+    res = fitted.predict(shape)
+    res.write_glb(shape.mesh, tmp_path / "seg.glb")
+    back = read(tmp_path / "seg.glb")
+    assert back.graph.describe(face_count=False) == EXPECTED_TREE
+    assert back.mesh.n_faces == shape.mesh.n_faces
+    # every leaf of the read tree holds the faces of one ground-truth part type
+    names = np.array(back.graph.name, dtype=object)[back.graph.face_node]
+    leaf_of_gt = np.array(HIER.labels, dtype=object)[gt]
+    # faces are regrouped per node on write; compare the label histograms
+    assert sorted(names.tolist()) == sorted(leaf_of_gt.tolist())
+
+
+def test_app_b_features_fit_predict():
+    data = toy_collection(4, seed=3, n_sub=1)
+    cfg = SegmentationConfig(epochs=3, faces_per_shape=300, mrf_lambda=0.3)
+    seg = HierarchicalSegmenter(cfg, features="app_b", progress=False)
+    seg.fit([d[0] for d in data], [d[1] for d in data], HIER)
+    assert set(seg.classifier_.feature_dims_) == {"curvature", "lpca", "lvar", "si", "sc", "dd", "pp", "pn"}
+    res = seg.predict(data[0][0])
+    assert res.face_label.shape == (data[0][0].mesh.n_faces,) and seg.lambda_ == {"cc": 0.3}
