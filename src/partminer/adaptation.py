@@ -193,6 +193,7 @@ class SVMAdapter:
 
     def predict(self, g: np.ndarray) -> np.ndarray:
         """(n,) target ids."""
+        self._check()
         return self.classes_[np.argmax(self.decision_function(g), axis=1)]
 
     def predict_mesh(self, segmenter, mesh, per_component: bool = False) -> np.ndarray:
