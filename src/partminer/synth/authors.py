@@ -109,6 +109,7 @@ class Author:
     wrong: float
     extras: float  #: chance of camera/light nodes
     res: float  #: resolution preference (face counts)
+    single: float  #: chance that a shape without carried tags is exported as one mesh node
     soup: float  #: chance that a shape is exported as a cracked "polygon soup" (many tiny components)
     patch: float  #: mean faces per patch of such a soup
     separator: str
@@ -151,7 +152,7 @@ def make_authors(category: str, seed: int, preset: str = "paper") -> list[Author
             wrong=min(1.0, 0.03 * pr["wrong"]),
             extras=min(1.0, 0.15 * pr["extras"]),
             res=float(np.exp(rng.normal(0, 0.45))),
-            soup=min(1.0, 0.45 * pr["soup"]), patch=float(np.exp(rng.normal(np.log(6.0), 0.8))),
+            single=min(1.0, 0.25 * (1 - d) * pr["merge"]), soup=min(1.0, 0.45 * pr["soup"]), patch=float(np.exp(rng.normal(np.log(6.0), 0.8))),
             separator=str(rng.choice(["_", "", "-", " ", "."], p=[0.45, 0.25, 0.1, 0.1, 0.1])),
         ))
     return out

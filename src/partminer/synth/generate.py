@@ -41,8 +41,8 @@ from .structure import realise
 log = logging.getLogger(__name__)
 
 #: per-category resolution factor (face counts grow roughly with its square)
-CATEGORY_RES = {"car": 0.9, "airplane": 1.9, "chair": 2.6, "table": 3.0, "sofa": 2.4, "rifle": 2.6, "bus": 0.9,
-                "guitar": 2.2, "motorbike": 1.4}
+CATEGORY_RES = {"car": 0.9, "airplane": 2.2, "chair": 3.6, "table": 4.5, "sofa": 3.0, "rifle": 3.4, "bus": 0.85,
+                "guitar": 2.8, "motorbike": 1.3}
 CENTROID_TOLERANCE = 1e-4  # in the canonical frame (unit bounding-box diagonal)
 
 
@@ -124,7 +124,8 @@ def make_shape(category: str, index: int, seed: int = 0, noise: str = "paper", w
     author = pick_author(authors, rank)
     carried = carried_tags(grammar, seed, index, noise)
     rng = np.random.default_rng([seed, category_key(category), index, 1])
-    res = float(np.clip(CATEGORY_RES[category] * author.res * np.exp(rng.normal(0, 0.45)), 0.35, 6.0))
+    base = CATEGORY_RES[category]
+    res = float(np.clip(base * author.res * np.exp(rng.normal(0, 0.4)), 0.6 * base, 3.0 * base))
     scale = PRESETS[noise]["carry"] or 0.0
     carry = {grammar.tag_label(t): scale * v / 100 for t, v in grammar.init.items()}
     forced = {grammar.tag_label(t) for t in carried} if carried else set()

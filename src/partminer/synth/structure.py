@@ -161,7 +161,10 @@ def realise(grammar: CategoryGrammar, instances: list[Instance], comp_of: list[l
                 else:
                     emit(c, target, k + 1 if len(group) > 1 else None)
 
-    emit_children(kids[-1], obj)
+    if not ctags and carried is not None and rng.random() < a.single:
+        nodes[obj].comps = sorted(c for cs in comp_of for c in cs)  # the whole model as one mesh
+    else:
+        emit_children(kids[-1], obj)
 
     # cross-cutting groups: a side of the object regardless of the canonical hierarchy
     if rng.random() < a.cross:
