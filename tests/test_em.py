@@ -214,4 +214,4 @@ def test_predict_save_load_roundtrip(toy_fit, tmp_path):
 def test_not_converging_warns():
     feats, si, par, tg, _ = toy_repository(6, seed=1)
     with pytest.warns(ConvergenceWarning):
-        PartAnalyzer(n_clusters=4, n_epochs=1, warmup_epochs=0).fit(feats, si, par, tg, TOY_TAGS)
+        PartAnalyzer(n_clusters=4, n_epochs=1, warmup_steps=0).fit(feats, si, par, tg, TOY_TAGS)

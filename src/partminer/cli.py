@@ -281,7 +281,7 @@ def analyze_cmd(
                 raise typer.BadParameter(f"--clusters must be an integer or 'auto', got {clusters!r}")
         else:
             clusters_v = clusters
-        cfg = AnalysisConfig(n_threads=threads)
+        cfg = AnalysisConfig() if threads is None else AnalysisConfig(n_threads=threads)
         model = run_analysis(workspace, cfg, seed=seed, epochs=epochs, clusters=clusters_v,
                              callback=show)
     except PartminerError as e:

@@ -242,7 +242,6 @@ class FaceFeatureConfig(StageConfig):
             raise ConfigError(f"workers must be -1 or >= 1, got {self.workers}")
 
 
-
 @dataclass(frozen=True)
 class PartFeatureConfig(StageConfig):
     """Part features x of App. A (``partminer.features.part``).
@@ -312,16 +311,16 @@ class AnalysisConfig(StageConfig):
     learning_rate: float = 1e-3
     center_learning_rate: float = 0.05
     m_steps: int = 5
-    #: epochs of Es + Ed alone before the initialisation of Sec. 4.2 (0 = the paper's init)
-    warmup_epochs: int = 2
+    #: Adam steps on Es + Ed alone before the initialisation of Sec. 4.2 (0 = the paper's init)
+    warmup_steps: int = 300
     #: untagged centres: "normal" (Sec. 4.2) or "kmeans++"
     init_centers: str = "normal"
     #: feature groups compared by the ||x - x'||^2 <= delta rule (None = all)
     near_groups: Any = ("lfd", "pca", "diameter", "area")
     #: relative change of the per-epoch objective below which the fit counts as converged
     tol: float = 1e-2
-    #: torch threads during the fit (None = torch's default)
-    n_threads: Any = None
+    #: torch threads during the fit (None = torch's default; 1 is fastest on a shared 2-core box)
+    n_threads: Any = 1
 
     def __post_init__(self):
         nc = self.n_clusters

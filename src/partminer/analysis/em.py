@@ -401,8 +401,18 @@ class PartAnalyzer:
     tol : float
         Converged when the relative change of the per-epoch objective is below ``tol``;
         otherwise a :class:`~partminer.errors.ConvergenceWarning` at the end of ``fit``.
+    center_learning_rate : float
+        Adam step for the centres c (their own parameter group: the centres must follow the
+        embedding as Ed spreads it; at the network's 1e-3 they lag and collapse together).
+    warmup_steps : int
+        Beyond the paper: Adam steps on ``λs Es + λd Ed`` alone before the initialisation of
+        Sec. 4.2, so that the tag-mean centres start about σd apart (0 = the paper's init).
+    init_centers : "normal" or "kmeans++"
+        Untagged centres: normal samples with the embeddings' mean and spread (Sec. 4.2), or
+        k-means++ seeding on the parts' embeddings (beyond the paper).
     n_threads : int or None
-        ``torch.set_num_threads`` during fit (None: leave it).
+        ``torch.set_num_threads`` during fit (default 1: fastest on a shared 2-core machine;
+        None: leave torch's setting).
     random_state : int or None
     callback : callable(epoch, record) or None
         Called after every epoch with the ``history_`` record (the CLI prints losses with it).
@@ -428,11 +438,11 @@ class PartAnalyzer:
         learning_rate: float = 1e-3,
         center_learning_rate: float = 0.05,
         m_steps: int = 5,
-        warmup_epochs: int = 2,
+        warmup_steps: int = 300,
         init_centers: str = "normal",
         near_groups: Sequence[str] | None = ("lfd", "pca", "diameter", "area"),
         tol: float = 1e-2,
-        n_threads: int | None = None,
+        n_threads: int | None = 1,
         random_state: int | None = 0,
         callback: Callable[[int, dict], None] | None = None,
     ):
@@ -453,7 +463,7 @@ class PartAnalyzer:
         self.learning_rate = learning_rate
         self.m_steps = m_steps
         self.center_learning_rate = center_learning_rate
-        self.warmup_epochs = warmup_epochs
+        self.warmup_steps = warmup_steps
         self.init_centers = init_centers
         self.near_groups = None if near_groups is None else tuple(near_groups)
         self.tol = tol
@@ -464,7 +474,7 @@ class PartAnalyzer:
     _PARAMS = (
         "n_clusters", "lambda_c", "lambda_s", "lambda_d", "lambda_m", "delta", "margin",
         "n_sweeps", "eta", "eps", "batch_shapes", "n_pairs", "max_d_pairs", "n_epochs",
-        "learning_rate", "center_learning_rate", "m_steps", "warmup_epochs", "init_centers", "near_groups", "tol", "n_threads", "random_state",
+        "learning_rate", "center_learning_rate", "m_steps", "warmup_steps", "init_centers", "near_groups", "tol", "n_threads", "random_state",
     )
 
     def get_params(self, deep: bool = True) -> dict[str, Any]:
@@ -496,8 +506,8 @@ class PartAnalyzer:
             raise ConfigError(f"learning_rate must be > 0, got {self.learning_rate}")
         if self.init_centers not in ("normal", "kmeans++"):
             raise ConfigError(f"init_centers must be 'normal' or 'kmeans++', got {self.init_centers!r}")
-        if not (isinstance(self.warmup_epochs, (int, np.integer)) and self.warmup_epochs >= 0):
-            raise ConfigError(f"warmup_epochs must be an integer >= 0, got {self.warmup_epochs!r}")
+        if not (isinstance(self.warmup_steps, (int, np.integer)) and self.warmup_steps >= 0):
+            raise ConfigError(f"warmup_steps must be an integer >= 0, got {self.warmup_steps!r}")
         nc = self.n_clusters
         if not (nc is None or nc == "auto" or (isinstance(nc, (int, np.integer)) and nc >= 1)):
             raise ConfigError(f"n_clusters must be None, 'auto' or an integer >= 1, got {nc!r}")
@@ -603,7 +613,7 @@ class PartAnalyzer:
 
         # ---- initialisation (Sec. 4.2)
         self.embedding_ = part_embedding(self.feature_dims_)  # Glorot
-        if self.warmup_epochs:
+        if self.warmup_steps:
             self._warmup(feats, x_all, tg, par, shape_local, shape_nodes, N, rng)
         fx = self._embed(feats)
         nonroot = par >= 0
@@ -681,13 +691,13 @@ class PartAnalyzer:
                 # ---- M-step: Adam on θ and c (Eq. eqn:embedding), p and M fixed
                 pt = torch.from_numpy(pb[nr][:, 1:].astype(np.float32))
                 nr_idx = torch.from_numpy(np.flatnonzero(nr))
-                sp = torch.from_numpy(s_pairs)
+                sp, sw = _unique_pairs(s_pairs)
                 dpt = torch.from_numpy(dp)
                 for step in range(self.m_steps):
                     opt.zero_grad()
                     f = self.embedding_(xb)
                     ec = (pt * torch.cdist(f[nr_idx], self.centers_param_, p=1)).sum()
-                    es = (f[sp[:, 0]] - f[sp[:, 1]]).abs().sum() if len(sp) else f.sum() * 0
+                    es = ((f[sp[:, 0]] - f[sp[:, 1]]).abs().sum(1) * sw).sum() if len(sp) else f.sum() * 0
                     if len(dpt):
                         dd = (f[dpt[:, 0]] - f[dpt[:, 1]]).abs().sum(1)
                         ed = torch.relu(self.margin - dd).sum()
@@ -737,7 +747,9 @@ class PartAnalyzer:
                 f"objective above tol={self.tol}); increase n_epochs", ConvergenceWarning, stacklevel=3)
 
     def _warmup(self, feats, x_all, tg, par, shape_local, shape_nodes, N, rng):
-        """Beyond the paper: ``warmup_epochs`` epochs of Adam on ``λs Es + λd Ed`` alone.
+        """Beyond the paper: ``warmup_steps`` Adam steps on ``λs Es + λd Ed`` alone (cycling
+        over shuffled mini-batches, ``m_steps`` steps per batch), before the initialisation.
+
 
         The E-step's temperature is fixed by λc in the embedding's L1 units, while a Glorot
         network's embeddings start a few units apart: the first E-steps would see all centres
@@ -746,7 +758,8 @@ class PartAnalyzer:
         its margin σd makes the tag-mean centres of Sec. 4.2 separate by about σd.
         """
         opt = torch.optim.Adam(self.embedding_.parameters(), lr=self.learning_rate)
-        for _ in range(self.warmup_epochs):
+        done = 0
+        while done < self.warmup_steps:
             perm = rng.permutation(len(shape_nodes))
             for b0 in range(0, len(perm), self.batch_shapes):
                 idx = np.concatenate([shape_nodes[s] for s in perm[b0:b0 + self.batch_shapes]])
@@ -754,13 +767,16 @@ class PartAnalyzer:
                 sp, near = sample_s_pairs(tg[idx], x_all[idx], self.n_pairs, self.delta, rng, ~nr)
                 dp = d_pairs(shape_local[idx], tg[idx], near, ~nr, self.max_d_pairs, rng)
                 xb = self._tensors(feats, idx)
-                sp, dp = torch.from_numpy(sp), torch.from_numpy(dp)
+                (sp, sw), dp = _unique_pairs(sp), torch.from_numpy(dp)
                 for _s in range(self.m_steps):
+                    if done >= self.warmup_steps:
+                        break
+                    done += 1
                     opt.zero_grad()
                     f = self.embedding_(xb)
                     loss = f.sum() * 0
                     if len(sp):
-                        loss = loss + self.lambda_s * (f[sp[:, 0]] - f[sp[:, 1]]).abs().sum()
+                        loss = loss + self.lambda_s * ((f[sp[:, 0]] - f[sp[:, 1]]).abs().sum(1) * sw).sum()
                     if len(dp):
                         dd = (f[dp[:, 0]] - f[dp[:, 1]]).abs().sum(1)
                         loss = loss + self.lambda_d * torch.relu(self.margin - dd).sum()
@@ -970,6 +986,14 @@ class PartAnalyzer:
         self.converged_ = bool(meta.get("converged", False))
         self.history_ = list(meta.get("history", []))
         return self
+
+
+def _unique_pairs(pairs):
+    """Distinct pairs and their multiplicities (the sum over the sampled S is unchanged)."""
+    if len(pairs) == 0:
+        return torch.zeros((0, 2), dtype=torch.int64), torch.zeros(0)
+    u, c = np.unique(np.sort(pairs, axis=1), axis=0, return_counts=True)
+    return torch.from_numpy(u), torch.from_numpy(c.astype(np.float32))
 
 
 def _subset(feats, si, par, tg, idx):

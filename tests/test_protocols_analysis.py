@@ -1,0 +1,198 @@
+"""Metrics (exact values), the analysis experiments on a toy repository, and the workspace
+pipeline (run_analysis, CLI analyze / hierarchy / eval analysis) on tiny GLB files."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from sklearn.metrics import normalized_mutual_info_score
+
+from partminer.analysis import PartData
+from partminer.config import AnalysisConfig
+from partminer.evaluation import metrics
+from partminer.evaluation.protocols import (
+    nmi_experiment, tag_accuracy_experiment, tag_folds, tag_frequency_table,
+)
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _analysis_toy import TOY_TAGS, toy_repository  # noqa: E402
+from conftest import boxes_shape  # noqa: E402
+
+
+# ---------------------------------------------------------------------------- metrics
+def test_accuracy_and_matched_accuracy():
+    assert metrics.accuracy([1, 2, 3, 4], [1, 2, 0, 4]) == 0.75
+    assert metrics.accuracy([1, 2, 3], [1, -1, 0], ignore=-1) == 0.5
+    # labels 7 -> 1, 8 -> 2 one-to-one; 9 unmatched (2 is taken) counts as wrong
+    assert metrics.matched_accuracy([7, 7, 8, 8, 9], [1, 1, 2, 2, 2]) == 0.8
+    assert metrics.match_labels([7, 7, 8, 8, 9], [1, 1, 2, 2, 2]) == {7: 1, 8: 2}
+
+
+def test_nmi_exact_and_equal_to_sklearn():
+    assert metrics.nmi([0, 0, 1, 1], [5, 5, 3, 3]) == pytest.approx(1.0)
+    assert metrics.nmi([0, 1, 0, 1], [0, 0, 1, 1]) == pytest.approx(0.0)
+    assert metrics.nmi([0, 0, 0], [1, 2, 3]) == 0.0
+    rng = np.random.default_rng(0)
+    a, b = rng.integers(0, 4, 200), rng.integers(0, 3, 200)
+    b[:100] = a[:100] % 3
+    assert metrics.nmi(a, b) == pytest.approx(
+        normalized_mutual_info_score(a, b, average_method="geometric"), abs=1e-12)
+
+
+def test_parent_recovery_exact():
+    # GT: 0 root, 1 body, 2 wheel, 3 hub (child of wheel); learned: 0 root, 1 wheel', 2 hub', 3 body'
+    share, per = metrics.parent_recovery([-1, 0, 0, 2], [-1, 0, 0, 0], {1: 3, 2: 1, 3: 2})
+    assert per == {1: True, 2: True, 3: False} and share == pytest.approx(2 / 3)
+
+
+def test_tag_frequency_exact():
+    si = np.array([0, 0, 1, 1, 2, 2, 3])
+    tg = np.array([-1, 0, -1, 1, 0, 0, -1])
+    np.testing.assert_allclose(metrics.tag_frequency(si, tg, 3), [50.0, 25.0, 0.0])
+
+
+def test_tag_folds():
+    assert tag_folds(1) == []
+    assert tag_folds(3) == [[0, 1, 2]]
+    f = tag_folds(7, seed=0)
+    assert len(f) == 3 and sorted(sum(f, [])) == list(range(7)) and min(map(len, f)) >= 2
+    f = tag_folds(4, seed=0)
+    assert sorted(sum(f, [])) == [0, 1, 2, 3] and min(map(len, f)) >= 2
+
+
+# ---------------------------------------------------------------------------- experiments
+def _toy_data(n=24, seed=0):
+    feats, si, par, tg, typ = toy_repository(n, seed=seed)
+    nodes = np.concatenate([np.arange((si == s).sum()) for s in np.unique(si)])
+    return PartData(feats, si, par, tg, nodes, [f"s{i}" for i in range(n)], list(TOY_TAGS)), typ
+
+
+#: small and fast (the machine is shared): fewer pairs, a shorter warm-up
+CFG = AnalysisConfig(n_clusters=4, n_epochs=10, n_pairs=4000, warmup_steps=100, m_steps=3)
+
+
+def test_tag_accuracy_experiment_on_toy():
+    data, typ = _toy_data()
+    res = tag_accuracy_experiment(data, CFG, seed=0)
+    tagged = np.flatnonzero(data.tags >= 0)
+    assert res["n_heldout"] == round(0.3 * len(tagged))
+    # every toy part type is geometrically distinct: all rows but chance are perfect
+    for row in ("lfd", "x", "no_ec", "no_em", "ours"):
+        assert res[row] == 1.0, row
+    # chance = sum_t q_t p_t, recomputed from the same held-out split
+    rng = np.random.default_rng(0)
+    held = rng.choice(tagged, res["n_heldout"], replace=False)
+    train = np.setdiff1d(tagged, held)
+    q = np.bincount(data.tags[train], minlength=3) / len(train)
+    p = np.bincount(data.tags[held], minlength=3) / len(held)
+    assert res["chance"] == pytest.approx(float((q * p).sum()))
+
+
+def test_nmi_experiment_and_frequency_on_toy():
+    data, typ = _toy_data()
+    res = nmi_experiment(data, CFG, seed=0, rows=("chance", "lfd", "ours"))
+    assert res["folds"] == [TOY_TAGS]
+    assert res["lfd"] == pytest.approx(1.0) and res["ours"] == pytest.approx(1.0)
+    assert res["chance"] < 0.2
+    from partminer.analysis.em import PartAnalyzer
+
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        m = PartAnalyzer(**CFG.to_dict()).fit(data.features, data.shape_index, data.parent,
+                                             data.tags, data.tag_names)
+    freq = tag_frequency_table(data, m)
+    init = metrics.tag_frequency(data.shape_index, data.tags, 3)
+    assert {t: v["init"] for t, v in freq.items()} == {t: round(float(init[i]), 2)
+                                                      for i, t in enumerate(TOY_TAGS)}
+    # after the analysis every shape has a body, wheels and hubs
+    assert all(v["final"] == 100.0 for v in freq.values())
+
+
+# ---------------------------------------------------------------------------- workspace + CLI
+def _toy_car(i, rng):
+    w = 0.3 + 0.05 * rng.random()
+    boxes = [((-1, 0.2, -2), (1, 1, 2)),                      # body
+             ((-0.8, 1, 1.6), (0.8, 1.2 + 0.1 * rng.random(), 1.9))]  # spoiler
+    for x in (-1.2, 1.0):
+        for z in (-1.5, 1.0):
+            boxes.append(((x, 0, z), (x + 0.2, w, z + 0.5)))  # wheels
+    names = ["car", "body", "Object" if i % 2 else None] + (
+        ["wheel_fl", "wheel_fr", "Mesh.3", "Mesh.4"] if i % 3 else ["Mesh.1", "wheel", "Mesh.3", "tire"])
+    if i % 4 == 0:
+        names[1] = "Box01"
+    return boxes_shape(boxes, [-1, 0, 1, 0, 0, 0, 0], names, [1, 2, 3, 4, 5, 6], shape_id=f"car{i}")
+
+
+@pytest.fixture(scope="module")
+def toy_workspace(tmp_path_factory):
+    pytest.importorskip("partminer.workspace")
+    from partminer import io as pio
+    from partminer.features.part import compute_part_features
+    from partminer.tags import TagDictionary, apply_tags
+    from partminer.workspace import Workspace, ingest
+
+    root = tmp_path_factory.mktemp("ana")
+    rng = np.random.default_rng(0)
+    for i in range(12):
+        pio.write_glb(_toy_car(i, rng), root / "models" / f"car{i}.glb") if (root / "models").mkdir(
+            exist_ok=True) is None else None
+    ingest([root / "models"], root / "ws", jobs=1, category="car", progress=False)
+    ws = Workspace.open(root / "ws")
+    compute_part_features(ws, jobs=1, progress=False)
+    apply_tags(ws, TagDictionary({"body": ["body"], "wheel": ["wheel", "tire"]}, category="car"))
+    return root / "ws"
+
+
+def test_run_analysis_writes_outputs(toy_workspace):
+    import pandas as pd
+
+    from partminer.analysis import load_analysis, run_analysis
+    from partminer.analysis.hierarchy import CanonicalHierarchy
+
+    seen = []
+    model = run_analysis(toy_workspace, CFG.replace(n_clusters=3, n_epochs=12), seed=0,
+                         callback=lambda e, r: seen.append(e))
+    assert seen == list(range(1, 13))
+    out = toy_workspace / "models" / "analysis"
+    for f in ("model.json", "weights.pt", "hierarchy.json", "labels.parquet", "run_analysis.json"):
+        assert (out / f).is_file(), f
+    h = CanonicalHierarchy.load(out / "hierarchy.json")
+    assert h == model.hierarchy_
+    labels = pd.read_parquet(out / "labels.parquet")
+    assert list(labels.columns) == ["shape_id", "node", "label", "label_name", "confidence"]
+    assert len(labels) == 12 * 7
+    # every wheel node (nodes 3..6) is labeled wheel, every body (node 1) body
+    assert set(labels[labels.node >= 3].label_name) == {"wheel"}
+    assert set(labels[labels.node == 1].label_name) == {"body"}
+    assert set(labels[labels.node == 0].label_name) == {"root"}
+    names = h.labels
+    par = {names[i]: names[h.parent[i]] for i in range(1, len(names))}
+    spoiler = set(labels[labels.node == 2].label_name)
+    assert len(spoiler) == 1 and next(iter(spoiler)).startswith("cluster_")
+    assert par == {"body": "root", "wheel": "root", next(iter(spoiler)): "body"}
+    rec = json.loads((out / "run_analysis.json").read_text())
+    assert rec["seed"] == 0 and rec["config"]["n_clusters"] == 3
+    m2, lab2 = load_analysis(toy_workspace)
+    assert m2.hierarchy_ == model.hierarchy_ and lab2.equals(labels)
+
+
+def test_cli_analyze_hierarchy(toy_workspace):
+    from typer.testing import CliRunner
+
+    from partminer.cli import app
+
+    r = CliRunner().invoke(app, ["analyze", str(toy_workspace), "--epochs", "6", "--clusters", "3"])
+    assert r.exit_code == 0, r.output
+    assert r.output.count("epoch ") == 6 and "Ec=" in r.output and "Em=" in r.output
+    r = CliRunner().invoke(app, ["hierarchy", str(toy_workspace)])
+    assert r.exit_code == 0, r.output
+    lines = r.output.splitlines()
+    assert lines[0] == "root  (12 parts)"
+    assert "  body  (12 parts)" in lines and "  wheel  (48 parts)" in lines
+    r = CliRunner().invoke(app, ["analyze", str(toy_workspace / "nope")])
+    assert r.exit_code == 2 and "error" in r.output
