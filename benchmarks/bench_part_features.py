@@ -21,8 +21,11 @@ disagree, and the throughput of ``--jobs`` worker processes through ``partminer.
 
 Usage::
 
-    python benchmarks/bench_part_features.py [--n 60] [--source procedural real] [--jobs 2]
-        [--out benchmarks/results/part_features.json]
+    python benchmarks/bench_part_features.py [--n 60] [--source procedural synth real] [--jobs 2]
+        [--workspace] [--out benchmarks/results/part_features.json]
+
+``--workspace`` also times ``compute_part_features`` end to end (load from the workspace,
+compute, store) on ingested synthetic GLBs with 1 and 2 worker processes.
 """
 
 from __future__ import annotations
@@ -225,6 +228,35 @@ def time_pool(shapes: list[Shape], jobs: int) -> dict:
     return {"jobs": jobs, "shapes": len(shapes), "nodes": n, "wall_s": wall, "shapes_per_s": len(shapes) / wall}
 
 
+def time_workspace(n: int, jobs_list=(1, 2)) -> dict:
+    """End to end as ``partminer features WS`` runs it: load, compute, store (synthetic GLBs)."""
+    import tempfile
+
+    try:
+        from partminer.features.part import compute_part_features
+        from partminer.synth import generate
+        from partminer.workspace import Workspace, ingest
+    except Exception as e:  # noqa: BLE001 -- a missing stage is reported, not fatal
+        return {"skipped": f"{type(e).__name__}: {e}"}
+    tmp = Path(tempfile.mkdtemp(prefix="bench_pf_ws_"))
+    per = max(1, -(-n // len(SYNTH_CATEGORIES)))
+    files = []
+    for c in SYNTH_CATEGORIES:
+        out = Path(generate(c, per, tmp / "repo", seed=SEED, noise="paper", fmt="glb", jobs=1))
+        files += sorted(out.rglob("*.glb"))[:per]
+    files = files[:n]
+    ws = Workspace.create(tmp / "ws", "mixed")
+    ingest(files, ws, jobs=1, progress=False)
+    res = {"shapes": len(Workspace.open(ws.path).shape_ids())}
+    for jobs in jobs_list:
+        t0 = time.perf_counter()
+        rep = compute_part_features(ws.path, jobs=jobs, force=True, progress=False)
+        wall = time.perf_counter() - t0
+        res[f"jobs_{jobs}"] = {"wall_s": wall, "shapes_per_s": len(rep["computed"]) / wall,
+                               "failed": len(rep["failed"])}
+    return res
+
+
 def backend_agreement(shapes: list[Shape], resolution: int) -> dict:
     if not render.has_embree():
         return {"note": "embreex not installed"}
@@ -252,6 +284,8 @@ def main(argv=None):
     ap.add_argument("--source", nargs="+", default=["procedural", "real", "synth"],
                     choices=["procedural", "real", "synth"])
     ap.add_argument("--jobs", type=int, default=2, help="worker processes for the pool timing (0: skip)")
+    ap.add_argument("--workspace", action="store_true",
+                    help="also time compute_part_features end to end on a workspace of synthetic shapes")
     ap.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results" / "part_features.json")
     args = ap.parse_args(argv)
 
@@ -260,7 +294,10 @@ def main(argv=None):
         "target": ">= 10 typical synthetic shapes (1k-50k faces, 10-100 nodes) per second",
         "config": cfg.to_dict(),
         "dims": feature_dims(cfg),
-        "machine": {"platform": platform.platform(), "python": sys.version.split()[0], "cpu_count": os.cpu_count()},
+        "machine": {"platform": platform.platform(), "python": sys.version.split()[0], "cpu_count": os.cpu_count(),
+                    "loadavg_start": os.getloadavg()},
+        "note": "wall-clock rates depend on what else runs on the machine (see loadavg); "
+                "shapes_per_cpu_s is this process's CPU time and is the comparable figure",
         "sources": {},
     }
     for src in args.source:
@@ -293,6 +330,10 @@ def main(argv=None):
             entry["pool"] = time_pool(shapes, args.jobs)
             print(f"[{src}] pool of {args.jobs}: {entry['pool']['shapes_per_s']:.1f} shapes/s", flush=True)
         result["sources"][src] = entry
+    result["machine"]["loadavg_end"] = os.getloadavg()
+    if args.workspace:
+        result["workspace"] = time_workspace(args.n)
+        print(f"[workspace] {result['workspace']}", flush=True)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_json(args.out, result)
     write_run_record(args.out.parent, "bench_part_features", cfg.to_dict(), SEED, command=" ".join(sys.argv))
