@@ -451,9 +451,13 @@ def _toy_workspace(tmp_path, n=3):
 def test_workspace_cache_skip_and_force(tmp_path):
     from partminer.features.part import STAGE, compute_part_features, load_part_features
 
+    from partminer.errors import WorkspaceError
+
     ws = _toy_workspace(tmp_path)
     ids = ws.shape_ids()
     assert len(ids) == 3
+    with pytest.raises(WorkspaceError, match="partminer features"):
+        load_part_features(ws)
     rep = compute_part_features(ws, jobs=1, progress=False)
     assert rep["computed"] == ids and rep["skipped"] == [] and rep["failed"] == {}
     feats = load_part_features(ws)
