@@ -357,6 +357,33 @@ def eval_analysis_cmd(
                    f"{gt['parent_recovery']:.3f}, never-named parts found {gt['never_named_found']:.3f}")
 
 
+# ---------------------------------------------------------------------------- report (viz)
+
+
+@app.command("report")
+def report_cmd(
+    workspace: Path = typer.Argument(..., help="Workspace folder."),
+    output: Optional[Path] = typer.Option(None, "--output", "-o", help="HTML file (default: WS/report.html)."),
+    segmented: Optional[Path] = typer.Option(
+        None, "--segmented", help="Folder of segmentation results (GLB files) to render too."),
+    n: int = typer.Option(6, "--n", "-n", help="Shapes to render (training shapes, segmented shapes)."),
+):
+    """Write a self-contained HTML report: counts, Init/Final tag frequencies, the canonical
+    hierarchy, renders of training shapes by analysis label and of segmented shapes (needs the
+    viz extra: pip install 'partminer[viz]')."""
+    from .errors import PartminerError
+
+    try:
+        from .viz.report import ReportConfig, write_report
+
+        path = write_report(workspace, output, segmented=segmented, config=ReportConfig(n=n))
+    except ImportError as e:
+        _fail(e, 1)
+    except PartminerError as e:
+        _fail(e)
+    typer.echo(f"report written to {path} ({path.stat().st_size // 1024} KiB)")
+
+
 # ---------------------------------------------------------------------------- demo
 
 
