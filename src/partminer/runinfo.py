@@ -80,12 +80,11 @@ def run_record(stage: str, config: dict | None = None, seed: int | None = None, 
         "platform": platform.platform(),
         "time": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
     }
-    try:
-        import torch
-
-        rec["torch"] = torch.__version__
-    except Exception:  # torch is a dependency, but a run record must never fail
-        pass
+    # record torch's version only where the stage used it: importing it here would cost a
+    # second and hundreds of MB in stages that never touch it
+    torch = sys.modules.get("torch")
+    if torch is not None:
+        rec["torch"] = getattr(torch, "__version__", None)
     rec.update(extra)
     return rec
 
