@@ -291,6 +291,29 @@ def occ_of(v, faces, own):
     return voxel_occupancy(v, faces, fn, np.array([-1, 0]), 30)[1]
 
 
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_wrapper_nodes_share_their_childs_features(backend):
+    # root > wrapper > wrapper > {a, b}; root also owns a box, so only nodes 1 and 2 are wrappers
+    shape = boxes_shape([((0, 0, 0), (1, 1, 1)), ((1.5, 0, 0), (3, 1, 1)), ((0, 2, 0), (0.5, 3, 2))],
+                        [-1, 0, 1, 2, 2], ["root", "w1", "w2", "a", "b"], [3, 4, 0])
+    from partminer.features.render import geometry_representative
+
+    g = shape.graph
+    np.testing.assert_array_equal(geometry_representative(g.face_node, g.parent), [0, 2, 2, 3, 4])
+    x = part_features(shape, PartFeatureConfig(backend=backend))
+    m = shape.mesh
+    sil = node_silhouettes(m.vertices, m.faces, g.face_node, g.parent, 32, backend)
+    # node 2's geometry is a + b: the same as a flat shape of those faces
+    sub = m.submesh(g.face_node >= 3)
+    alone = node_silhouettes(sub.vertices, sub.faces, np.zeros(sub.n_faces, int), np.array([-1]), 32, backend)
+    np.testing.assert_array_equal(sil[2], alone[0])
+    np.testing.assert_array_equal(sil[1], sil[2])
+    for key in FEATURE_KEYS:
+        np.testing.assert_array_equal(x[key][1], x[key][2])
+    ref = np.concatenate([hog_loop(v) for v in sil[1]])
+    np.testing.assert_allclose(x["lfd"][1], ref, atol=1e-6)
+
+
 def test_empty_node_gets_zeros():
     v, f = box()
     graph = SceneGraph([-1, 0, 0], ["root", "full", "empty"], np.ones(len(f), int))
@@ -449,9 +472,8 @@ def _toy_workspace(tmp_path, n=3):
 
 
 def test_workspace_cache_skip_and_force(tmp_path):
-    from partminer.features.part import STAGE, compute_part_features, load_part_features
-
     from partminer.errors import WorkspaceError
+    from partminer.features.part import STAGE, compute_part_features, load_part_features
 
     ws = _toy_workspace(tmp_path)
     ids = ws.shape_ids()

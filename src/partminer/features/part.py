@@ -48,7 +48,13 @@ import numpy as np
 from ..config import PartFeatureConfig
 from ..geometry import FRONT_AXIS, UP_AXIS, apply_transform, face_areas, normalization_matrix
 from .hog import hog, hog_dim
-from .render import lfd_normalisation, node_frames, node_silhouettes, silhouette_backend
+from .render import (
+    geometry_representative,
+    lfd_normalisation,
+    node_frames,
+    node_silhouettes,
+    silhouette_backend,
+)
 
 log = logging.getLogger(__name__)
 
@@ -348,7 +354,13 @@ def part_features(shape, config: PartFeatureConfig | None = None) -> dict[str, n
     sil = node_silhouettes(
         v, faces, face_node, parent, cfg.resolution, cfg.backend, frames=lfd_normalisation(lo, hi)
     )
-    lfd = lfd_descriptors(sil, cfg)
+    # HOG once per distinct geometry (wrapper nodes share their child's silhouettes)
+    rep = geometry_representative(face_node, parent)
+    uniq = np.unique(rep)
+    if len(uniq) < k:
+        lfd = lfd_descriptors(sil[uniq], cfg)[np.searchsorted(uniq, rep)]
+    else:
+        lfd = lfd_descriptors(sil, cfg)
 
     out = {
         "lfd": lfd,

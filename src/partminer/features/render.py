@@ -163,6 +163,32 @@ def lfd_normalisation(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.nd
     return centre, diag
 
 
+def geometry_representative(face_node: np.ndarray, parent: np.ndarray) -> np.ndarray:
+    """For every node, the node of identical geometry found by following wrappers down.
+
+    A wrapper owns no face and has exactly one child, so its subtree geometry (and any feature of
+    it) is its child's. Artist scene graphs have many such nodes, often high in the tree where
+    they cover many faces; computing them once saves work, never changes a value.
+
+    Returns
+    -------
+    (k,) int
+        ``rep[n]`` is ``n`` for nodes that are not wrappers, else ``rep`` of the only child.
+    """
+    k = len(parent)
+    own = np.bincount(face_node, minlength=k)[:k]
+    kids = np.flatnonzero(parent >= 0)
+    nchild = np.bincount(parent[kids], minlength=k)
+    only = np.full(k, -1, dtype=np.int64)
+    single = nchild[parent[kids]] == 1
+    only[parent[kids][single]] = kids[single]
+    wrapper = (nchild == 1) & (own == 0)
+    rep = np.arange(k, dtype=np.int64)
+    for n in np.flatnonzero(wrapper)[::-1].tolist():  # wrappers only; children first
+        rep[n] = rep[only[n]]
+    return rep
+
+
 def _ancestor_pairs(face_node: np.ndarray, parent: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """All (face, node) pairs where node is the face's owner or one of its ancestors.
 
@@ -293,13 +319,15 @@ def rasterize_triangles(
     return out.reshape(n_targets, R, R)
 
 
-def _silhouettes_numpy(vertices, faces, face_node, parent, centre, diag, resolution):
+def _silhouettes_numpy(vertices, faces, face_node, parent, centre, diag, resolution, distinct):
     k = len(parent)
     R = int(resolution)
     out = np.zeros(k * 3 * R * R, dtype=bool)
     tri = vertices[faces]  # (m, 3, 3), global frame
     fmin, fmax = _face_bounds(tri)
     fidx_all, node_all = _ancestor_pairs(face_node, parent)
+    keep = distinct[node_all]  # wrappers are copied from their child afterwards
+    fidx_all, node_all = fidx_all[keep], node_all[keep]
     for c in range(0, len(fidx_all), _CHUNK):  # bounded memory for huge meshes
         fidx, node = fidx_all[c : c + _CHUNK], node_all[c : c + _CHUNK]
         # node frame -> pixel units: (x - c) / d in [-0.5, 0.5] -> (u + 0.5) * R - 0.5
@@ -321,7 +349,7 @@ def _silhouettes_numpy(vertices, faces, face_node, parent, centre, diag, resolut
 
 
 # ----------------------------------------------------------------------------- embree
-def _silhouettes_embree(vertices, faces, face_node, parent, centre, diag, resolution):
+def _silhouettes_embree(vertices, faces, face_node, parent, centre, diag, resolution, distinct):
     from embreex import rtcore_scene
     from embreex.mesh_construction import TriangleMesh
 
@@ -344,6 +372,9 @@ def _silhouettes_embree(vertices, faces, face_node, parent, centre, diag, resolu
         org_all, dir_all, dest = [], [], []
         n = d
         while n >= 0:
+            if not distinct[n]:  # a wrapper: copied from its child afterwards
+                n = int(parent[n])
+                continue
             # node n's pixel centres, expressed in d's frame
             scale = diag[n] / diag[d]
             off = (centre[n] - centre[d]) / diag[d]
@@ -418,7 +449,11 @@ def node_silhouettes(
         lo, hi, _ = node_frames(vertices, faces, face_node, parent)
         frames = lfd_normalisation(lo, hi)
     centre, diag = frames
+    rep = geometry_representative(face_node, parent)
+    distinct = rep == np.arange(len(parent))
     name = silhouette_backend(backend)
-    if name == "embree":
-        return _silhouettes_embree(vertices, faces, face_node, parent, centre, diag, resolution)
-    return _silhouettes_numpy(vertices, faces, face_node, parent, centre, diag, resolution)
+    fn = _silhouettes_embree if name == "embree" else _silhouettes_numpy
+    out = fn(vertices, faces, face_node, parent, centre, diag, resolution, distinct)
+    if not distinct.all():
+        out = out[rep]
+    return out
