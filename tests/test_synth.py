@@ -285,10 +285,16 @@ def test_obj_read_back(tmp_path):
     for i in range(2):
         sh = read(tmp_path / "table" / "models" / f"table_{i:05d}.obj", category="table")
         s = make_shape("table", i)
-        g = s.shape.graph
-        own = [(g.name[n], int(c)) for n, c in enumerate(g.own_face_count) if c]
-        own_r = [(sh.graph.name[n], int(c)) for n, c in enumerate(sh.graph.own_face_count) if c]
-        assert sorted(own, key=str) == sorted(own_r, key=str)
+        from collections import Counter
+
+        def per_name(g):  # OBJ groups are flat, and readers merge groups of the same name
+            c = Counter()
+            for n, k in enumerate(g.own_face_count):
+                if k:
+                    c[g.name[n]] += int(k)
+            return c
+
+        assert per_name(s.shape.graph) == per_name(sh.graph)
         gt = ground_truth(sh, tmp_path / "table")
         assert np.bincount(gt.face_leaf).tolist() == np.bincount(s.face_leaf).tolist()
 

@@ -277,21 +277,34 @@ def sidecar_arrays(s: SynthShape) -> dict:
     }
 
 
+def _replace(path: Path, data: bytes) -> None:
+    """Write to a temporary file beside ``path`` and rename it into place (atomic, no fsync)."""
+    import os
+    import tempfile
+
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
 def _write_one(args) -> dict:
     """Worker: generate one shape and write its model file and sidecar; returns its statistics."""
     category, index, seed, noise, fmt, out, weld = args
-    from ..io import write_glb, write_obj
-    from ..runinfo import atomic_write_bytes
+    from ..io.writers import glb_bytes, obj_text
 
     s = make_shape(category, index, seed, noise, weld)
     name = shape_name(category, index)
     root = Path(out) / category
     model = root / "models" / f"{name}.{fmt}"
-    if fmt == "glb":
-        write_glb(s.shape, model)
-    else:
-        write_obj(s.shape, model)
-    atomic_write_bytes(root / "groundtruth" / f"{name}.npz", _npz_bytes(sidecar_arrays(s)))
+    # the bytes of partminer.io.write_glb / write_obj, written atomically but without a per-file
+    # fsync (4 ms each; thousands of small files): a crash leaves whole files or none
+    _replace(model, glb_bytes(s.shape) if fmt == "glb" else obj_text(s.shape).encode())
+    _replace(root / "groundtruth" / f"{name}.npz", _npz_bytes(sidecar_arrays(s)))
     g = s.shape.graph
     return {"index": index, "faces": int(s.shape.mesh.n_faces), "nodes": int(g.n_nodes),
             "depth": int(g.max_depth), "tags": s.carried, "author": s.author}
