@@ -92,7 +92,7 @@ def main():
     v, f = sphere(a.faces)
     lab = (np.floor((v[f].mean(1)[:, 0] + 1) * 4).astype(int)).clip(0, 7)
     views = [(-35, 25), (90, 0), (0, 90)]
-    res = {"faces": int(len(f)), "views": len(views)}
+    res = {"faces": len(f), "views": len(views)}
     for name, fn in (("partminer_zbuffer", ours), ("polycollection_painter", polycollection),
                      ("mplot3d_poly3dcollection", mplot3d)):
         fn(v, f[:2], lab[:2], views)  # imports, fonts

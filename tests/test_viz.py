@@ -16,16 +16,23 @@ import pytest
 
 pytest.importorskip("matplotlib")
 
-from partminer.analysis.hierarchy import CanonicalHierarchy  # noqa: E402
-from partminer.scene import Mesh, SceneGraph, Shape  # noqa: E402
-from partminer.viz import render  # noqa: E402
-from partminer.viz.hierarchy import plot_hierarchy, plot_scene_graph, tree_layout  # noqa: E402
-from partminer.viz.render import (  # noqa: E402
-    PALETTE, UNKNOWN_COLOR, View, label_colors, lambert, project, rasterize, render_image,
+from partminer.analysis.hierarchy import CanonicalHierarchy
+from partminer.scene import Mesh
+from partminer.viz import render
+from partminer.viz.hierarchy import plot_hierarchy, plot_scene_graph, tree_layout
+from partminer.viz.render import (
+    PALETTE,
+    UNKNOWN_COLOR,
+    View,
+    label_colors,
+    lambert,
+    project,
+    rasterize,
+    render_image,
     render_view,
 )
 
-from .conftest import boxes_shape  # noqa: E402
+from .conftest import boxes_shape
 
 
 def _rgb255(hex_color):
@@ -320,7 +327,7 @@ def test_tag_frequencies_exact(toy_workspace):
 
     from partminer.viz.report import tag_frequencies
 
-    ws, h, _ = toy_workspace
+    ws, _, _ = toy_workspace
     nodes = ws.nodes_table()
     labels = pd.read_parquet(ws.path / "models" / "analysis" / "labels.parquet")
     f = tag_frequencies(nodes, labels, ["wheel", "body", "door"])
@@ -358,7 +365,9 @@ def test_report_sections_and_pngs(toy_workspace):
     assert ids == ["summary", "tags", "hierarchy", "shapes", "segmented"]
     assert "<td>shapes</td><td class=\"n\">3</td>" in text
     assert "<td>nodes</td><td class=\"n\">12</td>" in text
-    assert "<td>wheel</td><td class=\"n\">100.0</td><td class=\"n\">100.0</td>" in text
+    # the tag cell carries the swatch of the hierarchy label "wheel" (label 2)
+    assert (f'<td><span class="sw" style="background:{PALETTE[2]}"></span>wheel</td>'
+            '<td class="n">100.0</td><td class="n">100.0</td>') in text
     imgs = _images(text)
     # tag chart, hierarchy, 2 x (render + scene graph), 1 x (render + scene graph)
     assert len(imgs) == 1 + 1 + 2 * 2 + 2

@@ -119,7 +119,7 @@ def plot_tree(parent, texts, colors=None, title: str | None = None, fontsize: fl
     from matplotlib.figure import Figure
 
     texts = [str(t) for t in texts]
-    row, depth, order = tree_layout(parent)
+    row, depth, _ = tree_layout(parent)
     k = len(texts)
     if k != len(row):
         raise ValueError(f"{k} texts for {len(row)} nodes")
@@ -238,4 +238,4 @@ def plot_scene_graph(graph, node_label=None, label_names=None, title: str | None
     return plot_tree(graph.parent, texts, colors, title=title, **kwargs)
 
 
-__all__ = ["tree_layout", "plot_tree", "plot_hierarchy", "plot_scene_graph"]
+__all__ = ["plot_hierarchy", "plot_scene_graph", "plot_tree", "tree_layout"]

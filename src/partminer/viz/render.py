@@ -1,12 +1,13 @@
 """Headless renders of a mesh coloured per face by a label array.
 
-The renderer is a small painter's-algorithm rasterizer on top of matplotlib's Agg back end:
-every triangle is projected orthographically onto the view plane, shaded with a two-sided
-Lambert term (artist meshes have inconsistent winding, so ``|n . l|``), sorted far to near by
-the depth of its centroid, and drawn as one :class:`matplotlib.collections.PolyCollection`.
-Measured on one core, 50,000 faces, three 300 px views (``benchmarks/bench_viz.py``): about
-0.9 s, against about 4.5 s for mplot3d's ``Poly3DCollection`` (which sorts the same way but
-re-projects through Python-level 3-D machinery).
+Each view is an orthographic projection rasterized by a vectorised numpy z-buffer
+(:func:`rasterize`: the nearest face through every pixel centre, 2x supersampled and averaged
+for smooth edges), flat-shaded with a two-sided Lambert term (artist meshes have inconsistent
+winding, so ``|n . l|``, :func:`lambert`). matplotlib (Agg, no pyplot) only lays out the view
+images, titles and the legend. A depth-sorted ``PolyCollection`` (painter's algorithm) and
+mplot3d's ``Poly3DCollection`` were measured too and are slower for 50k faces, because Agg
+draws polygons one by one: ``benchmarks/bench_viz.py`` and ``docs/viz.md`` have the figures.
+The z-buffer is also exact where a painter's sort is not (intersecting or long thin faces).
 
 Conventions
 -----------
@@ -17,8 +18,9 @@ Conventions
 * Colours come from :func:`label_colors`: label ``i`` gets ``PALETTE[i % len(PALETTE)]``; label
   ``-1`` (unknown / unlabeled) gets :data:`UNKNOWN_COLOR`. Colouring by hierarchy label ids gives
   the same colour to a label in every picture of a report (hierarchy plot included).
-* Only :func:`project`, :func:`lambert` and :func:`label_colors` are pure numpy; everything that
-  draws imports matplotlib lazily (the ``partminer[viz]`` extra, see :func:`require_matplotlib`).
+* :func:`project`, :func:`lambert`, :func:`label_colors`, :func:`rasterize` and
+  :func:`render_view` are pure numpy; the figure functions import matplotlib lazily (the
+  ``partminer[viz]`` extra, see :func:`require_matplotlib`).
 """
 
 from __future__ import annotations
@@ -26,7 +28,6 @@ from __future__ import annotations
 import io
 import logging
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 
@@ -384,7 +385,7 @@ def draw_mesh(ax, mesh, face_rgb, view: View, shade: bool = True, pixels: int | 
     """
     if pixels is None:
         bb = ax.get_window_extent()
-        w, h = max(int(round(bb.width)), 1), max(int(round(bb.height)), 1)
+        w, h = max(round(bb.width), 1), max(round(bb.height), 1)
     else:
         w = h = int(pixels)
     img = render_view(mesh, face_rgb, view, w, h, shade=shade, **kwargs)
@@ -455,7 +456,7 @@ def render_figure(mesh, face_label=None, label_names=None, views=None, size: flo
     FigureCanvasAgg(fig)
     rgb = label_colors(lab)
     bottom = legend_h / H
-    px = int(round(size * dpi))
+    px = round(size * dpi)
     for i, view in enumerate(vs):
         ax = fig.add_axes([i / len(vs), bottom, 1 / len(vs), size / H])
         draw_mesh(ax, (v, f, n), rgb, view, shade=shade, pixels=px)
@@ -538,7 +539,21 @@ def render_shape(shape, node_label=None, label_names=None, **kwargs):
 
 
 __all__ = [
-    "PALETTE", "UNKNOWN_COLOR", "View", "DEFAULT_VIEWS", "require_matplotlib", "label_colors",
-    "color_hex", "project", "lambert", "draw_mesh", "face_labels_of_nodes", "render_figure",
-    "figure_png", "figure_array", "render_png", "render_image", "render_shape",
+    "DEFAULT_VIEWS",
+    "PALETTE",
+    "UNKNOWN_COLOR",
+    "View",
+    "color_hex",
+    "draw_mesh",
+    "face_labels_of_nodes",
+    "figure_array",
+    "figure_png",
+    "label_colors",
+    "lambert",
+    "project",
+    "render_figure",
+    "render_image",
+    "render_png",
+    "render_shape",
+    "require_matplotlib",
 ]

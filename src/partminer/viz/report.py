@@ -33,7 +33,7 @@ import base64
 import datetime as _dt
 import html
 import logging
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -83,7 +83,6 @@ class ReportConfig:
     size: float = 2.6
     scene_graphs: bool = True
     max_graph_nodes: int = 150
-    extra: dict = field(default_factory=dict)
 
     def to_dict(self) -> dict:
         return {"n": self.n, "views": None if self.views is None else [list(v) for v in self.views],
@@ -101,8 +100,8 @@ def _img(fig, alt: str) -> str:
     return f'<img alt="{html.escape(alt)}" src="{png_data_uri(figure_png(fig))}">'
 
 
-def _table(header: list[str], rows: list[list], numeric: set[int] = frozenset()) -> str:
-    h = "".join(f"<th>{html.escape(str(c))}</th>" for c in header)
+def _table(header: list[str] | None, rows: list[list], numeric: set[int] = frozenset()) -> str:
+    h = "".join(f"<th>{html.escape(str(c))}</th>" for c in header or [])
     body = []
     for r in rows:
         cells = []
@@ -110,7 +109,8 @@ def _table(header: list[str], rows: list[list], numeric: set[int] = frozenset())
             cls = ' class="n"' if i in numeric else ""
             cells.append(f"<td{cls}>{c if isinstance(c, _Raw) else html.escape(str(c))}</td>")
         body.append("<tr>" + "".join(cells) + "</tr>")
-    return f"<table><tr>{h}</tr>{''.join(body)}</table>"
+    head = f"<tr>{h}</tr>" if h else ""
+    return f"<table>{head}{''.join(body)}</table>"
 
 
 class _Raw(str):
@@ -162,10 +162,10 @@ def plot_tag_frequency(freq: dict, title: str | None = None, dpi: int = 100):
     init = np.array([freq[t]["init"] for t in tags], float)
     has_final = any(freq[t]["final"] is not None for t in tags)
     final = np.array([freq[t]["final"] or 0.0 for t in tags], float)
-    h = 0.6 + 0.26 * max(len(tags), 1) * (1.6 if has_final else 1.0)
-    fig = Figure(figsize=(7.5, h), dpi=dpi, facecolor="white")
+    h = 0.7 + 0.2 * max(len(tags), 1) * (1.5 if has_final else 1.0)
+    fig = Figure(figsize=(6.0, h), dpi=dpi, facecolor="white")
     FigureCanvasAgg(fig)
-    ax = fig.add_axes([0.22, 0.6 / h, 0.74, 1 - 0.9 / h])
+    ax = fig.add_axes([0.2, 0.55 / h, 0.76, 1 - 0.7 / h])
     yy = np.arange(len(tags))
     bh = 0.4 if has_final else 0.7
     ax.barh(yy - (bh / 2 if has_final else 0), init, height=bh, color="#9ecae1", label="Init")
@@ -264,7 +264,7 @@ def build_report(workspace, segmented=None, config: ReportConfig | None = None,
     hier, labels = _analysis(ws)
     parts: list[str] = []
     title = title or f"partminer report: {ws.category} ({ws.path.name})"
-    now = _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    now = _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M UTC")
     parts.append(f"<h1>{html.escape(title)}</h1><div class='sub'>workspace {html.escape(str(ws.path))}"
                  f" &middot; partminer {__version__} &middot; {now}</div>")
 
@@ -282,7 +282,7 @@ def build_report(workspace, segmented=None, config: ReportConfig | None = None,
     if hier is not None:
         rows.append(["analysis labels (named by tags)",
                      f"{hier.n_labels - 1} ({sum(1 for l in hier.labels[1:] if not l.startswith('cluster_'))})"])
-    parts.append("<section id='summary'><h2>Summary</h2>" + _table(["", ""], rows, {1}) + "</section>")
+    parts.append("<section id='summary'><h2>Summary</h2>" + _table(None, rows, {1}) + "</section>")
 
     # ---- tags
     if n_tagged:
@@ -291,7 +291,14 @@ def build_report(workspace, segmented=None, config: ReportConfig | None = None,
         freq = tag_frequencies(nodes, labels, tag_list)
         has_final = labels is not None
         hdr = ["tag", "Init %"] + (["Final %"] if has_final else [])
-        trows = [[t, f"{v['init']:.1f}"] + ([f"{v['final']:.1f}"] if has_final else [])
+        lab_index = {n: i for i, n in enumerate(hier.labels)} if hier is not None else {}
+
+        def tag_cell(t):  # the colour of the tag's label in the renders, when it has one
+            if t in lab_index:
+                return _Raw(_swatch(lab_index[t]) + html.escape(t))
+            return t
+
+        trows = [[tag_cell(t), f"{v['init']:.1f}"] + ([f"{v['final']:.1f}"] if has_final else [])
                  for t, v in freq.items()]
         note = "" if has_final else "<p class='note'>No analysis yet (run `partminer analyze`): Init only.</p>"
         parts.append("<section id='tags'><h2>Tag frequencies</h2><p class='sub'>Percentage of shapes "
@@ -314,8 +321,8 @@ def build_report(workspace, segmented=None, config: ReportConfig | None = None,
         tag_names = sorted(nodes["tag"].dropna().unique().tolist()) if n_tagged else []
         how = ("analysis label" if hier is not None else
                "input tag (no analysis yet)" if tag_names else "top-level scene-graph node")
-        body = [f"<section id='shapes'><h2>Training shapes</h2><p class='sub'>{len(ids)} of "
-                f"{len(shapes)} shapes, coloured by {how}.</p>"]
+        body = [(f"<section id='shapes'><h2>Training shapes</h2><p class='sub'>{len(ids)} of "
+                 f"{len(shapes)} shapes, coloured by {how}.</p>")]
         for sid in ids:
             shape = ws.load_shape(sid)
             src = Path(shape.source).name if shape.source else sid
@@ -346,16 +353,16 @@ def build_report(workspace, segmented=None, config: ReportConfig | None = None,
         from ..io import read
 
         files = find_segmented(Path(segmented))
-        body = [f"<section id='segmented'><h2>Segmented shapes</h2><p class='sub'>{len(files)} "
-                f"results in {html.escape(str(segmented))}; {min(len(files), cfg.n)} shown, coloured "
-                "by predicted leaf label.</p>"]
+        body = [(f"<section id='segmented'><h2>Segmented shapes</h2><p class='sub'>{len(files)} "
+                 f"results in {html.escape(str(segmented))}; {min(len(files), cfg.n)} shown, "
+                 "coloured by predicted leaf label.</p>")]
         if not files:
             body.append("<p class='note'>No GLB files found.</p>")
         names = list(hier.labels) if hier is not None else None
         for p in files[: cfg.n]:
             try:
                 shape = read(p)
-            except Exception as e:  # one unreadable result must not sink the report
+            except Exception as e:  # noqa: BLE001 - one unreadable result must not sink the report
                 log.warning("report: cannot read %s: %s", p, e)
                 body.append(f"<p class='note'>{html.escape(p.name)}: not readable ({html.escape(str(e))})</p>")
                 continue
@@ -399,5 +406,15 @@ def write_report(workspace, output=None, segmented=None, config: ReportConfig | 
     return out
 
 
-__all__ = ["SECTIONS", "ReportConfig", "png_data_uri", "tag_frequencies", "plot_tag_frequency",
-           "pick_shapes", "find_segmented", "segmented_face_labels", "build_report", "write_report"]
+__all__ = [
+    "SECTIONS",
+    "ReportConfig",
+    "build_report",
+    "find_segmented",
+    "pick_shapes",
+    "plot_tag_frequency",
+    "png_data_uri",
+    "segmented_face_labels",
+    "tag_frequencies",
+    "write_report",
+]
