@@ -98,6 +98,8 @@ class SegmentationConfig(StageConfig):
     #: MRF weight lambda; None = chosen by cross-validation over ``lambda_grid`` during fit
     mrf_lambda: float | None = None
     lambda_grid: tuple[float, ...] = (0.0, 0.1, 0.3, 1.0, 3.0)
+    #: held-out training shapes used to score each lambda (the first ones of the split)
+    cv_max_shapes: int = 10
     #: gco needs integer energies: every term is multiplied by this and rounded
     cost_scale: float = 1000.0
     #: probabilities are clipped below at this before -ln (bounds the unary term)

@@ -286,7 +286,7 @@ class HierarchicalSegmenter:
                 continue
             scores = np.zeros(len(cfg.lambda_grid))
             weight = 0.0
-            for i in val_idx:
+            for i in val_idx[: cfg.cv_max_shapes]:
                 s, nl = shapes[i], node_labels[i]
                 b = deepest_known_labels(s.graph.face_node, s.graph.parent, nl)
                 prep = self._prepare(s.mesh, mode, rng)

@@ -1,0 +1,282 @@
+"""Segmentation experiments (Sec. 6, Fig. ``fig:segeva``) and their metrics.
+
+Metrics (pure functions of label arrays):
+
+:func:`level_labels`
+    The label of every face at each depth of a hierarchy (a label shallower than the depth
+    keeps itself, as PartNet's levels do).
+:func:`level_scores`
+    Per-face accuracy at the leaf level and at every depth, and per-depth mIoU (IoU per
+    ground-truth part class over all test faces, averaged over the classes; PartNet-style
+    part-category mIoU).
+
+Protocols (functions of a workspace):
+
+:func:`evaluate_groundtruth`
+    On a synthetic workspace: segment the held-out shapes (``split.json`` of train-seg) in CC
+    and face mode, map our labels onto the ground-truth hierarchy by name (a label without a
+    matching name takes the mapping of its nearest named ancestor), score against the sidecars.
+:func:`supervised_curve`
+    Fig. ``fig:segeva``: the same face classifier trained on N = 5, 10, 25, 50, 100 shapes with
+    full ground-truth leaf labels, against ours with direct label mapping and ours + 5-shot SVM
+    adaptation; per-face accuracy of the CC-averaged unary prediction (Eq. ``eq:segunary``, no
+    MRF, as in the paper's comparison).
+:func:`evaluate_labeled`
+    Real files whose node names give the ground truth through a tag dictionary: strip the scene
+    graph, segment, and score the tag of every face (our label -> the deepest tag on its path).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ..analysis.hierarchy import CanonicalHierarchy
+
+log = logging.getLogger(__name__)
+
+N_SUPERVISED = (5, 10, 25, 50, 100)
+
+
+# ---------------------------------------------------------------------------- metrics
+def level_labels(labels: np.ndarray, hierarchy: CanonicalHierarchy) -> np.ndarray:
+    """(D+1, n): the ancestor of every label at depth 0..D (``-1`` stays ``-1``)."""
+    labels = np.asarray(labels, dtype=np.int64)
+    D = int(hierarchy.depth.max())
+    table = np.stack([hierarchy.ancestor_at_depth(np.arange(hierarchy.n_labels), d) for d in range(D + 1)])
+    safe = np.maximum(labels, 0)
+    out = table[:, safe]
+    out[:, labels < 0] = -1
+    return out
+
+
+def iou_per_class(pred: np.ndarray, true: np.ndarray, weights=None) -> dict[int, float]:
+    """IoU of every class present in ``true`` (weights: per-face, e.g. area)."""
+    pred, true = np.asarray(pred), np.asarray(true)
+    w = np.ones(len(true)) if weights is None else np.asarray(weights, float)
+    out = {}
+    for c in np.unique(true[true >= 0]):  # classes, not faces
+        inter = w[(pred == c) & (true == c)].sum()
+        union = w[(pred == c) | (true == c)].sum()
+        out[int(c)] = float(inter / union) if union > 0 else 0.0
+    return out
+
+
+def level_scores(pred: np.ndarray, true: np.ndarray, hierarchy: CanonicalHierarchy,
+                 weights=None) -> dict:
+    """Leaf accuracy, accuracy and mIoU at every depth 1..D.
+
+    Parameters
+    ----------
+    pred, true : (n,) int
+        Labels in ``hierarchy`` (``pred`` may be ``-1``: wrong everywhere).
+    """
+    pred, true = np.asarray(pred, np.int64), np.asarray(true, np.int64)
+    w = np.ones(len(true)) if weights is None else np.asarray(weights, float)
+    ok = true >= 0
+    pred, true, w = pred[ok], true[ok], w[ok]
+    if len(true) == 0:
+        return {"face_accuracy": float("nan"), "level_accuracy": [], "level_miou": [], "n_faces": 0}
+    P, T = level_labels(pred, hierarchy), level_labels(true, hierarchy)
+    acc = [float((w * (P[d] == T[d])).sum() / w.sum()) for d in range(1, len(T))]
+    miou = [float(np.mean(list(iou_per_class(P[d], T[d], w).values()))) for d in range(1, len(T))]
+    return {"face_accuracy": float((w * (pred == true)).sum() / w.sum()), "level_accuracy": acc,
+            "level_miou": miou, "n_faces": int(len(true))}
+
+
+def name_mapping(ours: CanonicalHierarchy, theirs: CanonicalHierarchy) -> np.ndarray:
+    """(L_ours,) int: our label -> their label by name, via the nearest named ancestor."""
+    from ..adaptation import LabelMapping
+
+    if ours == theirs:
+        return np.arange(ours.n_labels)
+    mp = LabelMapping.from_names(ours, theirs.labels)
+    t = mp.table
+    t[0] = 0  # root is root
+    return t
+
+
+# ---------------------------------------------------------------------------- protocols
+def _holdout(ws, model_dir: Path):
+    import json
+
+    sp = model_dir / "split.json"
+    if sp.is_file():
+        return json.loads(sp.read_text())["holdout"]
+    return ws.shape_ids()
+
+
+def evaluate_groundtruth(workspace, synth_root, modes=("cc", "face"), max_shapes: int | None = None,
+                         segmenter=None) -> dict:
+    """Per-face and per-level scores of the held-out shapes of a synthetic workspace."""
+    from ..synth import ground_truth
+    from ..workspace import Workspace
+    from .. segmentation.pipeline import load_workspace_model
+
+    ws = workspace if isinstance(workspace, Workspace) else Workspace.open(workspace)
+    seg = segmenter or load_workspace_model(ws)
+    ids = _holdout(ws, ws.path / "models" / "segmentation")[: max_shapes or None]
+    res = {"n_shapes": len(ids), "modes": {}}
+    cache = []
+    for sid in ids:
+        shape = ws.load_shape(sid)
+        gt = ground_truth(shape, synth_root)
+        cache.append((shape, gt))
+    if not cache:
+        return res
+    gh = cache[0][1].hierarchy
+    mp = name_mapping(seg.hierarchy_, gh)
+    for mode in modes:
+        preds, trues, secs = [], [], []
+        for shape, gt in cache:
+            t0 = time.perf_counter()
+            s = seg.predict(shape.bare(), mode=mode)
+            secs.append(time.perf_counter() - t0)
+            preds.append(mp[s.face_label])
+            trues.append(gt.face_leaf)
+        sc = level_scores(np.concatenate(preds), np.concatenate(trues), gh)
+        sc["seconds_per_shape"] = float(np.mean(secs))
+        res["modes"][mode] = sc
+    res["hierarchy_levels"] = int(gh.depth.max())
+    return res
+
+
+def _gt_training_shape(shape, face_leaf, hierarchy):
+    """A shape whose scene graph is the ground-truth leaf partition, with its node labels."""
+    from ..scene import SceneGraph, Shape
+
+    leaves = np.unique(face_leaf)
+    pos = np.searchsorted(leaves, face_leaf)
+    g = SceneGraph([-1] + [0] * len(leaves), [None] * (len(leaves) + 1), pos + 1)
+    return Shape(shape.id, shape.category, shape.mesh, g, shape.source), np.r_[0, leaves]
+
+
+def supervised_curve(workspace, synth_root, ns=N_SUPERVISED, n_shot: int = 5, max_test: int = 30,
+                     seed: int = 0, config=None, segmenter=None, progress: bool = False) -> dict:
+    """Fig. ``fig:segeva`` on a synthetic workspace (see the module docstring).
+
+    The supervised classifiers draw their N training shapes from the workspace's training
+    split; the 5 adaptation shapes too; all are scored on the same held-out shapes.
+    """
+    import json
+
+    from ..adaptation import SVMAdapter
+    from ..config import SegmentationConfig
+    from ..segmentation.classifier import cc_probabilities
+    from ..segmentation.pipeline import load_workspace_model
+    from ..segmentation.segmenter import HierarchicalSegmenter
+    from ..synth import ground_truth
+    from ..workspace import Workspace
+
+    ws = workspace if isinstance(workspace, Workspace) else Workspace.open(workspace)
+    seg = segmenter or load_workspace_model(ws)
+    md = ws.path / "models" / "segmentation"
+    split = json.loads((md / "split.json").read_text()) if (md / "split.json").is_file() else None
+    test_ids = (split["holdout"] if split else ws.shape_ids())[:max_test]
+    train_ids = split["train"] if split else ws.shape_ids()
+    rng = np.random.default_rng(seed)
+    pool = list(rng.permutation(train_ids))
+    tests = []
+    for sid in test_ids:
+        shape = ws.load_shape(sid)
+        gt = ground_truth(shape, synth_root)
+        X = seg.face_features(shape.mesh)  # same features for every model: computed once
+        tests.append((shape, gt, X))
+    gh = tests[0][1].hierarchy
+    leaves = gh.leaves
+    true = np.concatenate([gt.face_leaf for _, gt, _ in tests])
+
+    def cc_argmax(P, shape, cols):
+        Pc = cc_probabilities(P, shape.mesh.face_cc, shape.mesh.n_components)
+        return np.asarray(cols)[np.argmax(Pc, axis=1)][shape.mesh.face_cc]
+
+    out = {"n_test": len(tests), "supervised": {}, "ns": list(ns)}
+    cfg = config or seg._cfg.replace(mrf_lambda=1.0, mode="cc")
+    for n in ns:
+        if n > len(pool):
+            log.info("supervised N=%d skipped: only %d training shapes", n, len(pool))
+            continue
+        data = []
+        for sid in pool[:n]:
+            shape = ws.load_shape(sid)
+            gt = ground_truth(shape, synth_root)
+            data.append(_gt_training_shape(shape, gt.face_leaf, gh))
+        sup = HierarchicalSegmenter(cfg.replace(val_fraction=0.15 if n >= 5 else 0.0),
+                                    features=seg.features, feature_config=seg.feature_config,
+                                    random_state=seed, progress=progress)
+        sup.fit([d[0] for d in data], [d[1] for d in data], gh)
+        pred = np.concatenate([cc_argmax(sup.classifier_.predict_proba(X), s, sup.classifier_.leaves_)
+                               for s, _, X in tests])
+        out["supervised"][str(n)] = float((pred == true).mean())
+    # ours, direct mapping
+    mp = name_mapping(seg.hierarchy_, gh)
+    pred = np.concatenate([mp[cc_argmax(seg.classifier_.predict_proba(X), s, seg.classifier_.leaves_)]
+                           for s, _, X in tests])
+    out["ours_direct"] = float((pred == true).mean())
+    # ours + n-shot SVM on g(y)
+    shots = pool[:n_shot]
+    meshes, targets = [], []
+    for sid in shots:
+        shape = ws.load_shape(sid)
+        meshes.append(shape.mesh)
+        targets.append(ground_truth(shape, synth_root).face_leaf)
+    ad = SVMAdapter(random_state=seed).fit(seg, meshes, targets)
+    pred = np.concatenate([cc_argmax(ad.predict_proba(seg.classifier_.embed(X)), s, ad.classes_)
+                           for s, _, X in tests])
+    out[f"ours_{n_shot}shot"] = float((pred == true).mean())
+    return out
+
+
+def face_tags(shape, dictionary) -> np.ndarray:
+    """(m,) tag index (into ``sorted(dictionary.tags)``) of every face from its node names:
+    the tag of the deepest tagged node on the face's path; ``-1`` where none."""
+    tags = sorted(dictionary.tags)
+    g = shape.graph
+    node_tag = np.array([tags.index(t) if (t := dictionary.tag_of(n)) is not None else -1
+                         for n in g.name], dtype=np.int64)
+    eff = node_tag.copy()
+    for i in range(1, g.n_nodes):  # topological order: parents first (node-sized loop)
+        if eff[i] < 0:
+            eff[i] = eff[g.parent[i]]
+    return eff[g.face_node]
+
+
+def evaluate_labeled(segmenter, folder, dictionary, mode: str | None = None,
+                     extensions=None) -> dict:
+    """Score the segmenter on real files whose node names give the ground truth."""
+    from ..adaptation import LabelMapping
+    from ..io import SUPPORTED_EXTENSIONS, read
+
+    exts = tuple(extensions or SUPPORTED_EXTENSIONS)
+    files = sorted(p for p in Path(folder).rglob("*") if p.is_file() and p.suffix.lower() in exts)
+    tags = sorted(dictionary.tags)
+    h = segmenter.hierarchy_
+    mp = LabelMapping.from_names(h, tags)
+    preds, trues, per, secs, errors = [], [], [], [], []
+    for f in files:
+        try:
+            shape = read(f)
+        except Exception as e:  # an unreadable file is reported, not fatal
+            errors.append({"path": str(f), "error": str(e)})
+            continue
+        true = face_tags(shape, dictionary)
+        if (true >= 0).sum() == 0:
+            continue
+        t0 = time.perf_counter()
+        s = segmenter.predict(shape.bare(), mode=mode)
+        secs.append(time.perf_counter() - t0)
+        pred = mp(s.face_label)
+        ok = true >= 0
+        preds.append(pred[ok])
+        trues.append(true[ok])
+        per.append({"file": f.name, "faces": int(ok.sum()), "accuracy": float((pred[ok] == true[ok]).mean())})
+    res = {"n_files": len(per), "files": per, "errors": errors, "tags": tags}
+    if per:
+        p, t = np.concatenate(preds), np.concatenate(trues)
+        res["face_accuracy"] = float((p == t).mean())
+        res["miou"] = float(np.mean(list(iou_per_class(p, t).values())))
+        res["seconds_per_shape"] = float(np.mean(secs))
+    return res
