@@ -310,6 +310,76 @@ def hierarchy_cmd(
 
 
 # ---------------------------------------------------------------------------- segmentation
+@app.command("train-seg")
+def train_seg_cmd(
+    workspace: Path = typer.Argument(..., help="Analysed workspace."),
+    mode: str = typer.Option("cc", "--mode", help="cc (connected components), face, or auto (both lambdas)."),
+    holdout: float = typer.Option(0.2, "--holdout", help="Fraction of shapes held out for `eval segmentation`."),
+    seed: int = typer.Option(0, "--seed", help="Random seed."),
+    epochs: Optional[int] = typer.Option(None, "--epochs", help="Maximum classifier epochs (default 30)."),
+    faces_per_shape: Optional[int] = typer.Option(None, "--faces-per-shape", help="Training faces per shape."),
+    labels: str = typer.Option("analysis", "--labels", help="analysis (default) or groundtruth (synthetic only)."),
+    synth_root: Optional[Path] = typer.Option(None, "--synth-root", help="Synthetic repository (for --labels groundtruth)."),
+    features: str = typer.Option("app_b", "--features", help="app_b (App. B face features) or basic."),
+):
+    """Train the hierarchical segmenter (Sec. 5) on the analysis labels of a workspace."""
+    from .config import SegmentationConfig
+    from .errors import PartminerError
+    from .segmentation.pipeline import train_workspace
+
+    try:
+        kw = {"mode": mode}
+        if epochs is not None:
+            kw["epochs"] = epochs
+        if faces_per_shape is not None:
+            kw["faces_per_shape"] = faces_per_shape
+        cfg = SegmentationConfig(**kw)
+        seg = train_workspace(workspace, cfg, holdout=holdout, seed=seed, features=features,
+                              labels=labels, synth_root=synth_root)
+    except PartminerError as e:
+        typer.echo(f"error: {e}", err=True)
+        raise typer.Exit(2)
+    lam = ", ".join(f"{k}: {v:g}" for k, v in seg.lambda_.items())
+    typer.echo(f"trained on {seg.n_train_shapes_} shapes, {len(seg.classifier_.leaves_)} leaf labels, "
+               f"lambda {lam}; written to {Path(workspace) / 'models' / 'segmentation'}")
+
+
+@app.command("segment")
+def segment_cmd(
+    inputs: list[Path] = typer.Argument(..., help="Model files (any format `partminer ingest` reads)."),
+    workspace: Path = typer.Option(..., "--workspace", "-w", help="Workspace with a trained segmenter."),
+    out: Path = typer.Option(..., "-o", "--out", help="Output file (one input) or folder."),
+    mode: str = typer.Option("auto", "--mode", help="cc, face or auto (cc when the mesh has enough components)."),
+    fmt: str = typer.Option("glb", "--format", help="glb (labeled node tree), json (PartNet-style) or npy (per-face labels)."),
+):
+    """Segment bare meshes into the labeled part hierarchy (scene graphs are ignored)."""
+    from .errors import IngestError, PartminerError
+    from .segmentation.pipeline import load_workspace_model, output_path, segment_file
+
+    if fmt not in ("glb", "json", "npy"):
+        raise typer.BadParameter(f"--format must be glb, json or npy, got {fmt!r}")
+    if mode not in ("cc", "face", "auto"):
+        raise typer.BadParameter(f"--mode must be cc, face or auto, got {mode!r}")
+    try:
+        seg = load_workspace_model(workspace)
+    except PartminerError as e:
+        typer.echo(f"error: {e}", err=True)
+        raise typer.Exit(2)
+    failed = 0
+    for inp in inputs:
+        try:
+            dst = output_path(inp, out, fmt, len(inputs) > 1)
+            res, info = segment_file(seg, inp, dst, fmt, mode)
+        except (IngestError, PartminerError) as e:
+            typer.echo(f"error: {e}", err=True)
+            failed += 1
+            continue
+        typer.echo(f"{inp}: {info['n_faces']} faces, {res.graph.n_nodes} parts ({res.mode} mode), "
+                   f"{info['total_with_io_s']:.2f} s -> {dst}")
+    if failed:
+        raise typer.Exit(1)
+
+
 
 
 # ---------------------------------------------------------------------------- evaluation
@@ -382,6 +452,80 @@ def report_cmd(
     except PartminerError as e:
         _fail(e)
     typer.echo(f"report written to {path} ({path.stat().st_size // 1024} KiB)")
+
+
+# segmentation
+@eval_app.command("segmentation")
+def eval_segmentation_cmd(
+    workspace: Path = typer.Argument(..., help="Workspace with a trained segmenter."),
+    as_json: bool = typer.Option(False, "--json", help="Print the results as JSON."),
+    synth_root: Optional[Path] = typer.Option(None, "--synth-root", help="Synthetic repository (ground truth); default: the shapes' source folders."),
+    labeled: Optional[Path] = typer.Option(None, "--labeled", help="Folder of real files whose node names give the ground truth."),
+    tags: Optional[Path] = typer.Option(None, "--tags", help="Tag dictionary (YAML) for --labeled."),
+    curve: bool = typer.Option(False, "--curve", help="Also run the supervised comparison (Fig. fig:segeva)."),
+    max_shapes: Optional[int] = typer.Option(None, "--max-shapes", help="Score at most this many held-out shapes."),
+    mode: Optional[str] = typer.Option(None, "--mode", help="Only this mode (cc or face)."),
+):
+    """Segmentation accuracy: per-face leaf and per-level accuracy and mIoU on held-out synthetic
+    shapes (CC and face mode), the supervised curve, or real labeled files (--labeled)."""
+    from .errors import PartminerError
+    from .evaluation import segmentation as es
+    from .runinfo import to_json
+    from .segmentation.pipeline import load_workspace_model
+
+    try:
+        seg = load_workspace_model(workspace)
+        if labeled is not None:
+            from .tags import TagDictionary
+
+            if tags is None:
+                raise typer.BadParameter("--labeled needs --tags tags.yaml")
+            res = es.evaluate_labeled(seg, labeled, TagDictionary.from_yaml(tags), mode=mode)
+            flat = {"face_accuracy": res.get("face_accuracy"), "level_accuracy": [res.get("face_accuracy")],
+                    "level_miou": [res.get("miou")], "seconds_per_shape": res.get("seconds_per_shape"), **res}
+        else:
+            root = synth_root or _synth_root_of(workspace)
+            modes = (mode,) if mode else ("cc", "face")
+            res = es.evaluate_groundtruth(workspace, root, modes=modes, max_shapes=max_shapes, segmenter=seg)
+            first = res["modes"].get("cc") or next(iter(res["modes"].values()), {})
+            flat = {"face_accuracy": first.get("face_accuracy"), "level_accuracy": first.get("level_accuracy"),
+                    "level_miou": first.get("level_miou"), "seconds_per_shape": first.get("seconds_per_shape"),
+                    **res}
+            if curve:
+                flat["supervised_curve"] = es.supervised_curve(workspace, root, segmenter=seg)
+    except PartminerError as e:
+        typer.echo(f"error: {e}", err=True)
+        raise typer.Exit(2)
+    if as_json:
+        typer.echo(to_json(flat))
+        return
+    if labeled is not None:
+        typer.echo(f"{res['n_files']} labeled files: face accuracy {res.get('face_accuracy', float('nan')):.3f}, "
+                   f"mIoU {res.get('miou', float('nan')):.3f}")
+        for f in res["files"]:
+            typer.echo(f"  {f['file']:40s} {f['accuracy']:.3f} ({f['faces']} faces)")
+        return
+    typer.echo(f"{res['n_shapes']} held-out shapes")
+    for m, sc in res["modes"].items():
+        typer.echo(f"  {m:4s} mode: leaf accuracy {sc['face_accuracy']:.3f}; per level "
+                   + " ".join(f"{a:.3f}" for a in sc["level_accuracy"]) + "; mIoU "
+                   + " ".join(f"{a:.3f}" for a in sc["level_miou"]) + f"; {sc['seconds_per_shape']:.2f} s/shape")
+    if curve:
+        c = flat["supervised_curve"]
+        typer.echo("  supervised: " + ", ".join(f"N={k}: {v:.3f}" for k, v in c["supervised"].items())
+                   + f"; ours direct {c['ours_direct']:.3f}; ours 5-shot {c['ours_5shot']:.3f}")
+
+
+def _synth_root_of(workspace: Path) -> Path:
+    """The synthetic repository a workspace was ingested from (models/<file> -> ../..)."""
+    from .workspace import Workspace
+
+    ws = Workspace.open(workspace)
+    ids = ws.shape_ids()
+    if not ids:
+        return Path(workspace)
+    src = ws.record(ids[0]).get("source")
+    return Path(src).resolve().parent.parent if src else Path(workspace)
 
 
 # ---------------------------------------------------------------------------- demo
