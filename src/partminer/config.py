@@ -297,7 +297,7 @@ class AnalysisConfig(StageConfig):
     #: S holds pairs with ||x - x'||^2 <= delta (Eq. eq:Es)
     delta: float = 0.1
     #: sigma_d, the L1 margin of Ed (Eq. eq:Ed); open in the paper
-    margin: float = 40.0
+    margin: float = 200.0
     #: coordinate-descent sweeps per E-step (App. C)
     n_sweeps: int = 5
     #: stochastic-EM step for M (Eq. eqn:updatecm_minibatch) and the epsilon added to M
@@ -311,7 +311,7 @@ class AnalysisConfig(StageConfig):
     n_epochs: int = 30
     #: Adam step sizes for the network f and for the centres c; Adam steps per mini-batch
     learning_rate: float = 1e-3
-    center_learning_rate: float = 0.05
+    center_learning_rate: float = 0.2
     m_steps: int = 5
     #: Adam steps on Es + Ed alone before the initialisation of Sec. 4.2 (0 = the paper's init)
     warmup_steps: int = 300

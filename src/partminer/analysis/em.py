@@ -378,9 +378,9 @@ class PartAnalyzer:
     delta : float
         S contains pairs with ``||x − x'||² ≤ δ`` (0.1).
     margin : float
-        σd, the L1 margin of Ed. The paper leaves it open; 40 makes ``λc·σd = 4``: a part at
-        the margin from a wrong centre and on its own centre has E-step odds ``e⁴ ≈ 55`` in
-        favour of its own cluster (docs/analysis.md).
+        σd, the L1 margin of Ed. The paper leaves it open. It sets the embedding's scale and so,
+        against the fixed E-step temperature 1/λc, how sharp p is: 200 (``λc·σd = 20``) was the
+        best of 40 / 200 / 400 on a synthetic car repository (docs/analysis.md).
     n_sweeps : int
         Coordinate-descent sweeps per E-step (5).
     eta : float
@@ -427,7 +427,7 @@ class PartAnalyzer:
         lambda_d: float = 1.0,
         lambda_m: float = 0.05,
         delta: float = 0.1,
-        margin: float = 40.0,
+        margin: float = 200.0,
         n_sweeps: int = 5,
         eta: float = 0.5,
         eps: float = 1e-6,
@@ -436,7 +436,7 @@ class PartAnalyzer:
         max_d_pairs: int = 50_000,
         n_epochs: int = 30,
         learning_rate: float = 1e-3,
-        center_learning_rate: float = 0.05,
+        center_learning_rate: float = 0.2,
         m_steps: int = 5,
         warmup_steps: int = 300,
         init_centers: str = "normal",
