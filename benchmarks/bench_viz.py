@@ -73,10 +73,14 @@ def mplot3d(v, f, lab, views):
     fig = Figure(figsize=(3 * len(views), 3), dpi=100)
     FigureCanvasAgg(fig)
     for i, (az, el) in enumerate(views):
-        ax = fig.add_subplot(1, len(views), i + 1, projection="3d")
+        ax = fig.add_axes([i / len(views), 0, 1 / len(views), 1], projection="3d")
         ax.add_collection3d(Poly3DCollection(v[f], facecolors=label_colors(lab), edgecolors=None,
                                              shade=True))
         ax.view_init(elev=el, azim=az)
+        ax.set_xlim(-1, 1)
+        ax.set_ylim(-1, 1)
+        ax.set_zlim(-1, 1)
+        ax.set_box_aspect((1, 1, 1), zoom=1.6)  # fill the panel like the other two
         ax.set_axis_off()
     buf = io.BytesIO()
     fig.savefig(buf, format="png")

@@ -5,8 +5,9 @@ Each view is an orthographic projection rasterized by a vectorised numpy z-buffe
 for smooth edges), flat-shaded with a two-sided Lambert term (artist meshes have inconsistent
 winding, so ``|n . l|``, :func:`lambert`). matplotlib (Agg, no pyplot) only lays out the view
 images, titles and the legend. A depth-sorted ``PolyCollection`` (painter's algorithm) and
-mplot3d's ``Poly3DCollection`` were measured too and are slower for 50k faces, because Agg
-draws polygons one by one: ``benchmarks/bench_viz.py`` and ``docs/viz.md`` have the figures.
+mplot3d's ``Poly3DCollection`` were measured too and are slower (Agg draws polygons one by one):
+50k faces, three 300 px views to PNG, one core: 0.52 s here, 1.5 s painter's, 0.93 s mplot3d;
+200k faces: 1.4 s, 4.1 s, 3.9 s (``benchmarks/bench_viz.py``, ``docs/viz.md``).
 The z-buffer is also exact where a painter's sort is not (intersecting or long thin faces).
 
 Conventions
@@ -118,7 +119,8 @@ class View:
         return np.stack([r, u, c])
 
 
-#: the default views: three-quarter front-left from above, side (from +X), front, top
+#: the default views: three-quarter (front and the -X side, from above; with +Y up and +Z front
+#: -X is the object's own right), side (from +X), front (from +Z), top (front at the bottom)
 DEFAULT_VIEWS: tuple[View, ...] = (
     View(-35.0, 25.0, "3/4"),
     View(90.0, 0.0, "side"),
