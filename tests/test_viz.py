@@ -200,6 +200,16 @@ def test_render_speed_50k_faces():
     assert (img != 255).any(-1).mean() > 0.3
 
 
+def test_import_is_lazy():
+    # importing the package, its modules and the CLI never loads matplotlib
+    import subprocess
+
+    code = ("import sys, partminer.viz, partminer.viz.render, partminer.viz.hierarchy, "
+            "partminer.viz.report, partminer.cli; print('matplotlib' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
+
+
 def test_require_matplotlib_names_the_extra(monkeypatch):
     monkeypatch.setitem(sys.modules, "matplotlib", None)
     with pytest.raises(ImportError, match=r"partminer\[viz\]"):

@@ -56,7 +56,7 @@ td.n{text-align:right;font-variant-numeric:tabular-nums}
 img{max-width:100%;height:auto;display:block} .card{margin:10px 0 18px}
 .note{color:#666;font-size:13px;font-style:italic} details summary{cursor:pointer;color:#1f5fa0;font-size:13px}
 .sw{display:inline-block;width:10px;height:10px;margin-right:5px;vertical-align:baseline;border-radius:2px}
-.scroll{overflow-x:auto}
+.scroll{overflow-x:auto} .scroll img{max-width:none}
 """
 
 
