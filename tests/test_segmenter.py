@@ -138,3 +138,31 @@ def test_app_b_features_fit_predict():
     assert set(seg.classifier_.feature_dims_) == {"curvature", "lpca", "lvar", "si", "sc", "dd", "pp", "pn"}
     res = seg.predict(data[0][0])
     assert res.face_label.shape == (data[0][0].mesh.n_faces,) and seg.lambda_ == {"cc": 0.3}
+
+
+def test_cli_segment_formats_and_bad_input(fitted, test_car, tmp_path):
+    from typer.testing import CliRunner
+
+    from partminer.cli import app
+    from partminer.io import read, write_glb
+    from partminer.workspace import Workspace
+
+    ws = Workspace.create(tmp_path / "ws", "car")
+    fitted.save(ws.model_dir("segmentation"))
+    shape = test_car[0]
+    inp = tmp_path / "car.glb"
+    write_glb(shape, inp)  # has a scene graph: segment ignores it
+    run = CliRunner().invoke
+    for fmt in ("glb", "json", "npy"):
+        r = run(app, ["segment", str(inp), "-w", str(ws.path), "-o", str(tmp_path / "out"), "--format", fmt])
+        assert r.exit_code == 0, r.output
+    back = read(tmp_path / "out" / "car.seg.glb")
+    assert back.graph.describe(face_count=False) == EXPECTED_TREE
+    assert json.loads((tmp_path / "out" / "car.seg.json").read_text())[0]["name"] == "root"
+    assert np.load(tmp_path / "out" / "car.seg.npy").shape == (shape.mesh.n_faces,)
+    bad = tmp_path / "broken.glb"
+    bad.write_bytes(b"glTF not really")
+    r = run(app, ["segment", str(bad), "-w", str(ws.path), "-o", str(tmp_path / "o2.glb")])
+    assert r.exit_code == 1 and str(bad) in r.output
+    r = run(app, ["segment", str(inp), "-w", str(tmp_path / "ws"), "-o", str(tmp_path / "o3.glb"), "--format", "obj"])
+    assert r.exit_code != 0
