@@ -11,8 +11,29 @@ from __future__ import annotations
 
 from .authors import PRESETS
 from .categories import CATEGORIES, GRAMMARS
-from .generate import (GroundTruth, SynthShape, describe, generate, ground_truth, make_shape, measure_tags,
-                       node_labels, shape_name)
+from .generate import (
+                       GroundTruth,
+                       SynthShape,
+                       describe,
+                       generate,
+                       ground_truth,
+                       make_shape,
+                       measure_tags,
+                       node_labels,
+                       shape_name,
+)
 
-__all__ = ["CATEGORIES", "GRAMMARS", "PRESETS", "GroundTruth", "SynthShape", "describe", "generate", "ground_truth", "measure_tags",
-           "make_shape", "node_labels", "shape_name"]
+__all__ = [
+                       "CATEGORIES",
+                       "GRAMMARS",
+                       "PRESETS",
+                       "GroundTruth",
+                       "SynthShape",
+                       "describe",
+                       "generate",
+                       "ground_truth",
+                       "make_shape",
+                       "measure_tags",
+                       "node_labels",
+                       "shape_name",
+]

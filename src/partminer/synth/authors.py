@@ -30,12 +30,12 @@ from __future__ import annotations
 
 import logging
 import zlib
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.special import ndtr, ndtri
 
-from .grammar import CategoryGrammar, Instance
+from .grammar import CategoryGrammar
 
 log = logging.getLogger(__name__)
 
@@ -322,28 +322,3 @@ class Namer:
             if self.dict.tag_of(s) == pdef.tag:
                 return s
         return pdef.tag
-
-
-def name_ok(dictionary, name: str | None, carried: set[str] | None) -> bool:
-    """Whether ``name`` maps to nothing or to a tag the shape carries."""
-    if carried is None:
-        return True
-    t = dictionary.tag_of(name)
-    return t is None or t in carried
-
-
-def dissolve_instances(instances: list[Instance]) -> dict[int, list[int]]:
-    """Children lists of the instance tree (-1: the object root)."""
-    kids: dict[int, list[int]] = {-1: []}
-    for i in instances:
-        kids.setdefault(i.index, [])
-        kids.setdefault(i.parent, []).append(i.index)
-    return kids
-
-
-def preset_names() -> tuple[str, ...]:
-    return tuple(PRESETS)
-
-
-def with_preset(author: Author, **changes) -> Author:
-    return replace(author, **changes)

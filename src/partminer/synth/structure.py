@@ -154,7 +154,7 @@ def realise(grammar: CategoryGrammar, instances: list[Instance], comp_of: list[l
             if len(group) >= 2 and rng.random() < a.group_same * (0.3 if flat else 1.0):
                 target = new(parent, "group", label=lab)
             for k, c in enumerate(group):
-                if c in extra and extra[c]:
+                if extra.get(c):
                     inst = instances[c]
                     emit_unit(inst.label, inst.qualifier, sorted(comp_of[c] + extra[c]), target,
                               k + 1 if len(group) > 1 else None)

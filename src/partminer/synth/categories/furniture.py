@@ -150,10 +150,10 @@ def build_table(b) -> None:
                 b.leaf("apron", top, g.place(g.box((w, 0.08, d), (b.seg(3), 1, 1)), (sx * W * 0.44, H - t - 0.045, sz * D * 0.44)))
         for sx, sz, q in ((-1, 1, "FL"), (1, 1, "FR"), (-1, -1, "BL"), (1, -1, "BR")):
             x, z = sx * (W / 2 - 0.07) * (0.7 if round_top else 1), sz * (D / 2 - 0.07) * (0.7 if round_top else 1)
-            leg = g.place(g.box((lr * 2, H - t, lr * 2), (1, b.seg(4), 1)), (x, (H - t) / 2, z))
+            leg = g.box((lr * 2, H - t, lr * 2), (1, b.seg(4), 1))
             if b.rng.random() < 0.4:
-                leg = g.taper(leg, 1, -0.4)
-            b.leaf("leg", None, leg, qualifier=q)
+                leg = g.taper(leg, 1, -0.4)  # thicker at the top; taper about the leg's own axis
+            b.leaf("leg", None, g.place(leg, (x, (H - t) / 2, z)), qualifier=q)
         if b.present("stretcher"):
             y = H * u(0.15, 0.35)
             for sx in (-1, 1):

@@ -73,14 +73,14 @@ def build_guitar(b) -> None:
     nl = u(0.42, 0.5)
     neck = b.part("neck")
     y0 = h / 2 - 0.03
-    b.leaf("neck_shaft", neck, g.place(g.box((0.05, nl, 0.03), (1, b.seg(6), 1), 0.4), (0, y0 + nl / 2, 0)))
+    b.leaf("neck_shaft", neck, g.place(g.box((0.05, nl, 0.03), (1, b.seg(6), 1), 0.1), (0, y0 + nl / 2, 0)))
     if b.present("frets"):
         nfr = int(b.rng.integers(12, 25))
         ys = y0 + nl * (1 - 2 ** (-np.arange(1, nfr + 1) / 12) * 1.0) * 1.6
         frets = [g.place(g.box((0.05, 0.003, 0.004)), (0, y, 0.017)) for y in ys if y < y0 + nl - 0.01]
         b.leaf("frets", neck, *frets)
     hl = u(0.14, 0.2)
-    hs = g.place(g.box((0.08, hl, 0.018), (1, b.seg(3), 1), 0.5), (0, y0 + nl + hl / 2 - 0.01, -0.005))
+    hs = g.place(g.box((0.08, hl, 0.018), (1, b.seg(3), 1), 0.15), (0, y0 + nl * 0.93 + hl / 2, -0.005))  # overlaps the rounded shaft end
     b.leaf("headstock", neck, hs)
     nt = 6 if b.rng.random() < 0.85 else 4
     tuners = []
