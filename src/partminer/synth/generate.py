@@ -137,30 +137,36 @@ def make_shape(category: str, index: int, seed: int = 0, noise: str = "paper", w
         comp_of.append(list(range(len(comps), len(comps) + len(inst.components))))
         comps.extend(inst.components)
     v, f, comp = sg.concat(comps)
+    labels = hier.labels
+    inst_label = np.array([labels.index(i.label) for i in b.instances])
+    comp_label = np.repeat(inst_label, [len(i.components) for i in b.instances])
+    face_leaf = comp_label[comp]  # ground truth: the leaf part of every face (faces keep their order)
     # canonical frame: bounding box centred at the origin, unit diagonal (partminer.geometry)
     v = _normalise(v)
     if weld:
         v = _normalise(_weld_components(v, f, comp, len(comps)))
     elif rng.random() < author.soup:
-        v, f = _soup(v, f, comp, author.patch, rng)
+        v, f, comp, patch_comp = _soup(v, f, comp, author.patch, rng)
         v = _normalise(v)
+        # the patches are the components now (an author exporting one node per component gets
+        # one node per patch: the scene graphs with thousands of nodes)
+        lo = np.searchsorted(patch_comp, np.arange(len(comps)))
+        hi = np.searchsorted(patch_comp, np.arange(len(comps)), side="right")
+        comp_of = [[p for c in cs for p in range(lo[c], hi[c])] for cs in comp_of]
+    n_comp = int(comp.max()) + 1
     # vertices of one component are contiguous (concatenation order, kept by the soup)
     vcomp = np.zeros(len(v), dtype=np.int64)
     vcomp[f.ravel()] = np.repeat(comp, 3)
-    vstart = np.searchsorted(vcomp, np.arange(len(comps)))
+    vstart = np.searchsorted(vcomp, np.arange(n_comp))
     comp_box = np.stack([np.minimum.reduceat(v, vstart), np.maximum.reduceat(v, vstart)], 1)
     nodes = realise(grammar, b.instances, comp_of, comp_box, author, rng, dictionary, carried, noise,
                     shape_name(category, index))
-    node_of_comp = np.full(len(comps), -1, dtype=np.int64)
+    node_of_comp = np.full(n_comp, -1, dtype=np.int64)
     for k, n in enumerate(nodes):
         node_of_comp[n.comps] = k
     if (node_of_comp < 0).any():  # every component is owned by exactly one node
         raise RuntimeError(f"{category} {index}: components without a node")
     face_node = node_of_comp[comp]
-    labels = hier.labels
-    inst_label = np.array([labels.index(i.label) for i in b.instances])
-    comp_label = np.repeat(inst_label, [len(i.components) for i in b.instances])
-    face_leaf = comp_label[comp]
     graph = SceneGraph([n.parent for n in nodes], [n.name for n in nodes], face_node)
     name = shape_name(category, index)
     tagged = sorted({t for t in (dictionary.tag_of(n.name) for n in nodes) if t})
@@ -181,6 +187,15 @@ def _soup(v, f, comp, patch: float, rng):
 
     Each patch gets its own vertices, shifted by a few 1e-4 of the diagonal (above the weld
     tolerance), so connected components become small, as in ShapeNet (Sec. 6: 4169 per shape).
+
+    Returns
+    -------
+    vertices : (3m, 3) float
+    faces : (m, 3) int
+    patch : (m,) int
+        Patch of every face (patches numbered by component, then position: contiguous).
+    patch_comp : (p,) int
+        Component of every patch (non-decreasing).
     """
     m = len(f)
     starts = np.flatnonzero(np.r_[True, comp[1:] != comp[:-1]])
@@ -191,7 +206,9 @@ def _soup(v, f, comp, patch: float, rng):
     d = rng.normal(size=(pid.max() + 1, 3))
     d *= (rng.uniform(2e-4, 6e-4, len(d)) / np.linalg.norm(d, axis=1))[:, None]
     nv = (v[f] + d[pid][:, None, :]).reshape(-1, 3)
-    return nv, np.arange(3 * m, dtype=np.int64).reshape(m, 3)
+    patch_comp = np.zeros(pid.max() + 1, dtype=np.int64)
+    patch_comp[pid] = comp
+    return nv, np.arange(3 * m, dtype=np.int64).reshape(m, 3), pid, patch_comp
 
 
 def _weld_components(v: np.ndarray, f: np.ndarray, comp: np.ndarray, n_comp: int) -> np.ndarray:

@@ -106,7 +106,7 @@ def realise(grammar: CategoryGrammar, instances: list[Instance], comp_of: list[l
     flat = a.hierarchy == "flat"
 
     def emit_unit(label: str, qual: str | None, comps: list[int], parent: int, number: int | None) -> None:
-        if explode and len(comps) > 1 and rng.random() < 0.7:
+        if explode and 1 < len(comps) <= 400 and rng.random() < 0.7:
             if flat:
                 for k, c in enumerate(comps):
                     new(parent, "component", label=label, number=k + 1, comps=[c])
