@@ -27,7 +27,7 @@ def data():
 
 @pytest.fixture(scope="module")
 def fitted(data):
-    cfg = SegmentationConfig(mode="auto", epochs=12, faces_per_shape=2000, patience=4)
+    cfg = SegmentationConfig(mode="auto", epochs=12, faces_per_shape=2000, patience=4, batch_size=512)
     seg = HierarchicalSegmenter(cfg, features="basic", progress=False)
     return seg.fit([d[0] for d in data], [d[1] for d in data], HIER)
 

@@ -72,12 +72,13 @@ class SegmentationConfig(StageConfig):
     auto_min_components: int = 8
     # ---- classifier g (Sec. 5.1, App. B)
     #: training faces sampled per shape, area-weighted (without replacement, at most m)
-    faces_per_shape: int = 1000
+    faces_per_shape: int = 500
     #: maximum SGD epochs (Adam); early stopping on the validation faces
     epochs: int = 30
     #: epochs without validation improvement before stopping
     patience: int = 3
-    batch_size: int = 512
+    #: mini-batch size (2048: ~3x the throughput of 512 on CPU)
+    batch_size: int = 2048
     learning_rate: float = 1e-3
     weight_decay: float = 1e-5
     #: fraction of the training shapes held out for early stopping and the choice of lambda

@@ -247,7 +247,7 @@ class FaceClassifier:
         Per epoch: train loss, validation loss.
     """
 
-    def __init__(self, epochs: int = 30, patience: int = 3, batch_size: int = 512,
+    def __init__(self, epochs: int = 30, patience: int = 3, batch_size: int = 2048,
                  learning_rate: float = 1e-3, weight_decay: float = 1e-5, val_fraction: float = 0.15,
                  a_pseudocount: float = 0.0, random_state: int = 0, progress: bool = True,
                  torch_threads: int = 0):
