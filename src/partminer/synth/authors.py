@@ -73,7 +73,7 @@ PRESETS = {
     "paper": dict(carry=1.0, diligence=None, cross=1.0, merge=1.0, absorb=1.0, per_component=1.0, misspell=1.0,
                   blank=1.0, wrong=1.0, foreign=1.0, wrappers=1.0, extras=1.0, unconstrained_wrong=0.0, soup=1.0),
     "hard": dict(carry=0.5, diligence=0.6, cross=2.0, merge=1.5, absorb=1.5, per_component=1.6, misspell=2.0,
-                 blank=1.5, wrong=2.0, foreign=1.5, wrappers=1.2, extras=2.0, unconstrained_wrong=0.01, soup=1.5),
+                 blank=1.5, wrong=2.0, foreign=1.5, wrappers=1.2, extras=2.0, unconstrained_wrong=0.003, soup=1.5),
 }
 RHO = 0.5  # copula correlation between the tags of one shape
 

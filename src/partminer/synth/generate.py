@@ -479,7 +479,7 @@ def describe(category: str, measure: int = 0, seed: int = 0) -> str:
     if g.exclude:
         lines.append(f"  exclude: {', '.join(g.exclude)}")
     lines += ["", "target % of shapes carrying each tag (paper = Table tab:labelfrequency Init; "
-                  "hard = half; clean = every present part named):"]
+                  "hard = half, plus 0.3% of part nodes mislabelled with any tag; clean = every present part named):"]
     meas = {p: measure_tags(category, measure, seed, p) for p in PRESETS} if measure else {}
     head = f"  {'tag':<12} {'paper':>6} {'hard':>6}" + (f"   measured on {measure}: " + " ".join(f"{p:>6}" for p in PRESETS)
                                                         if measure else "")
