@@ -16,11 +16,11 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from mpl_toolkits.mplot3d.art3d import Poly3DCollection  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
-from partminer.synth import CATEGORIES, GRAMMARS, make_shape  # noqa: E402
+from partminer.synth import CATEGORIES, GRAMMARS, make_shape
 
 REPO = Path(__file__).resolve().parents[1]
 
