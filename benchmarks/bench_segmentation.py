@@ -85,16 +85,20 @@ def bench_speed(seg, work: Path, res: dict):
         shape = grid_mesh(n_cc)
         p = work / f"speed_{n_cc}.glb"
         write_glb(shape, p)
-        times = []
+        times, cpu = [], []
         for rep in range(3):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             s = read_bare(p)
             r = seg.predict(s, mode="cc")
             times.append(time.perf_counter() - t0)
+            cpu.append(time.process_time() - c0)
         info = {k: round(v, 4) if isinstance(v, float) else v for k, v in r.info.items()}
-        out["by_faces"][str(shape.mesh.n_faces)] = {"components": n_cc, "seconds_median": float(np.median(times)),
-                                                     "seconds": times, "breakdown_last": info}
-        log(f"speed {shape.mesh.n_faces} faces / {n_cc} cc: {np.median(times):.3f} s ({info})")
+        out["by_faces"][str(shape.mesh.n_faces)] = {
+            "components": n_cc, "wall_seconds_median": float(np.median(times)), "wall_seconds": times,
+            "cpu_seconds_median": float(np.median(cpu)), "cpu_seconds": cpu, "breakdown_last_wall": info,
+            "load_average": os.getloadavg()}
+        log(f"speed {shape.mesh.n_faces} faces / {n_cc} cc: wall {np.median(times):.3f} s, "
+            f"cpu {np.median(cpu):.3f} s ({info})")
     # face mode on the 10k mesh too
     p = work / "speed_500.glb"
     t0 = time.perf_counter()
@@ -169,7 +173,17 @@ def main():
     ap.add_argument("--skip-kenney", action="store_true")
     ap.add_argument("--skip-curve", action="store_true")
     ap.add_argument("--out", type=Path, default=HERE / "results" / "segmentation.json")
+    ap.add_argument("--speed-only", type=Path, default=None,
+                    help="Only the speed section, with the model in this folder; merged into --out.")
     a = ap.parse_args()
+    if a.speed_only is not None:
+        from partminer.segmentation.segmenter import HierarchicalSegmenter
+
+        res = json.loads(a.out.read_text()) if a.out.is_file() else {}
+        a.work.mkdir(parents=True, exist_ok=True)
+        bench_speed(HierarchicalSegmenter.load(a.speed_only), a.work, res)
+        _dump(a.out, res)
+        return
 
     import torch
 

@@ -105,8 +105,8 @@ class SegmentationConfig(StageConfig):
     cost_scale: float = 1000.0
     #: probabilities are clipped below at this before -ln (bounds the unary term)
     min_probability: float = 1e-6
-    #: surface samples per connected component for component distances
-    cc_samples: int = 24
+    #: surface samples per connected component for the K-nearest component distances
+    cc_samples: int = 8
     #: components with surface samples in neighbouring grid cells of this size (fraction of the
     #: bounding-box diagonal) count as adjacent for bottom-up grouping
     adjacency_tolerance: float = 0.02

@@ -5,12 +5,11 @@
 * **CC mode** — sites are connected components, ``w_uv = 1``, and ``E`` joins every component
   to its ``K = min(30, ceil(0.01 N_cc))`` nearest components (:func:`component_graph`).
   *Component distance* is the distance between the closest points of the two components,
-  measured on area-weighted surface samples (10,000 over the surface, at least ``cc_samples``
-  per component) with a cKDTree: every sample
-  queries its k nearest samples, the minimum over sample pairs gives the component distance,
-  and k doubles for the components that have not yet found K other components. This is exact
-  for touching or interpenetrating components up to the sampling density, and an
-  approximation (a slight over-estimate) otherwise.
+  measured on ``cc_samples`` (8) area-weighted surface samples per component: candidates are
+  the ``max(3K, K + 8)`` components nearest by sample centroid (cKDTree), and the distance of a
+  candidate pair is the minimum over all pairs of their samples (:func:`component_distances`).
+  It over-estimates the true closest-point distance by up to the sample spacing, and a large
+  component whose centroid is far can be missed as a candidate.
 * **Adjacency for grouping** — components are *adjacent* when dense surface samples of the two
   (10,000 over the surface, area-weighted, at least 4 per component) fall into the same or
   neighbouring cells of a grid of ``adjacency_tolerance`` x the bbox diagonal
@@ -249,52 +248,59 @@ def sample_components(vertices: np.ndarray, faces: np.ndarray, face_cc: np.ndarr
     return pts, point_cc
 
 
-def component_distances(points: np.ndarray, point_cc: np.ndarray, n_cc: int, k: int
-                        ) -> tuple[np.ndarray, np.ndarray]:
-    """The (at least) ``k`` nearest other components of every component, by closest samples.
+def component_distances(points: np.ndarray, point_cc: np.ndarray, n_cc: int, k: int,
+                        candidates: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The ``k`` nearest other components of every component, by closest samples.
+
+    Two stages: candidate components are the ``candidates`` (default ``max(3k, k + 8)``)
+    nearest by sample centroid (cKDTree); for each candidate pair the distance is the minimum
+    over all pairs of their samples (vectorised in chunks); the ``k`` smallest are kept.
+
+    Parameters
+    ----------
+    points : (p, 3) float
+    point_cc : (p,) int
+        Component of each sample (every component needs at least one).
 
     Returns
     -------
-    pairs : (p, 2) int
-        Component pairs ``(a, b)``, ``a != b`` (directed: b among a's nearest).
-    dist : (p,) float
-        Closest-sample distance.
+    pairs : (q, 2) int
+        Directed pairs ``(a, b)``, ``a != b``, sorted by ``a`` then distance.
+    dist : (q,) float
     """
     point_cc = np.asarray(point_cc, dtype=np.int64)
-    N = len(points)
     if n_cc <= 1 or k <= 0:
         return np.zeros((0, 2), np.int64), np.zeros(0)
     k = min(k, n_cc - 1)
-    tree = cKDTree(points)
-    need = np.arange(n_cc)
-    kq = min(N, max(2 * k, 8))
-    found_a, found_b, found_d = [], [], []
-    while len(need):
-        q = np.flatnonzero(np.isin(point_cc, need))
-        d, j = tree.query(points[q], kq)
-        d, j = d.reshape(len(q), -1), j.reshape(len(q), -1)
-        a = np.broadcast_to(point_cc[q][:, None], j.shape)
-        bcc = point_cc[j]
-        m = a != bcc
-        found_a.append(a[m])
-        found_b.append(bcc[m])
-        found_d.append(d[m])
-        pa, pb, pd = _min_per_pair(np.concatenate(found_a), np.concatenate(found_b),
-                                   np.concatenate(found_d), n_cc)
-        found_a, found_b, found_d = [pa], [pb], [pd]
-        cnt = np.bincount(pa, minlength=n_cc)
-        need = np.flatnonzero(cnt < k)
-        if kq >= N:
-            break
-        kq = min(N, kq * 4)
-    pa, pb, pd = found_a[0], found_b[0], found_d[0]
-    # keep the k nearest per component
-    order = np.lexsort((pd, pa))
-    pa, pb, pd = pa[order], pb[order], pd[order]
-    start = np.searchsorted(pa, pa, side="left")
-    rank = np.arange(len(pa)) - start
-    keep = rank < k
-    return np.stack([pa[keep], pb[keep]], axis=1), pd[keep]
+    kc = min(n_cc - 1, candidates if candidates is not None else max(3 * k, k + 8))
+    # samples as an (n_cc, S, 3) array: components with fewer samples repeat theirs
+    order = np.argsort(point_cc, kind="stable")
+    cnt = np.bincount(point_cc, minlength=n_cc)
+    if (cnt == 0).any():
+        raise ValidationError("component distances", ["every component needs a sample"])
+    S = int(cnt.max())
+    start = np.r_[0, np.cumsum(cnt)[:-1]]
+    idx = order[start[:, None] + (np.arange(S)[None, :] % cnt[:, None])]
+    P = np.asarray(points, dtype=np.float64)[idx]  # (n_cc, S, 3)
+    cen = P.mean(axis=1)
+    _, j = cKDTree(cen).query(cen, kc + 1)
+    j = j.reshape(n_cc, -1)
+    a = np.repeat(np.arange(n_cc), j.shape[1])
+    b = j.ravel()
+    keep = (a != b) & (b < n_cc)
+    a, b = a[keep], b[keep]
+    d = np.empty(len(a))
+    chunk = max(1, 2_000_000 // (S * S))
+    for s0 in range(0, len(a), chunk):  # chunks of pairs, vectorised inside
+        pa, pb = P[a[s0:s0 + chunk]], P[b[s0:s0 + chunk]]
+        dd = ((pa[:, :, None, :] - pb[:, None, :, :]) ** 2).sum(axis=3)
+        d[s0:s0 + chunk] = np.sqrt(dd.reshape(len(pa), -1).min(axis=1))
+    o = np.lexsort((d, a))
+    a, b, d = a[o], b[o], d[o]
+    first = np.searchsorted(a, a, side="left")
+    rank = np.arange(len(a)) - first
+    sel = rank < k
+    return np.stack([a[sel], b[sel]], axis=1), d[sel]
 
 
 def _min_per_pair(a, b, d, n):
