@@ -163,7 +163,7 @@ def test_input_errors():
 @pytest.fixture(scope="module")
 def toy_fit():
     feats, si, par, tg, typ = toy_repository(40, seed=0)
-    a = PartAnalyzer(n_clusters=4, random_state=0, n_epochs=20, n_pairs=4000, warmup_steps=100, m_steps=3)
+    a = PartAnalyzer(n_clusters=4, random_state=0, n_epochs=20, n_pairs=4000, m_steps=3)
     with pytest.warns(ConvergenceWarning) if False else _nowarn():
         a.fit(feats, si, par, tg, TOY_TAGS, category="toy")
     return a, (feats, si, par, tg, typ)

@@ -314,10 +314,11 @@ class AnalysisConfig(StageConfig):
     learning_rate: float = 1e-3
     center_learning_rate: float = 0.2
     m_steps: int = 5
-    #: Adam steps on Es + Ed alone before the initialisation of Sec. 4.2 (0 = the paper's init)
-    warmup_steps: int = 300
-    #: untagged centres: "normal" (Sec. 4.2) or "kmeans++"
-    init_centers: str = "normal"
+    #: at most this many Adam steps on Es + Ed alone before the initialisation of Sec. 4.2,
+    #: stopping once <= 5% of a batch's D pairs are within the margin (0 = the paper's init)
+    warmup_steps: int = 1500
+    #: untagged centres: "kmeans++" (beyond the paper; see docs/analysis.md) or "normal" (Sec. 4.2)
+    init_centers: str = "kmeans++"
     #: feature groups compared by the ||x - x'||^2 <= delta rule (None = all)
     near_groups: Any = ("lfd", "pca", "diameter", "area")
     #: relative change of the per-epoch objective below which the fit counts as converged

@@ -405,11 +405,16 @@ class PartAnalyzer:
         Adam step for the centres c (their own parameter group: the centres must follow the
         embedding as Ed spreads it; at the network's 1e-3 they lag and collapse together).
     warmup_steps : int
-        Beyond the paper: Adam steps on ``λs Es + λd Ed`` alone before the initialisation of
-        Sec. 4.2, so that the tag-mean centres start about σd apart (0 = the paper's init).
-    init_centers : "normal" or "kmeans++"
-        Untagged centres: normal samples with the embeddings' mean and spread (Sec. 4.2), or
-        k-means++ seeding on the parts' embeddings (beyond the paper).
+        Beyond the paper: at most this many Adam steps on ``λs Es + λd Ed`` alone before the
+        initialisation of Sec. 4.2, stopping early once at most 5% of a batch's D pairs are
+        closer than σd, so that the tag-mean centres start about σd apart (0 = the paper's init).
+    init_centers : "kmeans++" or "normal"
+        Untagged centres: k-means++ seeding on the parts' embeddings (default, beyond the
+        paper), or normal samples with the embeddings' mean and spread (Sec. 4.2). Once the
+        embedding has its margin's scale, a normal sample in 64 dimensions lies far from every
+        part, no part picks it, and never-named parts stay in a tagged cluster (measured on the
+        toy repositories of the tests: "normal" merges the spoiler into body, "kmeans++" finds it
+        for every seed tried).
     n_threads : int or None
         ``torch.set_num_threads`` during fit (default 1: fastest on a shared 2-core machine;
         None: leave torch's setting).
@@ -438,8 +443,8 @@ class PartAnalyzer:
         learning_rate: float = 1e-3,
         center_learning_rate: float = 0.2,
         m_steps: int = 5,
-        warmup_steps: int = 300,
-        init_centers: str = "normal",
+        warmup_steps: int = 1500,
+        init_centers: str = "kmeans++",
         near_groups: Sequence[str] | None = ("lfd", "pca", "diameter", "area"),
         tol: float = 1e-2,
         n_threads: int | None = 1,
@@ -780,6 +785,10 @@ class PartAnalyzer:
                     if len(dp):
                         dd = (f[dp[:, 0]] - f[dp[:, 1]]).abs().sum(1)
                         loss = loss + self.lambda_d * torch.relu(self.margin - dd).sum()
+                        active = float((dd < self.margin).float().mean())
+                        if active <= 0.05:  # the embedding has reached the margin's scale
+                            done = self.warmup_steps
+                            break
                     loss.backward()
                     opt.step()
 
