@@ -529,6 +529,28 @@ def _synth_root_of(workspace: Path) -> Path:
 
 
 # ---------------------------------------------------------------------------- demo
+@app.command("demo")
+def demo_cmd(
+    out: Path = typer.Option(Path("partminer-demo"), "--out", "-o", help="Output folder."),
+    category: str = typer.Option("car", "--category", help="Synthetic category."),
+    n: int = typer.Option(150, "--n", help="Synthetic shapes to generate."),
+    seed: int = typer.Option(0, "--seed", help="Random seed of every stage."),
+    jobs: Optional[int] = typer.Option(None, "--jobs", "-j", help="Worker processes (default: all cores)."),
+    fresh: bool = typer.Option(False, "--fresh", help="Delete OUT first instead of reusing finished stages."),
+):
+    """Run the whole pipeline on built-in synthetic data: generate, ingest, tags, part features,
+    analysis, segmentation training, segmentation of held-out bare meshes, evaluation, report."""
+    from .demo import DemoConfig, format_summary, run_demo
+    from .errors import PartminerError
+
+    try:
+        summary = run_demo(out, DemoConfig(category=category, n_shapes=n, seed=seed, jobs=jobs),
+                           fresh=fresh, echo=typer.echo)
+    except PartminerError as e:
+        _fail(e)
+    typer.echo(format_summary(summary))
+
+
 
 
 def main() -> None:  # console-script entry point
