@@ -71,8 +71,8 @@ def _toy_data(n=24, seed=0):
     return PartData(feats, si, par, tg, nodes, [f"s{i}" for i in range(n)], list(TOY_TAGS)), typ
 
 
-#: small and fast (the machine is shared): fewer pairs, a shorter warm-up
-CFG = AnalysisConfig(n_clusters=4, n_epochs=10, n_pairs=4000, m_steps=3)
+#: the paper's settings, fewer epochs
+CFG = AnalysisConfig(n_clusters=4, n_epochs=10)
 
 
 def test_tag_accuracy_experiment_on_toy():
