@@ -884,6 +884,7 @@ class PartAnalyzer:
                           holdout: float = 0.3) -> dict:
         """Choose D by the held-out E-step objective (``n_clusters="auto"``; beyond the paper).
 
+        Candidates (default): T, T+1, T+2, 1.5T+2, 2T+5, 3T+5 (T = number of tags, at least 2).
         For every candidate D, fit on 70% of the shapes (``n_epochs`` epochs) and score the
         held-out 30% by the E-step free energy per node, ``(λc Ec + λm Em − H) / n`` at the
         E-step optimum (lower is better) plus a BIC-like penalty ``(F·D + D²)·ln(n) / (2n)·λc``
@@ -893,7 +894,8 @@ class PartAnalyzer:
         T = len(tag_names)
         if candidates is None:
             base = max(T, 2)
-            candidates = sorted({max(1, T), base + 2, int(1.5 * base) + 2, 2 * base + 5, 3 * base + 5})
+            candidates = sorted({max(1, T), base + 1, base + 2, int(1.5 * base) + 2, 2 * base + 5,
+                                 3 * base + 5})
         rng = np.random.default_rng(self.random_state)
         us = np.unique(si)
         test_shapes = rng.choice(us, max(1, int(round(holdout * len(us)))), replace=False)
