@@ -154,11 +154,40 @@ def bench_kenney(ws, synth, cfg, seed, res, work):
     seg = train_workspace(ws, cfg, holdout=0.2, seed=seed, labels="groundtruth", synth_root=synth,
                           extra_shapes=extra_shapes, progress=False)
     glbs = kenney / "GLB format"
-    r = evaluate_labeled(seg, glbs if glbs.is_dir() else kenney, d, mode="cc", extensions=(".glb",))
+    r = evaluate_labeled(seg, glbs if glbs.is_dir() else kenney, d, mode="cc", extensions=(".glb",),
+                         exclude=("debris-", "wheel-", "cone", "box"))
     # the vehicles only: files with at least two tags scored (loose wheels, debris, props left out)
     res["kenney"] = {"train_seconds": time.perf_counter() - t0, "n_quaternius": len(extra_shapes),
                      "tags_yaml": str(work / "kenney_tags.yaml"), **r}
     log(f"kenney: accuracy {r.get('face_accuracy')}, mIoU {r.get('miou')}, {r['n_files']} files")
+
+
+def _train_and_score(ws, synth, cfg, a, res):
+    from partminer.evaluation.segmentation import evaluate_groundtruth
+    from partminer.segmentation.pipeline import train_workspace
+
+    t0 = time.perf_counter()
+    seg = train_workspace(ws, cfg, holdout=0.2, seed=a.seed, labels=a.labels, synth_root=synth, progress=False)
+    tt = time.perf_counter() - t0
+    n_train = seg.n_train_shapes_ + round(cfg.val_fraction * 0)  # shapes used by the classifier
+    n_faces_trained = seg.classifier_.n_train_faces_
+    epochs_run = len(seg.classifier_.history_)
+    per_shape_feat = seg.timing_["features_s"] / max(len(json.loads((ws.path / "models" / "segmentation" / "split.json").read_text())["train"]), 1)
+    per_face_epoch = seg.timing_["classifier_s"] / max(n_faces_trained * epochs_run, 1)
+    est_2000 = 2000 * per_shape_feat + 2000 * 0.85 * a.faces_per_shape * cfg.epochs * per_face_epoch
+    res["training"] = {"labels": a.labels, "seconds": tt, "timing": seg.timing_, "lambda": seg.lambda_, "cv": seg.cv_,
+                       "n_train_shapes": n_train, "n_train_faces": n_faces_trained, "epochs_run": epochs_run,
+                       "feature_seconds_per_shape": per_shape_feat, "classifier_seconds_per_face_epoch": per_face_epoch,
+                       "extrapolated_2000_shapes_seconds_all_epochs": est_2000}
+    log(f"trained in {tt:.1f} s: {seg.timing_}; lambda {seg.lambda_}; 2000-shape estimate {est_2000 / 60:.1f} min")
+    _dump(a.out, res)
+    t0 = time.perf_counter()
+    q = evaluate_groundtruth(ws, synth, max_shapes=a.max_test, segmenter=seg)
+    res["quality"] = {**q, "seconds": time.perf_counter() - t0}
+    for m, sc in q["modes"].items():
+        log(f"{m}: leaf acc {sc['face_accuracy']:.3f} levels {sc['level_accuracy']} mIoU {sc['level_miou']}")
+    _dump(a.out, res)
+    return seg
 
 
 def main():
@@ -173,6 +202,8 @@ def main():
     ap.add_argument("--skip-kenney", action="store_true")
     ap.add_argument("--skip-curve", action="store_true")
     ap.add_argument("--out", type=Path, default=HERE / "results" / "segmentation.json")
+    ap.add_argument("--reuse", action="store_true",
+                    help="Keep training/quality from --out and the model in the workspace; run the rest.")
     ap.add_argument("--speed-only", type=Path, default=None,
                     help="Only the speed section, with the model in this folder; merged into --out.")
     a = ap.parse_args()
@@ -200,28 +231,16 @@ def main():
     ws, synth = prepare(a.work, a.n, a.seed)
     res["data"] = {"category": "car", "noise": "paper", "n_shapes": len(ws.shape_ids()),
                    "prepare_seconds": time.perf_counter() - t0}
-    cfg = SegmentationConfig(mode="auto", epochs=a.epochs, faces_per_shape=a.faces_per_shape)
-    t0 = time.perf_counter()
-    seg = train_workspace(ws, cfg, holdout=0.2, seed=a.seed, labels=a.labels, synth_root=synth, progress=False)
-    tt = time.perf_counter() - t0
-    n_train = seg.n_train_shapes_ + round(cfg.val_fraction * 0)  # shapes used by the classifier
-    n_faces_trained = seg.classifier_.n_train_faces_
-    epochs_run = len(seg.classifier_.history_)
-    per_shape_feat = seg.timing_["features_s"] / max(len(json.loads((ws.path / "models" / "segmentation" / "split.json").read_text())["train"]), 1)
-    per_face_epoch = seg.timing_["classifier_s"] / max(n_faces_trained * epochs_run, 1)
-    est_2000 = 2000 * per_shape_feat + 2000 * 0.85 * a.faces_per_shape * cfg.epochs * per_face_epoch
-    res["training"] = {"labels": a.labels, "seconds": tt, "timing": seg.timing_, "lambda": seg.lambda_, "cv": seg.cv_,
-                       "n_train_shapes": n_train, "n_train_faces": n_faces_trained, "epochs_run": epochs_run,
-                       "feature_seconds_per_shape": per_shape_feat, "classifier_seconds_per_face_epoch": per_face_epoch,
-                       "extrapolated_2000_shapes_seconds_all_epochs": est_2000}
-    log(f"trained in {tt:.1f} s: {seg.timing_}; lambda {seg.lambda_}; 2000-shape estimate {est_2000 / 60:.1f} min")
-    _dump(a.out, res)
-    t0 = time.perf_counter()
-    q = evaluate_groundtruth(ws, synth, max_shapes=a.max_test, segmenter=seg)
-    res["quality"] = {**q, "seconds": time.perf_counter() - t0}
-    for m, sc in q["modes"].items():
-        log(f"{m}: leaf acc {sc['face_accuracy']:.3f} levels {sc['level_accuracy']} mIoU {sc['level_miou']}")
-    _dump(a.out, res)
+    cfg = SegmentationConfig(mode="auto", epochs=a.epochs, faces_per_shape=a.faces_per_shape, batch_size=512)
+    if a.reuse and a.out.is_file():
+        from partminer.segmentation.pipeline import load_workspace_model
+
+        prev = json.loads(a.out.read_text())
+        res.update({k: prev[k] for k in ("training", "quality") if k in prev})
+        res["reused"] = "training and quality from the previous run of this script"
+        seg = load_workspace_model(ws)
+    else:
+        seg = _train_and_score(ws, synth, cfg, a, res)
     bench_speed(seg, a.work, res)
     _dump(a.out, res)
     if not a.skip_curve:

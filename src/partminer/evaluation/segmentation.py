@@ -245,13 +245,16 @@ def face_tags(shape, dictionary) -> np.ndarray:
 
 
 def evaluate_labeled(segmenter, folder, dictionary, mode: str | None = None,
-                     extensions=None) -> dict:
-    """Score the segmenter on real files whose node names give the ground truth."""
+                     extensions=None, exclude: tuple[str, ...] = ()) -> dict:
+    """Score the segmenter on real files whose node names give the ground truth.
+
+    ``exclude``: file-name prefixes to leave out (e.g. loose wheels and debris of a kit)."""
     from ..adaptation import LabelMapping
     from ..io import SUPPORTED_EXTENSIONS, read
 
     exts = tuple(extensions or SUPPORTED_EXTENSIONS)
-    files = sorted(p for p in Path(folder).rglob("*") if p.is_file() and p.suffix.lower() in exts)
+    files = sorted(p for p in Path(folder).rglob("*") if p.is_file() and p.suffix.lower() in exts
+                   and not p.name.startswith(tuple(exclude)))
     tags = sorted(dictionary.tags)
     h = segmenter.hierarchy_
     mp = LabelMapping.from_names(h, tags)
