@@ -198,3 +198,19 @@ def test_cli_analyze_hierarchy(toy_workspace):
     assert "  body  (12 parts)" in lines and "  wheel  (48 parts)" in lines
     r = CliRunner().invoke(app, ["analyze", str(toy_workspace / "nope")])
     assert r.exit_code == 2 and "error" in r.output
+
+
+@pytest.mark.slow
+def test_cli_eval_analysis_json(toy_workspace):
+    from typer.testing import CliRunner
+
+    from partminer.cli import app
+
+    r = CliRunner().invoke(app, ["eval", "analysis", str(toy_workspace), "--json", "--epochs", "4"])
+    assert r.exit_code == 0, r.output
+    res = json.loads(r.output)
+    assert res["category"] == "car"
+    for key in ("tag_accuracy", "nmi"):
+        assert set(res[key]) >= {"chance", "lfd", "x", "no_ec", "no_em", "ours"}
+    assert set(res["tag_frequency"]) == {"body", "wheel"}
+    assert res["tag_frequency"]["wheel"]["final"] == 100.0
