@@ -79,8 +79,12 @@ def bench_speed(seg, work: Path, res: dict):
     from partminer.io import write_glb
     from partminer.segmentation.pipeline import read_bare
 
+    from partminer.config import SegmentationConfig
+
     torch.set_num_threads(1)
-    out = {"threads": 1, "by_faces": {}}
+    # a model saved under an older default keeps its cc_samples; time the current default
+    seg.config = seg._cfg.replace(cc_samples=SegmentationConfig().cc_samples)
+    out = {"threads": 1, "cc_samples": seg.config.cc_samples, "by_faces": {}}
     for n_cc in (50, 500, 5000):
         shape = grid_mesh(n_cc)
         p = work / f"speed_{n_cc}.glb"
