@@ -215,3 +215,15 @@ def test_not_converging_warns():
     feats, si, par, tg, _ = toy_repository(6, seed=1)
     with pytest.warns(ConvergenceWarning):
         PartAnalyzer(n_clusters=4, n_epochs=1, warmup_steps=0).fit(feats, si, par, tg, TOY_TAGS)
+
+
+def test_near_pairs_chunked_equals_brute_force():
+    from partminer.analysis.em import near_pairs
+
+    rng = np.random.default_rng(0)
+    x = rng.integers(0, 3, (60, 2)).astype(float) * 0.2
+    excl = rng.random(60) < 0.2
+    got = {tuple(p) for p in near_pairs(x, 0.05, excl, chunk=7).tolist()}
+    want = {(i, j) for i in range(60) for j in range(i + 1, 60)
+            if not excl[i] and not excl[j] and ((x[i] - x[j]) ** 2).sum() <= 0.05}
+    assert got == want and len(want) > 20

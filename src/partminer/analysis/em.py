@@ -278,6 +278,23 @@ def optimal_m(p, parent, eps=1e-6):
 
 
 # ============================================================================ pair sampling
+def near_pairs(x, delta, exclude=None, chunk=2048):
+    """All pairs ``i < j`` with ``||x_i − x_j||² ≤ δ`` (chunked: memory O(chunk · n)).
+
+    Returns (m, 2) int64."""
+    n = len(x)
+    xt = torch.as_tensor(np.ascontiguousarray(x), dtype=torch.float32)
+    keep = np.ones(n, bool) if exclude is None else ~np.asarray(exclude, bool)
+    out = []
+    for s in range(0, n, chunk):
+        d2 = torch.cdist(xt[s:s + chunk], xt).pow_(2).numpy()
+        r, c = np.nonzero(d2 <= delta)
+        r = r + s
+        m = (c > r) & keep[r] & keep[c]
+        out.append(np.stack([r[m], c[m]], 1))
+    return np.concatenate(out).astype(np.int64) if out else np.zeros((0, 2), np.int64)
+
+
 def sample_s_pairs(tags, x, n_pairs, delta, rng, exclude=None):
     """Sample the set S of Eq. ``eq:Es`` within a mini-batch.
 
@@ -290,25 +307,18 @@ def sample_s_pairs(tags, x, n_pairs, delta, rng, exclude=None):
     tags : (n,) int
         ``-1`` untagged.
     x : (n, S) float
-        Concatenated part features.
+        Part features compared by the δ rule.
     exclude : (n,) bool, optional
         Nodes never paired (roots).
 
     Returns
     -------
     pairs : (n_pairs', 2) int64
-    near : (n, n) bool
-        The ``||x − x'||² ≤ δ`` relation (used to keep S pairs out of D).
+    near : (m, 2) int64
+        Every near pair ``i < j`` (used to keep S pairs out of D).
     """
-    n = len(tags)
-    xt = torch.as_tensor(x, dtype=torch.float32)
-    d2 = torch.cdist(xt, xt).pow_(2).numpy()
-    near = d2 <= delta
-    np.fill_diagonal(near, False)
-    if exclude is not None:
-        near[exclude] = False
-        near[:, exclude] = False
-    ni, nj = np.nonzero(np.triu(near, 1))
+    near = near_pairs(x, delta, exclude)
+    ni, nj = near[:, 0], near[:, 1]
     tagged = np.flatnonzero((tags >= 0) if exclude is None else (tags >= 0) & ~exclude)
     t_sorted = tagged[np.argsort(tags[tagged], kind="stable")]
     tv = tags[t_sorted]
@@ -335,23 +345,56 @@ def sample_s_pairs(tags, x, n_pairs, delta, rng, exclude=None):
     return np.concatenate([pairs_near, pairs_tag]).astype(np.int64), near
 
 
-def d_pairs(shape_local, tags, near, exclude, max_pairs, rng):
+def d_pairs(shape_local, tags, near, exclude, max_pairs, rng, enumerate_limit=2_000_000):
     """The set D of Eq. ``eq:Ed``: pairs of non-root nodes of the same shape not in S.
 
-    Returns (m, 2) int64 (a uniform subsample of ``max_pairs`` when there are more).
+    Parameters
+    ----------
+    shape_local : (n,) int
+    tags : (n,) int
+    near : (m, 2) int
+        Near pairs (:func:`near_pairs`), excluded from D.
+    exclude : (n,) bool
+    max_pairs : int
+        Uniform subsample beyond this many (0 = all).
+    enumerate_limit : int
+        A shape with more candidate pairs than this gets ``4 · max_pairs`` random pairs
+        instead of an enumeration (memory stays bounded for scene graphs of thousands of nodes).
+
+    Returns
+    -------
+    (m', 2) int64, ``i < j``.
     """
-    same = shape_local[:, None] == shape_local[None, :]
-    ok = np.triu(same, 1) & ~near
-    ok[exclude] = False
-    ok[:, exclude] = False
-    tt = tags[:, None] == tags[None, :]
-    tt &= (tags >= 0)[:, None]
-    ok &= ~tt
-    i, j = np.nonzero(ok)
-    if max_pairs and len(i) > max_pairs:
-        sel = rng.choice(len(i), max_pairs, replace=False)
-        i, j = i[sel], j[sel]
-    return np.stack([i, j], 1).astype(np.int64)
+    n = len(tags)
+    near = np.asarray(near, np.int64).reshape(-1, 2)
+    near_key = np.sort(np.minimum(near[:, 0], near[:, 1]) * n + np.maximum(near[:, 0], near[:, 1]))
+    keep = np.flatnonzero(~np.asarray(exclude, bool))
+    order = keep[np.argsort(shape_local[keep], kind="stable")]
+    cuts = np.flatnonzero(np.diff(shape_local[order])) + 1
+    out = []
+    for nodes in np.split(order, cuts):
+        k = len(nodes)
+        if k < 2:
+            continue
+        if k * (k - 1) // 2 > enumerate_limit and max_pairs:
+            a = rng.integers(0, k, 4 * max_pairs)
+            b = rng.integers(0, k - 1, 4 * max_pairs)
+            b = b + (b >= a)
+            i, j = nodes[a], nodes[b]
+        else:
+            iu, ju = np.triu_indices(k, 1)
+            i, j = nodes[iu], nodes[ju]
+        lo, hi = np.minimum(i, j), np.maximum(i, j)
+        ok = ~((tags[lo] >= 0) & (tags[lo] == tags[hi]))
+        if len(near_key):
+            ok &= ~np.isin(lo * n + hi, near_key, assume_unique=False)
+        out.append(np.stack([lo[ok], hi[ok]], 1))
+    if not out:
+        return np.zeros((0, 2), np.int64)
+    pairs = np.concatenate(out)
+    if max_pairs and len(pairs) > max_pairs:
+        pairs = pairs[rng.choice(len(pairs), max_pairs, replace=False)]
+    return pairs.astype(np.int64)
 
 
 # ============================================================================ the estimator
@@ -1017,5 +1060,5 @@ def _subset(feats, si, par, tg, idx):
 
 
 __all__ = ["PartAnalyzer", "e_step", "e_step_naive", "e_objective", "optimal_m", "normc",
-           "m_statistics", "sample_s_pairs", "d_pairs", "check_part_inputs", "tree_levels",
+           "m_statistics", "sample_s_pairs", "d_pairs", "near_pairs", "check_part_inputs", "tree_levels",
            "default_n_clusters", "ROOT"]
