@@ -465,6 +465,7 @@ def eval_segmentation_cmd(
     curve: bool = typer.Option(False, "--curve", help="Also run the supervised comparison (Fig. fig:segeva)."),
     max_shapes: Optional[int] = typer.Option(None, "--max-shapes", help="Score at most this many held-out shapes."),
     mode: Optional[str] = typer.Option(None, "--mode", help="Only this mode (cc or face)."),
+    exclude: Optional[list[str]] = typer.Option(None, "--exclude", help="With --labeled: skip files whose name starts with this (repeatable)."),
 ):
     """Segmentation accuracy: per-face leaf and per-level accuracy and mIoU on held-out synthetic
     shapes (CC and face mode), the supervised curve, or real labeled files (--labeled)."""
@@ -480,7 +481,8 @@ def eval_segmentation_cmd(
 
             if tags is None:
                 raise typer.BadParameter("--labeled needs --tags tags.yaml")
-            res = es.evaluate_labeled(seg, labeled, TagDictionary.from_yaml(tags), mode=mode)
+            res = es.evaluate_labeled(seg, labeled, TagDictionary.from_yaml(tags), mode=mode,
+                                      exclude=tuple(exclude or ()))
             flat = {"face_accuracy": res.get("face_accuracy"), "level_accuracy": [res.get("face_accuracy")],
                     "level_miou": [res.get("miou")], "seconds_per_shape": res.get("seconds_per_shape"), **res}
         else:

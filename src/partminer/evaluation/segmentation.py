@@ -23,7 +23,8 @@ Protocols (functions of a workspace):
     MRF, as in the paper's comparison).
 :func:`evaluate_labeled`
     Real files whose node names give the ground truth through a tag dictionary: strip the scene
-    graph, segment, and score the tag of every face (our label -> the deepest tag on its path).
+    graph, segment, and score the tag of every face (our label -> the deepest label on its
+    path that is one of the tags the collection uses).
 """
 
 from __future__ import annotations
@@ -257,8 +258,7 @@ def evaluate_labeled(segmenter, folder, dictionary, mode: str | None = None,
                    and not p.name.startswith(tuple(exclude)))
     tags = sorted(dictionary.tags)
     h = segmenter.hierarchy_
-    mp = LabelMapping.from_names(h, tags)
-    preds, trues, per, secs, errors = [], [], [], [], []
+    loaded, errors = [], []
     for f in files:
         try:
             shape = read(f)
@@ -266,17 +266,24 @@ def evaluate_labeled(segmenter, folder, dictionary, mode: str | None = None,
             errors.append({"path": str(f), "error": str(e)})
             continue
         true = face_tags(shape, dictionary)
-        if (true >= 0).sum() == 0:
-            continue
+        if (true >= 0).sum():
+            loaded.append((f, shape, true))
+    # map our labels onto the tags this collection actually uses (a predicted tire counts as a
+    # wheel where the ground truth only says wheel): the paper's direct label mapping
+    present = sorted({tags[i] for _, _, t in loaded for i in np.unique(t[t >= 0])})
+    mp = LabelMapping.from_names(h, present)
+    to_global = np.array([tags.index(x) for x in present] + [-1], dtype=np.int64)
+    preds, trues, per, secs = [], [], [], []
+    for f, shape, true in loaded:
         t0 = time.perf_counter()
         s = segmenter.predict(shape.bare(), mode=mode)
         secs.append(time.perf_counter() - t0)
-        pred = mp(s.face_label)
+        pred = to_global[mp(s.face_label)]  # -1 (unmapped) -> -1
         ok = true >= 0
         preds.append(pred[ok])
         trues.append(true[ok])
         per.append({"file": f.name, "faces": int(ok.sum()), "accuracy": float((pred[ok] == true[ok]).mean())})
-    res = {"n_files": len(per), "files": per, "errors": errors, "tags": tags}
+    res = {"n_files": len(per), "files": per, "errors": errors, "tags": present}
     if per:
         p, t = np.concatenate(preds), np.concatenate(trues)
         res["face_accuracy"] = float((p == t).mean())
