@@ -31,7 +31,7 @@ from pathlib import Path
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
-import numpy as np  # noqa: E402
+import numpy as np
 
 HERE = Path(__file__).resolve().parent
 
@@ -76,10 +76,9 @@ def grid_mesh(n_components: int, faces_per_cc: int = 20, seed: int = 0):
 def bench_speed(seg, work: Path, res: dict):
     import torch
 
+    from partminer.config import SegmentationConfig
     from partminer.io import write_glb
     from partminer.segmentation.pipeline import read_bare
-
-    from partminer.config import SegmentationConfig
 
     torch.set_num_threads(1)
     # a model saved under an older default keeps its cc_samples; time the current default
@@ -224,8 +223,7 @@ def main():
 
     from partminer import __version__
     from partminer.config import SegmentationConfig
-    from partminer.evaluation.segmentation import evaluate_groundtruth, supervised_curve
-    from partminer.segmentation.pipeline import train_workspace
+    from partminer.evaluation.segmentation import supervised_curve
 
     torch.set_num_threads(1)
     a.work.mkdir(parents=True, exist_ok=True)

@@ -6,7 +6,13 @@ import numpy as np
 import pytest
 
 from partminer.analysis.hierarchy import CanonicalHierarchy
-from partminer.evaluation.segmentation import face_tags, iou_per_class, level_labels, level_scores, name_mapping
+from partminer.evaluation.segmentation import (
+    face_tags,
+    iou_per_class,
+    level_labels,
+    level_scores,
+    name_mapping,
+)
 from partminer.scene import Mesh, SceneGraph, Shape
 
 from ._seg_toy import HIER

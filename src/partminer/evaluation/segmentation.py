@@ -85,7 +85,7 @@ def level_scores(pred: np.ndarray, true: np.ndarray, hierarchy: CanonicalHierarc
     acc = [float((w * (P[d] == T[d])).sum() / w.sum()) for d in range(1, len(T))]
     miou = [float(np.mean(list(iou_per_class(P[d], T[d], w).values()))) for d in range(1, len(T))]
     return {"face_accuracy": float((w * (pred == true)).sum() / w.sum()), "level_accuracy": acc,
-            "level_miou": miou, "n_faces": int(len(true))}
+            "level_miou": miou, "n_faces": len(true)}
 
 
 def name_mapping(ours: CanonicalHierarchy, theirs: CanonicalHierarchy) -> np.ndarray:
@@ -113,9 +113,9 @@ def _holdout(ws, model_dir: Path):
 def evaluate_groundtruth(workspace, synth_root, modes=("cc", "face"), max_shapes: int | None = None,
                          segmenter=None) -> dict:
     """Per-face and per-level scores of the held-out shapes of a synthetic workspace."""
+    from ..segmentation.pipeline import load_workspace_model
     from ..synth import ground_truth
     from ..workspace import Workspace
-    from .. segmentation.pipeline import load_workspace_model
 
     ws = workspace if isinstance(workspace, Workspace) else Workspace.open(workspace)
     seg = segmenter or load_workspace_model(ws)
@@ -165,7 +165,6 @@ def supervised_curve(workspace, synth_root, ns=N_SUPERVISED, n_shot: int = 5, ma
     import json
 
     from ..adaptation import SVMAdapter
-    from ..config import SegmentationConfig
     from ..segmentation.classifier import cc_probabilities
     from ..segmentation.pipeline import load_workspace_model
     from ..segmentation.segmenter import HierarchicalSegmenter
@@ -187,7 +186,6 @@ def supervised_curve(workspace, synth_root, ns=N_SUPERVISED, n_shot: int = 5, ma
         X = seg.face_features(shape.mesh)  # same features for every model: computed once
         tests.append((shape, gt, X))
     gh = tests[0][1].hierarchy
-    leaves = gh.leaves
     true = np.concatenate([gt.face_leaf for _, gt, _ in tests])
 
     def cc_argmax(P, shape, cols):

@@ -95,8 +95,8 @@ def estimate_leaf_table(b: np.ndarray, hierarchy: CanonicalHierarchy,
     L = hierarchy.n_labels
     b = np.asarray(b, dtype=np.int64)
     if len(b) and (b.min() < 0 or b.max() >= L):
-        raise ValidationError("training labels", [f"labels must lie in 0..{L - 1}, found "
-                                                  f"{int(b.min())}..{int(b.max())}"])
+        raise ValidationError("training labels", [
+            f"labels must lie in 0..{L - 1}, found {int(b.min())}..{int(b.max())}"])
     counts = np.bincount(b, weights=weights, minlength=L)[leaves]  # faces known at leaf a
     allowed = hierarchy.ancestor_matrix[:, leaves].T  # (n_leaves, L): b is a or an ancestor
     a_hat = allowed * (counts[:, None] + pseudocount)
@@ -204,8 +204,8 @@ def _check_features(features: Mapping[str, np.ndarray], dims: Mapping[str, int] 
     if dims is not None:
         missing = sorted(set(dims) - set(out))
         if missing:
-            raise ValidationError("face features", [f"missing groups {missing}; the model was "
-                                                    f"trained on {sorted(dims)}"])
+            raise ValidationError("face features", [
+                f"missing groups {missing}; the model was trained on {sorted(dims)}"])
         bad = [k for k in dims if out[k].shape[1] != dims[k]]
         if bad:
             raise ValidationError("face features", [
@@ -396,8 +396,8 @@ class FaceClassifier:
             net.load_state_dict(best_state)
         net.eval()
         self.net_ = net
-        self.n_train_faces_ = int(len(tr))
-        self.n_val_faces_ = int(len(va))
+        self.n_train_faces_ = len(tr)
+        self.n_val_faces_ = len(va)
         return self
 
     # ------------------------------------------------------------------ predict

@@ -275,7 +275,7 @@ class HierarchicalSegmenter:
         self.classifier_ = clf
         self.hierarchy_ = hierarchy
         self.category_ = shapes[0].category
-        self.n_train_shapes_ = int(len(tr_idx))
+        self.n_train_shapes_ = len(tr_idx)
         # lambda by cross-validation on the held-out shapes, per mode
         modes = ["cc", "face"] if cfg.mode == "auto" else [cfg.mode]
         self.lambda_ = {}
@@ -340,7 +340,7 @@ class HierarchicalSegmenter:
                 "timing": {"features_s": t_feat, "classifier_s": t_clf}}
         t1 = time.perf_counter()
         if n_cc > 1:
-            cc_edges, cc_dist, _, cc_adj = mrf.component_graph(
+            cc_edges, _, _, cc_adj = mrf.component_graph(
                 mesh.vertices, mesh.faces, face_cc, cfg.k_max, cfg.k_fraction, cfg.cc_samples, rng,
                 adjacency_distance=cfg.adjacency_tolerance * mesh.diagonal,
                 adjacency_samples=cfg.adjacency_samples)
@@ -404,7 +404,7 @@ class HierarchicalSegmenter:
         conf = _node_confidence(graph, node_label, proba, self.hierarchy_, prep["leaves"])
         info = dict(prep["timing"], mrf_s=t_mrf, total_s=time.perf_counter() - t0, lam=lam,
                     n_faces=mesh.n_faces, n_components=mesh.n_components,
-                    n_feature_faces=int(len(prep["sub"])), n_edges=int(len(prep["edges"])))
+                    n_feature_faces=len(prep["sub"]), n_edges=len(prep["edges"]))
         return Segmentation(face_label, graph, node_label, conf, proba.astype(np.float32),
                             prep["leaves"].copy(), self.hierarchy_, mode, info)
 
