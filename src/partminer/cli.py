@@ -313,7 +313,7 @@ def hierarchy_cmd(
 @app.command("train-seg")
 def train_seg_cmd(
     workspace: Path = typer.Argument(..., help="Analysed workspace."),
-    mode: str = typer.Option("cc", "--mode", help="cc (connected components), face, or auto (both lambdas)."),
+    mode: str = typer.Option("auto", "--mode", help="cc (connected components), face, or auto (default: cross-validate lambda for both, so `segment --mode auto` can use either)."),
     holdout: float = typer.Option(0.2, "--holdout", help="Fraction of shapes held out for `eval segmentation`."),
     seed: int = typer.Option(0, "--seed", help="Random seed."),
     epochs: Optional[int] = typer.Option(None, "--epochs", help="Maximum classifier epochs (default 30)."),
