@@ -61,3 +61,83 @@ def test_deterministic_and_single_label():
     assert list(g.name) == ["root", "body", "body"] and g.face_node.tolist() == [1, 1, 1, 2, 2, 2]
     g2, _ = group_labels(lab, HIER, adj)
     assert g2.parent.tolist() == g.parent.tolist()
+
+
+# ---------------------------------------------------------------- polygon-soup components
+def _sawtooth(x0, n, y=0.0):
+    """A "soup" patch: n triangles along x whose consecutive faces share one vertex, no edge
+    (the layout of car_00034.glb). One connected component, empty edge adjacency."""
+    p = np.stack([x0 + np.arange(n + 1), np.full(n + 1, y), np.zeros(n + 1)], 1)
+    q = np.stack([x0 + np.arange(n) + 0.5, np.full(n, y + 1.0), np.zeros(n)], 1)
+    v = np.vstack([p, q])
+    f = np.stack([np.arange(n), np.arange(1, n + 1), n + 1 + np.arange(n)], 1)
+    return v, f
+
+
+def _soup_mesh(patches):
+    from partminer.scene import Mesh
+
+    vs, fs, off = [], [], 0
+    for x0, n in patches:
+        v, f = _sawtooth(x0, n)
+        vs.append(v)
+        fs.append(f + off)
+        off += len(v)
+    return Mesh(np.vstack(vs), np.vstack(fs))
+
+
+def test_face_vertex_adjacency_matches_naive_reference():
+    from partminer.segmentation.grouping import face_vertex_adjacency
+
+    rng = np.random.default_rng(0)
+    faces = rng.integers(0, 12, size=(15, 3))
+    faces[3] = [5, 5, 7]  # a face listing a vertex twice
+    got = face_vertex_adjacency(faces)
+    # naive: all pairs sharing a vertex -> connected components must agree; pairs ⊆ naive
+    naive = {(i, j) for i in range(15) for j in range(i + 1, 15) if set(faces[i]) & set(faces[j])}
+    assert {tuple(p) for p in got.tolist()} <= naive
+    from scipy.sparse.csgraph import connected_components
+    from scipy.sparse import coo_matrix
+
+    def cc(pairs):
+        p = np.array(sorted(pairs)).reshape(-1, 2)
+        return connected_components(coo_matrix((np.ones(len(p)), (p[:, 0], p[:, 1])), shape=(15, 15)),
+                                    directed=False)[1]
+
+    a, b = cc(got.tolist()), cc(naive)
+    assert (a[:, None] == a[None, :]).tolist() == (b[:, None] == b[None, :]).tolist()
+    # exact chain on the sawtooth: consecutive faces share one vertex
+    v, f = _sawtooth(0.0, 4)
+    assert face_vertex_adjacency(f).tolist() == [[0, 1], [1, 2], [2, 3]]
+    # welding map: two copies of vertex 0 merged
+    assert face_vertex_adjacency([[0, 1, 2], [3, 4, 5]], vertex_rep=[0, 1, 2, 0, 4, 5]).tolist() == [[0, 1]]
+
+
+def test_soup_components_give_one_node_per_adjacent_same_label_group():
+    """car_00034: faces of a component touch only at corners and the patches are shifted
+    slightly apart; grouping must give one node per adjacent group of same-label components
+    (it gave one node per face: 3480 nodes for 3344 faces)."""
+    from partminer.geometry import weld_vertices
+    from partminer.segmentation import mrf
+    from partminer.segmentation.grouping import face_vertex_adjacency
+
+    gap = 0.01
+    # body, body (touching: gap), tire, rim | far away: tire, rim
+    patches = [(-2 - gap, 2), (0.0, 4), (4 + gap, 2), (6 + 2 * gap, 2), (20.0, 2), (22 + gap, 2)]
+    lab_cc = np.array([1, 1, 3, 4, 3, 4])
+    mesh = _soup_mesh(patches)
+    assert mesh.n_components == 6 and len(mesh.face_adjacency) == 0
+    lab = lab_cc[mesh.face_cc]
+    _, _, _, cc_adj = mrf.component_graph(mesh.vertices, mesh.faces, mesh.face_cc, rng=0,
+                                          adjacency_distance=0.02 * mesh.diagonal)
+    assert cc_adj.tolist() == [[0, 1], [1, 2], [2, 3], [4, 5]]
+    vadj = face_vertex_adjacency(mesh.faces, weld_vertices(mesh.vertices))
+    g, nl = group_labels(lab, HIER, vadj, mesh.face_cc, cc_adj)
+    assert g.describe(face_count=False) == "root\n  body\n  wheel\n    tire\n    rim\n  wheel\n    tire\n    rim"
+    assert g.parent.tolist() == [-1, 0, 0, 0, 2, 2, 3, 3]
+    assert nl.tolist() == [0, 1, 2, 2, 3, 4, 3, 4]
+    assert g.face_node.tolist() == [1] * 6 + [4] * 2 + [5] * 2 + [6] * 2 + [7] * 2
+    g.validate(mesh.n_faces)
+    # edge adjacency alone (the old behaviour) splits every soup face into its own piece
+    g_old, _ = group_labels(lab, HIER, mesh.face_adjacency, mesh.face_cc, cc_adj)
+    assert g_old.n_nodes > g.n_nodes

@@ -166,3 +166,54 @@ def test_cli_segment_formats_and_bad_input(fitted, test_car, tmp_path):
     assert r.exit_code == 1 and str(bad) in r.output
     r = run(app, ["segment", str(inp), "-w", str(tmp_path / "ws"), "-o", str(tmp_path / "o3.glb"), "--format", "obj"])
     assert r.exit_code != 0
+
+
+# ---------------------------------------------------------------- polygon-soup input
+def _soup_side(o, u, v, out, n, shift):
+    """n x n triangles of a box side, each touching its neighbours at corners only."""
+    i, j = (a.ravel() for a in np.meshgrid(np.arange(n), np.arange(n), indexing="ij"))
+
+    def P(a, b):
+        return o + out * shift + (a / n)[:, None] * u + (b / n)[:, None] * v
+
+    a, b, c = P(i, j), P(i, j + 1), P(i + 1, j)
+    if np.dot(np.cross(v, u), out) < 0:  # outward normals, as the training boxes
+        b, c = c, b
+    return np.stack([a, b, c], 1)
+
+
+def _soup_box(lo, hi, n=4, shift=0.005):
+    """A box exported as a soup: six sides shifted ``shift`` apart, faces share no edge."""
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    d = hi - lo
+    tris = []
+    for ax in range(3):
+        e = np.eye(3)
+        u, v = e[(ax + 1) % 3] * d[(ax + 1) % 3], e[(ax + 2) % 3] * d[(ax + 2) % 3]
+        for side in (0, 1):
+            o = lo.copy()
+            o[ax] = hi[ax] if side else lo[ax]
+            tris.append(_soup_side(o, u, v, e[ax] * (1 if side else -1), n, shift))
+    return np.concatenate(tris)
+
+
+def test_polygon_soup_gives_one_node_per_part(fitted):
+    """car_00034.glb: 557 components whose faces touch only at corners, patches shifted
+    slightly apart -> 3480 labeled parts. Now: one node per adjacent same-label group."""
+    from partminer.scene import Mesh
+
+    rng = np.random.default_rng(99)
+    parts = [((-1, 0.3, -2), (1, 1, 2))]
+    for x in (-1.2, 1.0):
+        for z in (-1.5, 1.0):
+            parts.append(((x, 0, z), (x + 0.2, 0.5, z + 0.5)))
+            rx = (x + 0.2, x + 0.25) if x > 0 else (x - 0.05, x)
+            parts.append(((rx[0], 0.1, z + 0.1), (rx[1], 0.4, z + 0.4)))
+    T = np.concatenate([_soup_box(np.array(lo) + rng.normal(0, 0.03, 3),
+                                  np.array(hi) + rng.normal(0, 0.03, 3)) for lo, hi in parts])
+    mesh = Mesh(T.reshape(-1, 3), np.arange(3 * len(T)).reshape(-1, 3))
+    assert (mesh.n_faces, mesh.n_components, len(mesh.face_adjacency)) == (864, 54, 0)
+    res = fitted.predict(mesh, mode="cc")
+    assert res.graph.describe(face_count=False) == EXPECTED_TREE
+    assert res.graph.n_nodes == 14
+    res.graph.validate(mesh.n_faces)

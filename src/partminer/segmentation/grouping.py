@@ -4,8 +4,10 @@
 groups with the same parent are grouped at the next level of the hierarchy, and so on."
 
 Atoms are the maximal sets of faces with the same leaf label that are connected through shared
-edges, or through *adjacent components* (pairs given by the caller; see
-:func:`partminer.segmentation.mrf.component_graph` — components whose closest samples are
+(welded) vertices — the connectivity that defines connected components, so a component whose
+faces touch only at corners (a "polygon soup" export) is still one piece, see
+:func:`face_vertex_adjacency` — or through *adjacent components* (pairs given by the caller;
+see :func:`partminer.segmentation.mrf.component_graph` — components whose closest samples are
 within a tolerance). Each atom becomes a leaf node labeled with its leaf label. Then, deepest
 label level first, the current top nodes at that level whose parent label is the same and that
 are adjacent (any face of one adjacent to any face of the other) are grouped under a new node
@@ -44,6 +46,40 @@ def _relabel_by_first(ids: np.ndarray) -> np.ndarray:
     return rank[inv]
 
 
+def face_vertex_adjacency(faces: np.ndarray, vertex_rep: np.ndarray | None = None) -> np.ndarray:
+    """Pairs of faces that share a vertex, as a chain per vertex (not every pair).
+
+    The faces around each (welded) vertex are joined in index order ``f1-f2, f2-f3, ...``: the
+    same connectivity as all pairs with ``O(3 m)`` edges. Faces sharing an edge share its
+    vertices, so this connects a superset of ``Mesh.face_adjacency``; its connected components
+    are exactly ``Mesh.face_cc`` when ``vertex_rep`` is the welding map.
+
+    Parameters
+    ----------
+    faces : (m, 3) int
+    vertex_rep : (n,) int, optional
+        Welding map (``geometry.weld_vertices``): vertex -> representative vertex.
+
+    Returns
+    -------
+    (e, 2) int, ``u < v``, unique.
+    """
+    f = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+    if vertex_rep is not None:
+        f = np.asarray(vertex_rep, dtype=np.int64)[f]
+    m = len(f)
+    if m < 2:
+        return np.zeros((0, 2), np.int64)
+    v = f.ravel()
+    fid = np.repeat(np.arange(m), 3)
+    order = np.lexsort((fid, v))
+    v, fid = v[order], fid[order]
+    same = v[1:] == v[:-1]
+    e = np.stack([fid[:-1][same], fid[1:][same]], axis=1)
+    e = e[e[:, 0] != e[:, 1]]  # a face listing a vertex twice
+    return np.unique(np.sort(e, axis=1), axis=0) if len(e) else np.zeros((0, 2), np.int64)
+
+
 def group_labels(face_label: np.ndarray, hierarchy: CanonicalHierarchy,
                  face_adjacency: np.ndarray | None = None, face_cc: np.ndarray | None = None,
                  cc_adjacency: np.ndarray | None = None) -> tuple[SceneGraph, np.ndarray]:
@@ -56,7 +92,10 @@ def group_labels(face_label: np.ndarray, hierarchy: CanonicalHierarchy,
         a leaf node of the result).
     hierarchy : CanonicalHierarchy
     face_adjacency : (e, 2) int, optional
-        Faces sharing an edge (``Mesh.face_adjacency``).
+        Connected faces: faces sharing a welded vertex (:func:`face_vertex_adjacency`; what
+        :class:`~partminer.segmentation.segmenter.HierarchicalSegmenter` passes) or an edge
+        (``Mesh.face_adjacency``; then faces of one component that touch only at a corner are
+        separate pieces).
     face_cc : (m,) int, optional
         Connected component of each face (needed with ``cc_adjacency``).
     cc_adjacency : (p, 2) int, optional

@@ -36,7 +36,7 @@ from ..errors import NotFittedError, ValidationError
 from ..scene import Mesh, SceneGraph, Shape
 from . import mrf
 from .classifier import FaceClassifier, cc_probabilities, deepest_known_labels
-from .grouping import group_labels
+from .grouping import face_vertex_adjacency, group_labels
 
 log = logging.getLogger(__name__)
 
@@ -398,11 +398,13 @@ class HierarchicalSegmenter:
         t1 = time.perf_counter()
         face_label = self._solve(prep, lam)
         t_mrf = time.perf_counter() - t1
-        graph, node_label = group_labels(face_label, self.hierarchy_, mesh.face_adjacency,
+        t2 = time.perf_counter()
+        graph, node_label = group_labels(face_label, self.hierarchy_, _vertex_adjacency(mesh),
                                          mesh.face_cc, prep["cc_adjacency"])
+        t_group = time.perf_counter() - t2
         proba = self._face_proba(prep)
         conf = _node_confidence(graph, node_label, proba, self.hierarchy_, prep["leaves"])
-        info = dict(prep["timing"], mrf_s=t_mrf, total_s=time.perf_counter() - t0, lam=lam,
+        info = dict(prep["timing"], mrf_s=t_mrf, grouping_s=t_group, total_s=time.perf_counter() - t0, lam=lam,
                     n_faces=mesh.n_faces, n_components=mesh.n_components,
                     n_feature_faces=len(prep["sub"]), n_edges=len(prep["edges"]))
         return Segmentation(face_label, graph, node_label, conf, proba.astype(np.float32),
@@ -542,6 +544,13 @@ def _feature_subset(mesh: Mesh, max_faces: int, rng) -> np.ndarray:
         extra = rng.choice(cand, size=min(rest, len(cand)), replace=False)
         first = np.concatenate([first, extra])
     return np.sort(first)
+
+
+def _vertex_adjacency(mesh: Mesh) -> np.ndarray:
+    """Faces sharing a welded vertex (the connectivity of ``mesh.face_cc``), for grouping."""
+    from ..geometry import weld_vertices
+
+    return face_vertex_adjacency(mesh.faces, weld_vertices(mesh.vertices, mesh.weld_tolerance))
 
 
 def _nearest(src: np.ndarray, query: np.ndarray) -> np.ndarray:
