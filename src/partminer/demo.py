@@ -106,7 +106,8 @@ def run_demo(out: str | Path = "partminer-demo", config: DemoConfig | None = Non
     ws = Workspace.open(ws_path) if (ws_path / "manifest.json").is_file() else Workspace.create(
         ws_path, cfg.category)
     rep = ingest([models], ws, jobs=cfg.jobs)
-    done("ingest", f"{rep.ingested} ingested, {rep.skipped} unchanged, {len(rep.rejected)} rejected")
+    done("ingest", f"{len(rep.ingested)} ingested, {len(rep.skipped)} unchanged, "
+                   f"{len(rep.rejected)} rejected")
 
     # 3. tags --------------------------------------------------------------------------
     say("[3/8] tag dictionary: suggested from the raw names, then the curated one applied")
