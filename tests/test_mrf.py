@@ -145,3 +145,20 @@ def test_face_graph_weights_naive_reference():
         exp = lt * np.exp(-5 * 2 * phi / np.pi - D[a, b] ** 2 / (2 * (2.5 * d_r) ** 2))
         assert wi == pytest.approx(exp, rel=1e-9)
     assert len(e) <= len(exp_edges) + 12
+
+
+def test_component_distances_naive_reference():
+    rng = np.random.default_rng(3)
+    n_cc = 12
+    pcc = np.sort(np.r_[np.arange(n_cc), rng.integers(0, n_cc, 40)])  # uneven sample counts
+    pts = rng.normal(size=(len(pcc), 3)) * 0.3 + rng.normal(size=(n_cc, 3))[pcc] * 3
+    pairs, d = mrf.component_distances(pts, pcc, n_cc, 3, candidates=n_cc - 1)
+    # naive: closest sample pair of every component pair, then the 3 nearest per component
+    D = np.full((n_cc, n_cc), np.inf)
+    for a in range(n_cc):
+        for b in range(n_cc):
+            if a != b:
+                D[a, b] = min(np.linalg.norm(p - q) for p in pts[pcc == a] for q in pts[pcc == b])
+    exp_pairs = [(a, int(b)) for a in range(n_cc) for b in np.argsort(D[a], kind="stable")[:3]]
+    assert [tuple(p) for p in pairs.tolist()] == exp_pairs
+    np.testing.assert_allclose(d, [D[a, b] for a, b in exp_pairs], rtol=1e-12)

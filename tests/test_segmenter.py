@@ -217,3 +217,15 @@ def test_polygon_soup_gives_one_node_per_part(fitted):
     assert res.graph.describe(face_count=False) == EXPECTED_TREE
     assert res.graph.n_nodes == 14
     res.graph.validate(mesh.n_faces)
+
+
+def test_training_features_in_parallel_are_deterministic(data, test_car):
+    """jobs=2 (process pool) and jobs=1 (in-process) give the same model."""
+    cfg = SegmentationConfig(epochs=2, faces_per_shape=300, batch_size=512, mrf_lambda=0.3)
+    a = HierarchicalSegmenter(cfg, features="basic", progress=False).fit(
+        [d[0] for d in data[:6]], [d[1] for d in data[:6]], HIER, jobs=1)
+    b = HierarchicalSegmenter(cfg, features="basic", progress=False).fit(
+        [d[0] for d in data[:6]], [d[1] for d in data[:6]], HIER, jobs=2)
+    np.testing.assert_array_equal(a.classifier_.A_, b.classifier_.A_)
+    pa, pb = a.predict_proba(test_car[0]), b.predict_proba(test_car[0])
+    np.testing.assert_array_equal(pa, pb)

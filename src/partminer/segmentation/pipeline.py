@@ -99,7 +99,8 @@ def split_holdout(ids: list[str], holdout: float, seed: int) -> tuple[list[str],
 def train_workspace(workspace, config: SegmentationConfig | None = None, holdout: float = 0.2,
                     seed: int = 0, features: str = "app_b", labels: str = "analysis",
                     synth_root=None, max_shapes: int | None = None, progress: bool = True,
-                    extra_shapes=None) -> HierarchicalSegmenter:
+                    extra_shapes=None, jobs: int | None = None,
+                    scheduler: str | None = None) -> HierarchicalSegmenter:
     """Train the segmenter on a workspace and save it to ``WS/models/segmentation``.
 
     Parameters
@@ -110,6 +111,11 @@ def train_workspace(workspace, config: SegmentationConfig | None = None, holdout
         Train on at most this many shapes (after the hold-out).
     extra_shapes : list of (Shape, node_labels), optional
         More training data (e.g. other collections labeled in the same hierarchy).
+    jobs : int, optional
+        Worker processes for the training face features (default: all cores; 1 = in-process);
+        the model does not depend on it.
+    scheduler : str, optional
+        Dask scheduler address (``tcp://HOST:PORT``) instead of the local pool.
     """
     from ..runinfo import atomic_write_json, write_run_record
     from ..workspace import Workspace
@@ -129,13 +135,13 @@ def train_workspace(workspace, config: SegmentationConfig | None = None, holdout
         shapes.append(s)
         labs.append(nl)
     seg = HierarchicalSegmenter(cfg, features=features, random_state=seed, progress=progress)
-    seg.fit(shapes, labs, hier)
+    seg.fit(shapes, labs, hier, jobs=jobs, scheduler=scheduler)
     out = ws.model_dir(MODEL_NAME)
     seg.save(out)
     atomic_write_json(out / "split.json", {"train": train, "holdout": test, "labels": labels,
                                            "seed": seed})
     write_run_record(out, "train-seg", cfg.to_dict(), seed, features=features, labels=labels,
-                     n_train=len(train), n_extra=len(extra_shapes or []), n_holdout=len(test),
+                     n_train=len(train), n_extra=len(extra_shapes or []), n_holdout=len(test), jobs=jobs,
                      seconds=time.perf_counter() - t0, lambda_=seg.lambda_, timing=seg.timing_)
     return seg
 

@@ -25,6 +25,7 @@ import logging
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -37,6 +38,13 @@ from ..scene import Mesh, SceneGraph, Shape
 from . import mrf
 from .classifier import FaceClassifier, cc_probabilities, deepest_known_labels
 from .grouping import face_vertex_adjacency, group_labels
+from .training_data import (  # noqa: F401 - re-exported (public names of this module)
+    FEATURE_SETS,
+    basic_face_features,
+    feature_config,
+    training_sample,
+)
+from .training_data import sample_training_faces as _sample_training_faces  # noqa: F401
 
 log = logging.getLogger(__name__)
 
@@ -44,35 +52,8 @@ MODEL_FORMAT = "partminer.segmentation/1"
 
 
 # ---------------------------------------------------------------------------- features
-def basic_face_features(mesh: Mesh, config=None, face_index=None, rng=None) -> dict[str, np.ndarray]:
-    """Stand-in features (point position in the normalised frame and normal): groups pp, pn.
-
-    Same interface as :func:`partminer.features.face.face_features`; for tests and quick runs.
-    """
-    from ..geometry import apply_transform, normalization_matrix
-
-    idx = np.arange(mesh.n_faces) if face_index is None else np.asarray(face_index, dtype=np.int64)
-    c = apply_transform(mesh.face_centroids[idx], normalization_matrix(mesh.vertices))
-    return {"pp": c.astype(np.float32), "pn": mesh.face_normals[idx].astype(np.float32)}
-
-
-def _app_b_features(mesh, config=None, face_index=None, rng=None):
-    from ..features.face import face_features
-
-    return face_features(mesh, config=config, face_index=face_index, rng=rng)
-
-
-#: feature sets by name (stored in model.json so that load() rebuilds the same pipeline)
-FEATURE_SETS: dict[str, Callable] = {"app_b": _app_b_features, "basic": basic_face_features}
-
-
-def _feature_config(features: str, feature_config: dict | None):
-    if features != "app_b" or not feature_config:
-        return None
-    from ..features.face import FaceFeatureConfig
-
-    return FaceFeatureConfig.from_dict(feature_config) if hasattr(FaceFeatureConfig, "from_dict") \
-        else FaceFeatureConfig(**feature_config)
+# (the feature sets live in training_data, a torch-free module the worker processes import)
+_feature_config = feature_config
 
 
 # ---------------------------------------------------------------------------- result
@@ -211,7 +192,8 @@ class HierarchicalSegmenter:
 
     # ------------------------------------------------------------------ fit
     def fit(self, shapes: Sequence[Shape], node_labels: Sequence[np.ndarray],
-            hierarchy: CanonicalHierarchy) -> HierarchicalSegmenter:
+            hierarchy: CanonicalHierarchy, jobs: int | None = None,
+            scheduler: str | None = None) -> HierarchicalSegmenter:
         """Train on labeled scene graphs.
 
         Parameters
@@ -220,6 +202,12 @@ class HierarchicalSegmenter:
         node_labels : sequence of (k_i,) int
             Hierarchy label id of every node of each shape's scene graph, ``-1`` unknown.
         hierarchy : CanonicalHierarchy
+        jobs : int, optional
+            Worker processes for the training face features (:func:`partminer.parallel.map_shapes`;
+            default all cores, 1 = in-process). The result does not depend on it: each shape's
+            faces are sampled with a generator seeded by ``(random_state, shape index)``.
+        scheduler : str, optional
+            A Dask scheduler address instead of the local pool.
         """
         cfg = self._cfg
         shapes = list(shapes)
@@ -236,7 +224,7 @@ class HierarchicalSegmenter:
                 raise ValidationError(f"labels of shape {s.id!r}", [
                     f"labels must be -1 or 0..{hierarchy.n_labels - 1}"])
         rng = np.random.default_rng(self.random_state)
-        feat = self._feature_fn()
+        self._feature_fn()  # checks the feature set's name
         t0 = time.perf_counter()
         n = len(shapes)
         n_val = int(round(cfg.val_fraction * n)) if n >= 3 else 0
@@ -245,25 +233,38 @@ class HierarchicalSegmenter:
         perm = rng.permutation(n)
         val_idx, tr_idx = np.sort(perm[:n_val]), np.sort(perm[n_val:])
 
-        def sample(ids, desc):
-            X, B = [], []
-            for i in _bar(ids, self.progress, desc):
-                s, nl = shapes[i], node_labels[i]
-                b = deepest_known_labels(s.graph.face_node, s.graph.parent, nl)
-                fi = _sample_training_faces(s.mesh, b, cfg.faces_per_shape, rng)
-                if len(fi) == 0:
-                    continue
-                X.append(feat(s.mesh, fi, rng))
-                B.append(b[fi])
-            if not X:
-                return None, None
-            return {k: np.concatenate([x[k] for x in X]) for k in X[0]}, np.concatenate(B)
+        job = partial(training_sample, self.features, self.feature_config, cfg.faces_per_shape,
+                      self.random_state)
 
-        Xtr, Btr = sample(tr_idx, "face features (train)")
+        # one job per shape, train and validation shapes together (one pool); each job seeded
+        # by the shape's index, so the samples do not depend on jobs or completion order
+        from ..parallel import map_shapes
+
+        items = [(int(i), shapes[i].mesh,
+                  deepest_known_labels(shapes[i].graph.face_node, shapes[i].graph.parent, node_labels[i]))
+                 for i in np.r_[tr_idx, val_idx]]
+        got = {}
+        for item, res, err in map_shapes(job, items, jobs=jobs, scheduler=scheduler,
+                                         desc="face features", progress=self.progress):
+            if err is not None:
+                raise ValidationError(f"training shape {shapes[item[0]].id!r}", [
+                    f"face features failed: {type(err).__name__}: {err}"]) from err
+            got[item[0]] = res
+        del items
+
+        def collect(ids):
+            out = [got[int(i)] for i in ids if got[int(i)] is not None]
+            if not out:
+                return None, None
+            return ({k: np.concatenate([x[0][k] for x in out]) for k in out[0][0]},
+                    np.concatenate([x[1] for x in out]))
+
+        Xtr, Btr = collect(tr_idx)
         if Xtr is None:
             raise ValidationError("training data", [
                 "no face has a known label below the root: every node label is -1 or root"])
-        Xva, Bva = sample(val_idx, "face features (validation)") if n_val else (None, None)
+        Xva, Bva = collect(val_idx) if n_val else (None, None)
+        del got
         t_feat = time.perf_counter() - t0
         clf = FaceClassifier(epochs=cfg.epochs, patience=cfg.patience, batch_size=cfg.batch_size,
                              learning_rate=cfg.learning_rate, weight_decay=cfg.weight_decay,
@@ -280,6 +281,7 @@ class HierarchicalSegmenter:
         modes = ["cc", "face"] if cfg.mode == "auto" else [cfg.mode]
         self.lambda_ = {}
         self.cv_ = {}
+        cv_base: dict[int, dict] = {}
         for mode in modes:
             if cfg.mrf_lambda is not None or not n_val:
                 self.lambda_[mode] = 1.0 if cfg.mrf_lambda is None else float(cfg.mrf_lambda)
@@ -289,7 +291,9 @@ class HierarchicalSegmenter:
             for i in val_idx[: cfg.cv_max_shapes]:
                 s, nl = shapes[i], node_labels[i]
                 b = deepest_known_labels(s.graph.face_node, s.graph.parent, nl)
-                prep = self._prepare(s.mesh, mode, rng)
+                if i not in cv_base:  # features once per shape, shared by the modes
+                    cv_base[i] = self._base(s.mesh)
+                prep = self._prepare(s.mesh, mode, base=cv_base[i])
                 known = b != 0
                 w = s.mesh.face_areas * known
                 if w.sum() <= 0:
@@ -322,32 +326,53 @@ class HierarchicalSegmenter:
             mode = "cc" if mesh.n_components >= cfg.auto_min_components else "face"
         return mode
 
-    def _prepare(self, mesh: Mesh, mode: str, rng) -> dict:
-        """Features, probabilities, unary and edges (everything but the lambda-dependent solve)."""
+    def _base(self, mesh: Mesh, rng=None) -> dict:
+        """The mode-independent part of a prediction: features, classifier probabilities and
+        the component adjacency for grouping. Computed once per mesh and shared by the modes
+        (:meth:`predict_modes`); deterministic (a fresh generator seeded with
+        ``random_state`` unless ``rng`` is given)."""
         cfg = self._cfg
+        rng = np.random.default_rng(self.random_state) if rng is None else rng
         t0 = time.perf_counter()
         m = mesh.n_faces
-        face_cc = mesh.face_cc
-        n_cc = mesh.n_components
         sub = _feature_subset(mesh, cfg.max_feature_faces, rng)
         X = self._feature_fn()(mesh, sub if len(sub) < m else None, rng)
         t_feat = time.perf_counter() - t0
         P = self.classifier_.predict_proba(X).astype(np.float64)
         t_clf = time.perf_counter() - t0 - t_feat
+        t1 = time.perf_counter()
+        cc_adj = np.zeros((0, 2), np.int64)
+        if mesh.n_components > 1:
+            pts, pcc = mrf.sample_components(mesh.vertices, mesh.faces, mesh.face_cc, 4, rng,
+                                             n_total=cfg.adjacency_samples)
+            cc_adj = mrf.adjacent_components(pts, pcc, cfg.adjacency_tolerance * mesh.diagonal)
+        return {"mesh": mesh, "sub": sub, "P": P, "cc_adjacency": cc_adj,
+                "timing": {"features_s": t_feat, "classifier_s": t_clf,
+                           "adjacency_s": time.perf_counter() - t1}}
+
+    def _prepare(self, mesh: Mesh, mode: str, rng=None, base: dict | None = None) -> dict:
+        """Features, probabilities, unary and edges (everything but the lambda-dependent solve).
+
+        ``base``: the output of :meth:`_base` for this mesh (computed when not given)."""
+        cfg = self._cfg
+        if base is None:
+            base = self._base(mesh, rng)
+        m = mesh.n_faces
+        face_cc = mesh.face_cc
+        n_cc = mesh.n_components
+        sub, P = base["sub"], base["P"]
         leaves = self.classifier_.leaves_
         cost = mrf.label_cost(self.hierarchy_.td, leaves)
         prep = {"mesh": mesh, "mode": mode, "sub": sub, "P": P, "cost": cost, "leaves": leaves,
-                "timing": {"features_s": t_feat, "classifier_s": t_clf}}
+                "cc_adjacency": base["cc_adjacency"], "timing": dict(base["timing"])}
         t1 = time.perf_counter()
-        if n_cc > 1:
-            cc_edges, _, _, cc_adj = mrf.component_graph(
-                mesh.vertices, mesh.faces, face_cc, cfg.k_max, cfg.k_fraction, cfg.cc_samples, rng,
-                adjacency_distance=cfg.adjacency_tolerance * mesh.diagonal,
-                adjacency_samples=cfg.adjacency_samples)
-        else:
-            cc_edges, cc_adj = np.zeros((0, 2), np.int64), np.zeros((0, 2), np.int64)
-        prep["cc_adjacency"] = cc_adj
         if mode == "cc":
+            if n_cc > 1:  # its own generator: the same edges whichever modes ran before
+                knn_rng = np.random.default_rng([self.random_state, 1])
+                cc_edges, _, _ = mrf.component_graph(mesh.vertices, mesh.faces, face_cc, cfg.k_max,
+                                                     cfg.k_fraction, cfg.cc_samples, knn_rng)
+            else:
+                cc_edges = np.zeros((0, 2), np.int64)
             Pcc = cc_probabilities(P, face_cc[sub], n_cc)
             prep.update(unary=mrf.unary_from_proba(Pcc, cfg.min_probability), edges=cc_edges,
                         weight=np.ones(len(cc_edges)), P_site=Pcc)
@@ -385,30 +410,52 @@ class HierarchicalSegmenter:
         mode : {"cc", "face", "auto"}, optional
             Overrides the config's mode.
         """
+        return next(iter(self.predict_modes(x, (mode,)).values()))
+
+    def predict_modes(self, x: Shape | Mesh, modes=("cc", "face")) -> dict[str, Segmentation]:
+        """Segment a mesh in several modes, computing its features once.
+
+        The result of each mode equals ``predict(x, mode)``; the features, classifier
+        probabilities and component adjacency are computed once and shared. ``info["total_s"]``
+        of each mode is what ``predict`` alone would take (its own ``mode_s`` plus the shared
+        ``shared_s``).
+
+        Returns
+        -------
+        dict mode -> Segmentation (keys: the resolved modes, "auto" resolved to cc or face)
+        """
         self._check_fitted()
         mesh = x.mesh if isinstance(x, Shape) else x
         if not isinstance(mesh, Mesh):
             raise ValidationError("segment", [f"expected a Shape or Mesh, got {type(x).__name__}"])
         mesh.validate()
         t0 = time.perf_counter()
-        mode = self._mode_for(mesh, mode)
-        rng = np.random.default_rng(self.random_state)
-        prep = self._prepare(mesh, mode, rng)
-        lam = self.lambda_.get(mode, 1.0)
-        t1 = time.perf_counter()
-        face_label = self._solve(prep, lam)
-        t_mrf = time.perf_counter() - t1
-        t2 = time.perf_counter()
-        graph, node_label = group_labels(face_label, self.hierarchy_, _vertex_adjacency(mesh),
-                                         mesh.face_cc, prep["cc_adjacency"])
-        t_group = time.perf_counter() - t2
-        proba = self._face_proba(prep)
-        conf = _node_confidence(graph, node_label, proba, self.hierarchy_, prep["leaves"])
-        info = dict(prep["timing"], mrf_s=t_mrf, grouping_s=t_group, total_s=time.perf_counter() - t0, lam=lam,
-                    n_faces=mesh.n_faces, n_components=mesh.n_components,
-                    n_feature_faces=len(prep["sub"]), n_edges=len(prep["edges"]))
-        return Segmentation(face_label, graph, node_label, conf, proba.astype(np.float32),
-                            prep["leaves"].copy(), self.hierarchy_, mode, info)
+        resolved = list(dict.fromkeys(self._mode_for(mesh, m) for m in modes))
+        base = self._base(mesh)
+        vadj = _vertex_adjacency(mesh)
+        t_shared = time.perf_counter() - t0
+        out = {}
+        for mode in resolved:
+            t_mode = time.perf_counter()
+            prep = self._prepare(mesh, mode, base=base)
+            lam = self.lambda_.get(mode, 1.0)
+            t1 = time.perf_counter()
+            face_label = self._solve(prep, lam)
+            t_mrf = time.perf_counter() - t1
+            t2 = time.perf_counter()
+            graph, node_label = group_labels(face_label, self.hierarchy_, vadj, mesh.face_cc,
+                                             prep["cc_adjacency"])
+            t_group = time.perf_counter() - t2
+            proba = self._face_proba(prep)
+            conf = _node_confidence(graph, node_label, proba, self.hierarchy_, prep["leaves"])
+            t_own = time.perf_counter() - t_mode
+            info = dict(prep["timing"], mrf_s=t_mrf, grouping_s=t_group, shared_s=t_shared,
+                        mode_s=t_own, total_s=t_own + t_shared, lam=lam, n_faces=mesh.n_faces,
+                        n_components=mesh.n_components, n_feature_faces=len(prep["sub"]),
+                        n_edges=len(prep["edges"]))
+            out[mode] = Segmentation(face_label, graph, node_label, conf, proba.astype(np.float32),
+                                     prep["leaves"].copy(), self.hierarchy_, mode, info)
+        return out
 
     def _face_proba(self, prep) -> np.ndarray:
         mesh, sub, P = prep["mesh"], prep["sub"], prep["P"]
@@ -512,19 +559,6 @@ class HierarchicalSegmenter:
 
 
 # ---------------------------------------------------------------------------- internals
-def _sample_training_faces(mesh: Mesh, b: np.ndarray, n: int, rng) -> np.ndarray:
-    """Up to ``n`` faces with a known label below the root, area-weighted, no replacement."""
-    eligible = np.flatnonzero(b != 0)
-    if len(eligible) == 0:
-        return eligible
-    w = mesh.face_areas[eligible]
-    if w.sum() <= 0:
-        w = np.ones(len(eligible))
-    k = min(n, int((w > 0).sum()))
-    pick = rng.choice(len(eligible), size=k, replace=False, p=w / w.sum())
-    return np.sort(eligible[pick])
-
-
 def _feature_subset(mesh: Mesh, max_faces: int, rng) -> np.ndarray:
     """All faces, or a sorted subsample with every connected component represented."""
     m = mesh.n_faces
