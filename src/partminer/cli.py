@@ -321,6 +321,8 @@ def train_seg_cmd(
     labels: str = typer.Option("analysis", "--labels", help="analysis (default) or groundtruth (synthetic only)."),
     synth_root: Optional[Path] = typer.Option(None, "--synth-root", help="Synthetic repository (for --labels groundtruth)."),
     features: str = typer.Option("app_b", "--features", help="app_b (App. B face features) or basic."),
+    jobs: Optional[int] = typer.Option(None, "--jobs", "-j", help="Worker processes for the training face features (default: all cores)."),
+    scheduler: Optional[str] = typer.Option(None, "--scheduler", help="Dask scheduler tcp://HOST:PORT."),
 ):
     """Train the hierarchical segmenter (Sec. 5) on the analysis labels of a workspace."""
     from .config import SegmentationConfig
@@ -335,7 +337,7 @@ def train_seg_cmd(
             kw["faces_per_shape"] = faces_per_shape
         cfg = SegmentationConfig(**kw)
         seg = train_workspace(workspace, cfg, holdout=holdout, seed=seed, features=features,
-                              labels=labels, synth_root=synth_root)
+                              labels=labels, synth_root=synth_root, jobs=jobs, scheduler=scheduler)
     except PartminerError as e:
         typer.echo(f"error: {e}", err=True)
         raise typer.Exit(2)
@@ -512,6 +514,11 @@ def eval_segmentation_cmd(
         typer.echo(f"  {m:4s} mode: leaf accuracy {sc['face_accuracy']:.3f}; per level "
                    + " ".join(f"{a:.3f}" for a in sc["level_accuracy"]) + "; mIoU "
                    + " ".join(f"{a:.3f}" for a in sc["level_miou"]) + f"; {sc['seconds_per_shape']:.2f} s/shape")
+        if "matched" in sc:
+            mt = sc["matched"]
+            typer.echo(f"        matched labels (majority on training shapes): leaf accuracy {mt['face_accuracy']:.3f}; "
+                       "per level " + " ".join(f"{a:.3f}" for a in mt["level_accuracy"]) + "; mIoU "
+                       + " ".join(f"{a:.3f}" for a in mt["level_miou"]))
     if curve:
         c = flat["supervised_curve"]
         typer.echo("  supervised: " + ", ".join(f"N={k}: {v:.3f}" for k, v in c["supervised"].items())

@@ -140,7 +140,7 @@ def run_demo(out: str | Path = "partminer-demo", config: DemoConfig | None = Non
     say("[6/8] training the hierarchical segmenter on the analysis labels (Sec. 5)")
     stage("train-seg")
     seg = train_workspace(ws, SegmentationConfig(epochs=cfg.seg_epochs), holdout=0.2,
-                          seed=cfg.seed, progress=False)
+                          seed=cfg.seed, progress=False, jobs=cfg.jobs)
     done("train-seg", f"{seg.n_train_shapes_} training shapes, "
                       f"{len(seg.classifier_.leaves_)} leaf labels")
 
@@ -196,7 +196,9 @@ def run_demo(out: str | Path = "partminer-demo", config: DemoConfig | None = Non
                                                       "never_named_found")},
         "segmentation": {m: {"face_accuracy": v.get("face_accuracy"),
                              "level_accuracy": v.get("level_accuracy"),
-                             "seconds_per_shape": v.get("seconds_per_shape")}
+                             "seconds_per_shape": v.get("seconds_per_shape"),
+                             "matched": {k: v["matched"][k] for k in ("face_accuracy", "level_accuracy")}
+                             if "matched" in v else None}
                          for m, v in segres.get("modes", {}).items()},
         "outputs": {"workspace": str(ws.path), "segmented": written,
                     "report": str(report_path) if report_path else None},
@@ -218,9 +220,12 @@ def format_summary(summary: dict) -> str:
     lines.append("  tag frequency, % of shapes (Init -> Final):")
     for t, v in summary["tag_frequency"].items():
         lines.append(f"    {t:14s} {v['init']:5.1f} -> {v['final']:5.1f}")
-    lines.append("segmentation of held-out bare meshes (per-face leaf accuracy):")
+    lines.append("segmentation of held-out bare meshes (per-face leaf accuracy; labels mapped by name, "
+                 "and matched by majority overlap on the training shapes):")
     for m, v in summary["segmentation"].items():
-        lines.append(f"  {m:4s} mode  {v['face_accuracy']:.3f}   ({v['seconds_per_shape']:.2f} s per shape)")
+        mt = (v.get("matched") or {}).get("face_accuracy")
+        lines.append(f"  {m:4s} mode  {v['face_accuracy']:.3f}   ({v['seconds_per_shape']:.2f} s per shape)"
+                     + (f"   matched labels {mt:.3f}" if mt is not None else ""))
     o = summary["outputs"]
     lines += ["", "outputs:", f"  workspace   {o['workspace']}"]
     if o["segmented"]:

@@ -15,7 +15,9 @@ Protocols (functions of a workspace):
 :func:`evaluate_groundtruth`
     On a synthetic workspace: segment the held-out shapes (``split.json`` of train-seg) in CC
     and face mode, map our labels onto the ground-truth hierarchy by name (a label without a
-    matching name takes the mapping of its nearest named ancestor), score against the sidecars.
+    matching name takes the mapping of its nearest named ancestor) and, for the unsupervised
+    labels, by majority overlap on the training shapes (:func:`overlap_mapping`), and score
+    against the sidecars.
 :func:`supervised_curve`
     Fig. ``fig:segeva``: the same face classifier trained on N = 5, 10, 25, 50, 100 shapes with
     full ground-truth leaf labels, against ours with direct label mapping and ours + 5-shot SVM
@@ -100,6 +102,89 @@ def name_mapping(ours: CanonicalHierarchy, theirs: CanonicalHierarchy) -> np.nda
     return t
 
 
+def overlap_mapping(ours_labels, true_labels, ours: CanonicalHierarchy, theirs: CanonicalHierarchy,
+                    fallback: np.ndarray | None = None) -> np.ndarray:
+    """(L_ours,) int: each of our labels -> the ground-truth label it overlaps most.
+
+    The standard many-to-one mapping for unsupervised labels (majority vote): ``C[l, g]`` =
+    number of faces labeled ``l`` by us and ``g`` by the ground truth; label ``l`` maps to
+    ``argmax_g C[l, g]`` (ties: the smaller ground-truth index). A label without faces of its
+    own takes the majority over the faces of its subtree (its descendants' faces); a label
+    with none there either takes ``fallback[l]`` (default ``-1``: always wrong). ``root`` maps
+    to ``root``. Compute it on *training* faces only, never on the scored shapes.
+
+    Parameters
+    ----------
+    ours_labels, true_labels : (n,) int or list of (n_i,) int
+        Our label (in ``ours``) and the ground-truth label (in ``theirs``) of every face;
+        negative entries are ignored.
+    ours, theirs : CanonicalHierarchy
+    fallback : (L_ours,) int, optional
+
+    Returns
+    -------
+    (L_ours,) int64, labels of ``theirs`` (``-1`` where unmapped).
+    """
+    if isinstance(ours_labels, (list, tuple)):
+        ours_labels = np.concatenate([np.asarray(x, np.int64).ravel() for x in ours_labels]) \
+            if len(ours_labels) else np.zeros(0, np.int64)
+        true_labels = np.concatenate([np.asarray(x, np.int64).ravel() for x in true_labels]) \
+            if len(true_labels) else np.zeros(0, np.int64)
+    a = np.asarray(ours_labels, np.int64).ravel()
+    g = np.asarray(true_labels, np.int64).ravel()
+    if len(a) != len(g):
+        raise ValueError(f"{len(a)} of our labels for {len(g)} ground-truth labels")
+    Lo, Lt = ours.n_labels, theirs.n_labels
+    ok = (a >= 0) & (a < Lo) & (g >= 0) & (g < Lt)
+    C = np.bincount(a[ok] * Lt + g[ok], minlength=Lo * Lt).reshape(Lo, Lt)
+    sub = ours.ancestor_matrix.astype(np.int64) @ C  # faces of each label's subtree
+    use = np.where((C.sum(axis=1) > 0)[:, None], C, sub)
+    out = np.where(use.sum(axis=1) > 0, np.argmax(use, axis=1), -1).astype(np.int64)
+    if fallback is not None:
+        fb = np.asarray(fallback, np.int64)
+        out = np.where(out < 0, fb, out)
+    out[0] = 0
+    return out
+
+
+def matched_mapping(workspace, synth_root, segmenter, train_ids=None, label_source=None) -> np.ndarray:
+    """:func:`overlap_mapping` of a workspace's training shapes.
+
+    Every training face's label is the deepest known label of its node (the labels the
+    segmenter was trained on: ``WS/models/analysis`` or the sidecars, ``split.json`` says
+    which), its ground truth ``ground_truth(shape).face_leaf``. ``train_ids`` default: the
+    ``train`` list of ``split.json``. Labels seen on no training face fall back to the name
+    mapping.
+    """
+    import json
+
+    from ..segmentation.classifier import deepest_known_labels
+    from ..segmentation.pipeline import workspace_labels
+    from ..synth import ground_truth
+    from ..workspace import Workspace
+
+    ws = workspace if isinstance(workspace, Workspace) else Workspace.open(workspace)
+    sp = ws.path / "models" / "segmentation" / "split.json"
+    split = json.loads(sp.read_text()) if sp.is_file() else {}
+    if train_ids is None:
+        train_ids = split.get("train", [])
+    source = label_source or split.get("labels", "analysis")
+    _, node_labels, _ = workspace_labels(ws, source, synth_root)
+    ours_l, true_l, gh = [], [], None
+    for sid in train_ids:
+        if sid not in node_labels:
+            continue
+        shape = ws.load_shape(sid)
+        gt = ground_truth(shape, synth_root)
+        gh = gt.hierarchy
+        ours_l.append(deepest_known_labels(shape.graph.face_node, shape.graph.parent, node_labels[sid]))
+        true_l.append(gt.face_leaf)
+    if gh is None:
+        raise ValueError(f"workspace {ws.path}: no labeled training shapes for the matched mapping")
+    fb = name_mapping(segmenter.hierarchy_, gh)
+    return overlap_mapping(ours_l, true_l, segmenter.hierarchy_, gh, fallback=fb)
+
+
 # ---------------------------------------------------------------------------- protocols
 def _holdout(ws, model_dir: Path):
     import json
@@ -111,8 +196,34 @@ def _holdout(ws, model_dir: Path):
 
 
 def evaluate_groundtruth(workspace, synth_root, modes=("cc", "face"), max_shapes: int | None = None,
-                         segmenter=None) -> dict:
-    """Per-face and per-level scores of the held-out shapes of a synthetic workspace."""
+                         segmenter=None, mappings=("names", "matched")) -> dict:
+    """Per-face and per-level scores of the held-out shapes of a synthetic workspace.
+
+    Two mappings of our labels onto the ground-truth hierarchy:
+
+    ``names``
+        By name, a label without a matching name via its nearest named ancestor
+        (:func:`name_mapping`); the discovered ``cluster_N`` labels count as that ancestor.
+        Its scores are the top-level keys of ``res["modes"][mode]``.
+    ``matched``
+        Each of our labels -> the ground-truth label it overlaps most on the *training*
+        shapes of ``split.json`` (:func:`matched_mapping`; never the scored shapes), the
+        standard mapping for unsupervised labels. In ``res["modes"][mode]["matched"]``.
+
+    Every held-out shape is segmented once per mode (features are computed once per shape
+    and shared by the modes).
+
+    Returns
+    -------
+    dict
+        ``n_shapes``, ``hierarchy_levels``, ``modes: {mode: {"mapping": "names",
+        face_accuracy, level_accuracy, level_miou, n_faces, seconds_per_shape (as ``predict``
+        in that mode alone), "matched":
+        {"mapping": "matched", face_accuracy, level_accuracy, level_miou, n_faces}}}``,
+        ``matched_mapping: {our label name: ground-truth label name}`` and
+        ``mapping_train_shapes``, ``seconds_per_shape_all_modes`` (wall time of every mode
+        of one shape together).
+    """
     from ..segmentation.pipeline import load_workspace_model
     from ..synth import ground_truth
     from ..workspace import Workspace
@@ -129,19 +240,47 @@ def evaluate_groundtruth(workspace, synth_root, modes=("cc", "face"), max_shapes
     if not cache:
         return res
     gh = cache[0][1].hierarchy
-    mp = name_mapping(seg.hierarchy_, gh)
-    for mode in modes:
-        preds, trues, secs = [], [], []
-        for shape, gt in cache:
+    maps = {"names": name_mapping(seg.hierarchy_, gh)}
+    if "matched" in mappings:
+        import json
+
+        sp = ws.path / "models" / "segmentation" / "split.json"
+        train = json.loads(sp.read_text()).get("train", []) if sp.is_file() else []
+        train = [t for t in train if t not in set(ids)]
+        if train:
             t0 = time.perf_counter()
-            s = seg.predict(shape.bare(), mode=mode)
-            secs.append(time.perf_counter() - t0)
-            preds.append(mp[s.face_label])
-            trues.append(gt.face_leaf)
-        sc = level_scores(np.concatenate(preds), np.concatenate(trues), gh)
-        sc["seconds_per_shape"] = float(np.mean(secs))
+            maps["matched"] = matched_mapping(ws, synth_root, seg, train)
+            res["matched_mapping"] = {seg.hierarchy_.labels[i]: (gh.labels[j] if j >= 0 else None)
+                                      for i, j in enumerate(maps["matched"])}
+            res["mapping_train_shapes"] = len(train)
+            log.info("matched mapping from %d training shapes in %.1f s", len(train),
+                     time.perf_counter() - t0)
+        else:
+            log.warning("no training shapes in split.json: no matched mapping")
+    preds = {m: {k: [] for k in maps} for m in modes}
+    secs = {m: [] for m in modes}
+    trues, wall = [], []
+    for shape, gt in cache:
+        bare = shape.bare()
+        t0 = time.perf_counter()
+        labs = seg.predict_modes(bare, modes)  # features once per mesh, shared by the modes
+        wall.append(time.perf_counter() - t0)
+        for mode in modes:
+            s = labs[mode]
+            secs[mode].append(s.info["total_s"])
+            for k, mp in maps.items():
+                preds[mode][k].append(mp[s.face_label])
+        trues.append(gt.face_leaf)
+    true = np.concatenate(trues)
+    for mode in modes:
+        sc = {"mapping": "names", **level_scores(np.concatenate(preds[mode]["names"]), true, gh)}
+        sc["seconds_per_shape"] = float(np.mean(secs[mode]))
+        if "matched" in maps:
+            sc["matched"] = {"mapping": "matched",
+                             **level_scores(np.concatenate(preds[mode]["matched"]), true, gh)}
         res["modes"][mode] = sc
     res["hierarchy_levels"] = int(gh.depth.max())
+    res["seconds_per_shape_all_modes"] = float(np.mean(wall))
     return res
 
 
