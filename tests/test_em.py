@@ -227,3 +227,16 @@ def test_near_pairs_chunked_equals_brute_force():
     want = {(i, j) for i in range(60) for j in range(i + 1, 60)
             if not excl[i] and not excl[j] and ((x[i] - x[j]) ** 2).sum() <= 0.05}
     assert got == want and len(want) > 20
+
+
+def test_near_pairs_with_projection_is_exact():
+    from partminer.analysis.em import near_pairs, projection_basis
+
+    rng = np.random.default_rng(1)
+    base = rng.normal(0, 1, (30, 80))
+    x = np.concatenate([base, base + rng.normal(0, 0.03, base.shape), rng.normal(0, 1, (40, 80))])
+    w = projection_basis(x, rank=8)
+    assert w.shape == (80, 8) and np.allclose(w.T @ w, np.eye(8), atol=1e-8)
+    full = {tuple(p) for p in near_pairs(x, 0.1).tolist()}
+    fast = {tuple(p) for p in near_pairs(x, 0.1, basis=w).tolist()}
+    assert fast == full and len(full) >= 25

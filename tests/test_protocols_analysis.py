@@ -60,6 +60,9 @@ def test_tag_folds():
     assert tag_folds(3) == [[0, 1, 2]]
     f = tag_folds(7, seed=0)
     assert len(f) == 3 and sorted(sum(f, [])) == list(range(7)) and min(map(len, f)) >= 2
+    for n in range(4, 12):  # a partition of the tags into folds of >= 2 tags
+        f = tag_folds(n, seed=0)
+        assert sorted(sum(f, [])) == list(range(n)) and min(map(len, f)) >= 2, (n, f)
     f = tag_folds(4, seed=0)
     assert sorted(sum(f, [])) == [0, 1, 2, 3] and min(map(len, f)) >= 2
 

@@ -278,24 +278,46 @@ def optimal_m(p, parent, eps=1e-6):
 
 
 # ============================================================================ pair sampling
-def near_pairs(x, delta, exclude=None, chunk=2048):
+def near_pairs(x, delta, exclude=None, chunk=2048, basis=None):
     """All pairs ``i < j`` with ``||x_i − x_j||² ≤ δ`` (chunked: memory O(chunk · n)).
+
+    ``basis`` (S, r) with orthonormal columns (e.g. :func:`projection_basis`) makes it fast and
+    still exact: distances after an orthogonal projection never exceed the true ones, so pairs
+    are pre-selected in r dimensions and then checked in full.
 
     Returns (m, 2) int64."""
     n = len(x)
-    xt = torch.as_tensor(np.ascontiguousarray(x), dtype=torch.float32)
+    x = np.ascontiguousarray(x, dtype=np.float32)
     keep = np.ones(n, bool) if exclude is None else ~np.asarray(exclude, bool)
+    xt = torch.from_numpy(x if basis is None else x @ np.asarray(basis, np.float32))
+    thr = delta if basis is None else delta * (1 + 1e-4) + 1e-6  # float32 slack, then exact check
     out = []
     for s in range(0, n, chunk):
         d2 = torch.cdist(xt[s:s + chunk], xt).pow_(2).numpy()
-        r, c = np.nonzero(d2 <= delta)
+        r, c = np.nonzero(d2 <= thr)
         r = r + s
         m = (c > r) & keep[r] & keep[c]
-        out.append(np.stack([r[m], c[m]], 1))
+        r, c = r[m], c[m]
+        if basis is not None and len(r):
+            exact = ((x[r].astype(np.float64) - x[c]) ** 2).sum(1) <= delta
+            r, c = r[exact], c[exact]
+        out.append(np.stack([r, c], 1))
     return np.concatenate(out).astype(np.int64) if out else np.zeros((0, 2), np.int64)
 
 
-def sample_s_pairs(tags, x, n_pairs, delta, rng, exclude=None):
+def projection_basis(x, rank=32, sample=20000, seed=0):
+    """(S, r) orthonormal basis of the top principal directions of ``x`` (for :func:`near_pairs`)."""
+    x = np.asarray(x, np.float32)
+    if x.shape[1] <= rank:
+        return None
+    rng = np.random.default_rng(seed)
+    xs = x[rng.choice(len(x), min(sample, len(x)), replace=False)].astype(np.float64)
+    xs -= xs.mean(0)
+    _, _, vt = np.linalg.svd(xs, full_matrices=False)
+    return np.ascontiguousarray(vt[:rank].T)
+
+
+def sample_s_pairs(tags, x, n_pairs, delta, rng, exclude=None, basis=None):
     """Sample the set S of Eq. ``eq:Es`` within a mini-batch.
 
     Candidates: every pair of distinct nodes with the same tag, and every pair with
@@ -317,7 +339,7 @@ def sample_s_pairs(tags, x, n_pairs, delta, rng, exclude=None):
     near : (m, 2) int64
         Every near pair ``i < j`` (used to keep S pairs out of D).
     """
-    near = near_pairs(x, delta, exclude)
+    near = near_pairs(x, delta, exclude, basis=basis)
     ni, nj = near[:, 0], near[:, 1]
     tagged = np.flatnonzero((tags >= 0) if exclude is None else (tags >= 0) & ~exclude)
     t_sorted = tagged[np.argsort(tags[tagged], kind="stable")]
@@ -652,6 +674,7 @@ class PartAnalyzer:
         N = len(si)
         L = D + 1
         x_all = self._near_x(feats)
+        self._basis = projection_basis(x_all, seed=int(rng.integers(2**31)))
 
         # shapes -> node lists (nodes of one shape stay together in every batch)
         uniq_shapes, shape_local = np.unique(si, return_inverse=True)
@@ -732,7 +755,7 @@ class PartAnalyzer:
                 # ---- pairs
                 excl = ~nr
                 s_pairs, near_rel = sample_s_pairs(tg[idx], x_all[idx], self.n_pairs, self.delta,
-                                                   rng, exclude=excl)
+                                                   rng, exclude=excl, basis=self._basis)
                 dp = d_pairs(shape_local[idx], tg[idx], near_rel, excl, self.max_d_pairs, rng)
                 acc["n_s_pairs"] += len(s_pairs)
                 acc["n_d_pairs"] += len(dp)
@@ -777,6 +800,7 @@ class PartAnalyzer:
                 converged = False
             prev = total
 
+        self._basis = None
         self.cluster_centers_ = self.centers_param_.detach().clone().numpy()
         del self.centers_param_
         self.M_ = M
@@ -812,7 +836,8 @@ class PartAnalyzer:
             for b0 in range(0, len(perm), self.batch_shapes):
                 idx = np.concatenate([shape_nodes[s] for s in perm[b0:b0 + self.batch_shapes]])
                 nr = par[idx] >= 0
-                sp, near = sample_s_pairs(tg[idx], x_all[idx], self.n_pairs, self.delta, rng, ~nr)
+                sp, near = sample_s_pairs(tg[idx], x_all[idx], self.n_pairs, self.delta, rng, ~nr,
+                                          basis=self._basis)
                 dp = d_pairs(shape_local[idx], tg[idx], near, ~nr, self.max_d_pairs, rng)
                 xb = self._tensors(feats, idx)
                 (sp, sw), dp = _unique_pairs(sp), torch.from_numpy(dp)
@@ -1060,5 +1085,5 @@ def _subset(feats, si, par, tg, idx):
 
 
 __all__ = ["PartAnalyzer", "e_step", "e_step_naive", "e_objective", "optimal_m", "normc",
-           "m_statistics", "sample_s_pairs", "d_pairs", "near_pairs", "check_part_inputs", "tree_levels",
+           "m_statistics", "sample_s_pairs", "d_pairs", "near_pairs", "projection_basis", "check_part_inputs", "tree_levels",
            "default_n_clusters", "ROOT"]

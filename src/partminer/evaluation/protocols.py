@@ -149,7 +149,8 @@ def tag_folds(n_tags: int, n_folds: int = 3, seed: int = 0) -> list[list[int]]:
         else:
             merged.append(list(f))
     if len(merged) > 1 and len(merged[-1]) < 2:
-        merged[-2] += merged.pop()
+        last = merged.pop()
+        merged[-1] = merged[-1] + last
     return [sorted(f) for f in merged]
 
 
