@@ -182,3 +182,8 @@ def test_evaluate_groundtruth_names_and_matched_mappings(tmp_path):
     doc = json.loads(r.output)
     assert doc["face_accuracy"] == cc["face_accuracy"]
     assert doc["modes"]["cc"]["matched"]["face_accuracy"] == pytest.approx(cc["matched"]["face_accuracy"])
+    # the supervised comparison reports the matched mapping too (names never reach a leaf here)
+    from partminer.evaluation.segmentation import supervised_curve
+
+    c = supervised_curve(ws, root, ns=(2,), n_shot=2, segmenter=seg)
+    assert c["ours_direct"] == 0.0 and c["ours_matched"] > 0.0 and set(c["supervised"]) == {"2"}

@@ -522,7 +522,9 @@ def eval_segmentation_cmd(
     if curve:
         c = flat["supervised_curve"]
         typer.echo("  supervised: " + ", ".join(f"N={k}: {v:.3f}" for k, v in c["supervised"].items())
-                   + f"; ours direct {c['ours_direct']:.3f}; ours 5-shot {c['ours_5shot']:.3f}")
+                   + f"; ours direct {c['ours_direct']:.3f}"
+                   + (f"; ours matched {c['ours_matched']:.3f}" if "ours_matched" in c else "")
+                   + f"; ours 5-shot {c['ours_5shot']:.3f}")
 
 
 def _synth_root_of(workspace: Path) -> Path:

@@ -20,8 +20,8 @@ Protocols (functions of a workspace):
     against the sidecars.
 :func:`supervised_curve`
     Fig. ``fig:segeva``: the same face classifier trained on N = 5, 10, 25, 50, 100 shapes with
-    full ground-truth leaf labels, against ours with direct label mapping and ours + 5-shot SVM
-    adaptation; per-face accuracy of the CC-averaged unary prediction (Eq. ``eq:segunary``, no
+    full ground-truth leaf labels, against ours with direct label mapping, ours with the
+    matched mapping (``ours_matched``) and ours + 5-shot SVM adaptation; per-face accuracy of the CC-averaged unary prediction (Eq. ``eq:segunary``, no
     MRF, as in the paper's comparison).
 :func:`evaluate_labeled`
     Real files whose node names give the ground truth through a tag dictionary: strip the scene
@@ -354,6 +354,13 @@ def supervised_curve(workspace, synth_root, ns=N_SUPERVISED, n_shot: int = 5, ma
     pred = np.concatenate([mp[cc_argmax(seg.classifier_.predict_proba(X), s, seg.classifier_.leaves_)]
                            for s, _, X in tests])
     out["ours_direct"] = float((pred == true).mean())
+    # ours, matched mapping (majority overlap on the training shapes, never the test shapes)
+    train_only = [t for t in train_ids if t not in set(test_ids)]
+    if train_only:
+        mm = matched_mapping(ws, synth_root, seg, train_only)
+        pred = np.concatenate([mm[cc_argmax(seg.classifier_.predict_proba(X), s, seg.classifier_.leaves_)]
+                               for s, _, X in tests])
+        out["ours_matched"] = float((pred == true).mean())
     # ours + n-shot SVM on g(y)
     shots = pool[:n_shot]
     meshes, targets = [], []
