@@ -31,15 +31,16 @@ def _brute(unary, edges, w, cost):
     return np.array(arg), best
 
 
+@pytest.mark.parametrize("n_iter", [-1, 2])  # 2 = SegmentationConfig.swap_cycles
 @pytest.mark.parametrize("seed", range(12))
-def test_swap_matches_brute_force_on_tiny_graph(seed):
+def test_swap_matches_brute_force_on_tiny_graph(seed, n_iter):
     rng = np.random.default_rng(seed)
     n = 6
     # integer-valued costs so the integer gco energy equals the real one exactly
     unary = rng.integers(0, 6, (n, 3)).astype(float)
     edges = np.array([(0, 1), (1, 2), (2, 3), (3, 4), (4, 5), (0, 5), (1, 4)])
     w = rng.integers(0, 3, len(edges)).astype(float)
-    lab = mrf.solve_mrf(unary, edges, w, TD, lam=1.0, cost_scale=1.0)
+    lab = mrf.solve_mrf(unary, edges, w, TD, lam=1.0, cost_scale=1.0, n_iter=n_iter)
     best_lab, best = _brute(unary, edges, w, TD)
     assert mrf.energy(lab, unary, edges, w, TD) == best
 

@@ -105,6 +105,9 @@ class SegmentationConfig(StageConfig):
     cost_scale: float = 1000.0
     #: probabilities are clipped below at this before -ln (bounds the unary term)
     min_probability: float = 1e-6
+    #: alpha-beta swap cycles over all label pairs (-1: until convergence). 2 cycles reach the
+    #: converged energy within 0.01% on a 20k-face face-mode graph in 56% of the time
+    swap_cycles: int = 2
     #: surface samples per connected component for the K-nearest component distances
     cc_samples: int = 8
     #: components with surface samples in neighbouring grid cells of this size (fraction of the

@@ -393,7 +393,7 @@ class HierarchicalSegmenter:
         """Leaf label id of every face of the mesh."""
         cfg = self._cfg
         site = mrf.solve_mrf(prep["unary"], prep["edges"], prep["weight"], prep["cost"], lam,
-                             cfg.cost_scale)
+                             cfg.cost_scale, n_iter=cfg.swap_cycles)
         mesh, leaves, sub = prep["mesh"], prep["leaves"], prep["sub"]
         if prep["mode"] == "cc":
             return leaves[site[mesh.face_cc]]
