@@ -217,3 +217,16 @@ def test_cli_eval_analysis_json(toy_workspace):
         assert set(res[key]) >= {"chance", "lfd", "x", "no_ec", "no_em", "ours"}
     assert set(res["tag_frequency"]) == {"body", "wheel"}
     assert res["tag_frequency"]["wheel"]["final"] == 100.0
+
+
+def test_purity_many_to_one_against_naive():
+    from partminer.evaluation.metrics import purity
+
+    pred = np.array([0, 0, 0, 1, 1, 2, 2, 2, 2])
+    true = np.array([5, 5, 1, 1, 1, 5, 5, 0, 5])
+    # cluster 0 -> 5 (2 of 3), cluster 1 -> 1 (2 of 2), cluster 2 -> 5 (3 of 4): 7 of 9
+    assert purity(pred, true) == 7 / 9
+    rng = np.random.default_rng(0)
+    p, t = rng.integers(0, 7, 200), rng.integers(0, 4, 200)
+    naive = sum(max(int(((p == c) & (t == g)).sum()) for g in range(4)) for c in range(7)) / 200
+    assert purity(p, t) == naive

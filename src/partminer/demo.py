@@ -192,8 +192,8 @@ def run_demo(out: str | Path = "partminer-demo", config: DemoConfig | None = Non
         "n_tagged_nodes": n_tagged,
         "hierarchy": model.hierarchy_.to_dict(),
         "tag_frequency": freq,
-        "analysis_ground_truth": {k: ana[k] for k in ("node_accuracy", "parent_recovery",
-                                                      "never_named_found")},
+        "analysis_ground_truth": {k: ana[k] for k in ("node_accuracy", "node_purity",
+                                                      "parent_recovery", "never_named_found")},
         "segmentation": {m: {"face_accuracy": v.get("face_accuracy"),
                              "level_accuracy": v.get("level_accuracy"),
                              "seconds_per_shape": v.get("seconds_per_shape"),
@@ -214,7 +214,8 @@ def format_summary(summary: dict) -> str:
     g = summary["analysis_ground_truth"]
     lines.append(f"part-based analysis ({summary['n_shapes']} shapes, {summary['n_nodes']} nodes, "
                  f"{summary['n_tagged_nodes']} tagged by name):")
-    lines.append(f"  node-label accuracy vs ground truth  {g['node_accuracy']:.3f}")
+    lines.append(f"  node-label accuracy vs ground truth  {g['node_accuracy']:.3f} one-to-one, "
+                 f"{g['node_purity']:.3f} many-to-one (purity)")
     lines.append(f"  parts with the right parent          {g['parent_recovery']:.3f}")
     lines.append(f"  never-named parts found as clusters  {g['never_named_found']:.3f}")
     lines.append("  tag frequency, % of shapes (Init -> Final):")

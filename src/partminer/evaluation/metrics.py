@@ -134,3 +134,22 @@ def tag_frequency(shape_index, tags, n_tags: int, n_shapes: int | None = None) -
 
 __all__ = ["accuracy", "contingency", "entropy", "mutual_information", "nmi", "match_labels",
            "matched_accuracy", "parent_recovery", "tag_frequency"]
+
+
+def purity(pred, true) -> float:
+    """Share of items whose predicted cluster's majority true label is their own.
+
+    Every predicted cluster is mapped to the true label it overlaps most (many-to-one), the
+    standard score of an over-complete clustering (a one-to-one matching such as
+    :func:`match_labels` caps it when there are more clusters than true labels).
+
+    Parameters
+    ----------
+    pred, true : (n,) int, non-negative
+    """
+    pred, true = np.asarray(pred, np.int64), np.asarray(true, np.int64)
+    if len(pred) == 0:
+        return float("nan")
+    nt = int(true.max()) + 1
+    counts = np.bincount(pred * nt + true, minlength=(int(pred.max()) + 1) * nt).reshape(-1, nt)
+    return float(counts.max(1).sum() / len(pred))

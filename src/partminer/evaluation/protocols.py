@@ -245,6 +245,9 @@ def ground_truth_evaluation(workspace, data, model, synth_root=None) -> dict:
     t2l = {v: k for k, v in l2t.items()}
     mapped = np.array([l2t.get(int(x), -2) for x in learned[m]])
     node_acc = float((mapped == gt_label[m]).mean()) if m.any() else float("nan")
+    # purity: every learned label -> the ground-truth label it overlaps most (many-to-one), the
+    # standard score of an over-complete clustering; the one-to-one score above caps it
+    purity = metrics.purity(learned[m], gt_label[m]) if m.any() else float("nan")
     present = np.unique(gt_label[m])
     lp = model.hierarchy_.parent
     ok = {}
@@ -270,6 +273,7 @@ def ground_truth_evaluation(workspace, data, model, synth_root=None) -> dict:
                                  "precision": round(prec, 3), "recall": round(rec, 3)}
     return {
         "node_accuracy": node_acc,
+        "node_purity": purity,
         "parent_recovery": float(np.mean(list(ok.values()))) if ok else float("nan"),
         "per_label_parent": ok,
         "never_named": never,
