@@ -399,7 +399,6 @@ def eval_analysis_cmd(
 ):
     """Tag accuracy, NMI and tag frequency experiments (Tables tab:tagacc, tab:embedeva,
     tab:labelfrequency), plus ground-truth checks on synthetic workspaces."""
-    import json as _json
 
     from .errors import PartminerError
     from .evaluation.protocols import ROWS, evaluate_analysis
