@@ -12,7 +12,7 @@ from scipy.optimize import minimize
 
 from partminer.analysis.em import (
     PartAnalyzer, check_part_inputs, d_pairs, e_objective, e_step, e_step_naive, m_statistics,
-    normc, optimal_m, sample_s_pairs, tree_levels,
+    median_centers, normc, optimal_m, sample_s_pairs, tree_levels,
 )
 from partminer.errors import ConvergenceWarning, NotFittedError, ValidationError
 
@@ -240,3 +240,77 @@ def test_near_pairs_with_projection_is_exact():
     full = {tuple(p) for p in near_pairs(x, 0.1).tolist()}
     fast = {tuple(p) for p in near_pairs(x, 0.1, basis=w).tolist()}
     assert fast == full and len(full) >= 25
+
+
+def _e_step_fixed_naive(dist, parent, log_m, lam_c, lam_m, p0, fixed, n_sweeps):
+    """Reference for ``e_step(..., fixed=...)``: rows of fixed nodes one-hot and never updated,
+    the other nodes one at a time in topological order (reads the fixed rows)."""
+    p = p0.copy()
+    L = p.shape[1]
+    for i in np.flatnonzero(fixed >= 1):
+        p[i] = 0
+        p[i, fixed[i]] = 1
+    for _ in range(n_sweeps):
+        for i in np.argsort([_d(parent, i) for i in range(len(parent))], kind="stable"):
+            if parent[i] < 0 or fixed[i] >= 1:
+                continue
+            ch = np.flatnonzero(parent == i)
+            logit = -lam_c * dist[i] + lam_m * (p[parent[i]] @ log_m) + lam_m * (p[ch].sum(0) @ log_m.T)
+            logit[0] = -np.inf
+            e = np.exp(logit - logit.max())
+            p[i] = e / e.sum()
+    return p
+
+
+def _d(parent, i):
+    d = 0
+    while parent[i] >= 0:
+        i, d = parent[i], d + 1
+    return d
+
+
+def test_e_step_with_fixed_rows_equals_loop():
+    """tag_clamp: fixed rows stay one-hot at their label; the rest equals the per-node loop."""
+    dist, log_m, p0, levels = _problem(seed=5)
+    fixed = np.array([-1, 2, -1, -1, 3, -1, -1, -1, 1, -1])
+    fast = e_step(dist, PARENT, levels, log_m, 0.1, 2.0, p0, 3, fixed=fixed)
+    slow = _e_step_fixed_naive(dist, PARENT, log_m, 0.1, 2.0, p0, fixed, 3)
+    np.testing.assert_allclose(fast, slow, rtol=0, atol=1e-12)
+    assert fast[1].tolist() == [0, 0, 1, 0] and fast[4].tolist() == [0, 0, 0, 1]
+    assert fast[8].tolist() == [0, 1, 0, 0]
+    # all free: identical to the paper's E-step
+    np.testing.assert_array_equal(
+        e_step(dist, PARENT, levels, log_m, 0.1, 2.0, p0, 3, fixed=np.full(10, -1)),
+        e_step(dist, PARENT, levels, log_m, 0.1, 2.0, p0, 3))
+
+
+def test_median_centers_by_hand_and_minimises_l1():
+    fx = np.array([[0, 0], [1, 10], [5, 2], [7, 7], [100, -3]], np.float32)
+    labels = np.array([0, 0, 0, 2, -1])
+    old = np.full((3, 2), 9.0)
+    c = median_centers(fx, labels, old)
+    assert c.tolist() == [[1, 2], [9, 9], [7, 7]]  # cluster 1 has no node: kept
+    # no other centre has a lower L1 cost for cluster 0
+    rng = np.random.default_rng(0)
+    cost = lambda z: np.abs(fx[:3] - z).sum()
+    assert all(cost(c[0]) <= cost(c[0] + rng.normal(0, 1, 2)) for _ in range(200))
+
+
+@pytest.mark.parametrize("over", [{"tag_clamp": True}, {"d_weight": "label"}, {"d_weight": "tagged"},
+                                  {"center_update": "adam"}, {"center_update": "median_batch"},
+                                  {"s_balance": "tag"}])
+def test_switches_run_and_clamp_keeps_tags(over):
+    feats, si, par, tg, _ = toy_repository(8, seed=2)
+    with _nowarn():
+        a = PartAnalyzer(n_epochs=2, warmup_steps=50, random_state=0, **over).fit(
+            feats, si, par, tg, TOY_TAGS)
+    assert a.proba_.shape == (len(si), a.n_clusters_)
+    if over.get("tag_clamp"):
+        t = tg >= 0
+        assert (a.proba_[t].argmax(1) == tg[t]).all()
+
+
+def test_bad_switch_values():
+    for k, v in (("d_weight", "some"), ("center_update", "sgd"), ("s_balance", "x")):
+        with pytest.raises(Exception, match=k):
+            PartAnalyzer(**{k: v}).fit(*toy_repository(2, seed=0)[:4], TOY_TAGS)

@@ -324,6 +324,16 @@ class AnalysisConfig(StageConfig):
     init_centers: str = "kmeans++"
     #: feature groups compared by the ||x - x'||^2 <= delta rule (None = all)
     near_groups: Any = ("lfd", "pca", "diameter", "area")
+    #: beyond the paper: fix every tagged part's p to its tag's cluster in the E-step
+    #: (False = the paper; see docs/analysis.md)
+    tag_clamp: bool = False
+    #: beyond the paper: "label" weights Ed's pair (a, b) by 1 - p_a.p_b ("all" = the paper)
+    d_weight: str = "all"
+    #: beyond the paper: "median" also sets every centre to its members' median after each epoch
+    #: (measured better on 150 synthetic cars, docs/analysis.md; "adam" = the paper)
+    center_update: str = "median"
+    #: beyond the paper: "tag" draws same-tag S pairs tag by tag ("pairs" = the paper)
+    s_balance: str = "pairs"
     #: relative change of the per-epoch objective below which the fit counts as converged
     tol: float = 1e-2
     #: torch threads during the fit (None = torch's default; 1 is fastest on a shared 2-core box)

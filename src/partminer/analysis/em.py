@@ -160,7 +160,7 @@ def tree_levels(parent: np.ndarray, depth: np.ndarray) -> list[np.ndarray]:
 
 
 # ============================================================================ E-step kernels
-def e_step(dist, parent, levels, log_m, lam_c, lam_m, p0, n_sweeps=5):
+def e_step(dist, parent, levels, log_m, lam_c, lam_m, p0, n_sweeps=5, fixed=None):
     """Coordinate descent on ``λc Ec + λm Em − H`` over p (Eq. ``eqn:clustering``, App. C).
 
     Parameters
@@ -178,6 +178,9 @@ def e_step(dist, parent, levels, log_m, lam_c, lam_m, p0, n_sweeps=5):
         Starting probabilities; root rows must be one-hot at label 0.
     n_sweeps : int
         Number of passes over all coordinates (the paper: 5).
+    fixed : (n,) int, optional
+        Beyond the paper (``tag_clamp``): a label ``>= 1`` fixes that node's row to one-hot at
+        it (the node is not updated, its neighbours read the fixed row); ``-1`` = free.
 
     Returns
     -------
@@ -189,6 +192,14 @@ def e_step(dist, parent, levels, log_m, lam_c, lam_m, p0, n_sweeps=5):
     dist = np.asarray(dist, dtype=np.float64)
     log_m = np.asarray(log_m, dtype=np.float64)
     n, L = p.shape
+    fix_rows = None
+    if fixed is not None:
+        fixed = np.asarray(fixed, np.int64)
+        fix_rows = np.flatnonzero(fixed >= 1)
+        p[fix_rows] = 0.0
+        p[fix_rows, fixed[fix_rows]] = 1.0
+        if not len(fix_rows):
+            fix_rows = None
     for _ in range(n_sweeps):
         for d, nodes in enumerate(levels):
             if len(nodes) == 0:
@@ -207,7 +218,12 @@ def e_step(dist, parent, levels, log_m, lam_c, lam_m, p0, n_sweeps=5):
             logit[:, 0] = -np.inf  # a non-root node never takes the root label
             logit -= logit.max(axis=1, keepdims=True)
             e = np.exp(logit)
-            p[nodes] = e / e.sum(axis=1, keepdims=True)
+            new = e / e.sum(axis=1, keepdims=True)
+            if fix_rows is not None:
+                free = fixed[nodes] < 1
+                p[nodes[free]] = new[free]
+            else:
+                p[nodes] = new
     return p
 
 
@@ -317,7 +333,7 @@ def projection_basis(x, rank=32, sample=20000, seed=0):
     return np.ascontiguousarray(vt[:rank].T)
 
 
-def sample_s_pairs(tags, x, n_pairs, delta, rng, exclude=None, basis=None):
+def sample_s_pairs(tags, x, n_pairs, delta, rng, exclude=None, basis=None, balance="pairs"):
     """Sample the set S of Eq. ``eq:Es`` within a mini-batch.
 
     Candidates: every pair of distinct nodes with the same tag, and every pair with
@@ -332,6 +348,10 @@ def sample_s_pairs(tags, x, n_pairs, delta, rng, exclude=None, basis=None):
         Part features compared by the δ rule.
     exclude : (n,) bool, optional
         Nodes never paired (roots).
+    balance : "pairs" or "tag"
+        How the same-tag pairs are drawn: uniformly over all same-tag pairs (``"pairs"``, the
+        paper), or a uniformly chosen tag first, then a pair of it (``"tag"``, beyond the
+        paper: the most frequent tag no longer takes most of the pairs).
 
     Returns
     -------
@@ -357,7 +377,8 @@ def sample_s_pairs(tags, x, n_pairs, delta, rng, exclude=None, basis=None):
     pairs_near = np.stack([ni[idx], nj[idx]], 1) if k_near else np.zeros((0, 2), np.int64)
     k_tag = n_pairs - k_near
     if k_tag and n_tag > 0:
-        g = rng.choice(len(uniq), size=k_tag, p=w / w.sum())
+        wt = w if balance == "pairs" else (w > 0).astype(float)
+        g = rng.choice(len(uniq), size=k_tag, p=wt / wt.sum())
         a = rng.integers(0, cnt[g])
         b = rng.integers(0, cnt[g] - 1)
         b = b + (b >= a)  # distinct member of the same tag group
@@ -417,6 +438,29 @@ def d_pairs(shape_local, tags, near, exclude, max_pairs, rng, enumerate_limit=2_
     if max_pairs and len(pairs) > max_pairs:
         pairs = pairs[rng.choice(len(pairs), max_pairs, replace=False)]
     return pairs.astype(np.int64)
+
+
+def median_centers(fx, labels, centers):
+    """Closed-form Ec step for the centres with hard labels: ``c_k`` = per-dimension median of
+    the embeddings of the nodes labelled ``k`` (the minimiser of Σ ||f − c_k||₁); clusters
+    without a node keep their centre.
+
+    Parameters
+    ----------
+    fx : (n, F) float
+    labels : (n,) int
+        Cluster index ``0..D−1``, ``-1`` ignored.
+    centers : (D, F) float
+
+    Returns
+    -------
+    (D, F) float32 (a copy)."""
+    fx = np.asarray(fx, np.float32)
+    labels = np.asarray(labels, np.int64)
+    out = np.array(centers, np.float32, copy=True)
+    for k in np.unique(labels[labels >= 0]):
+        out[k] = np.median(fx[labels == k], axis=0)
+    return out
 
 
 # ============================================================================ the estimator
@@ -480,6 +524,29 @@ class PartAnalyzer:
         part, no part picks it, and never-named parts stay in a tagged cluster (measured on the
         toy repositories of the tests: "normal" merges the spoiler into body, "kmeans++" finds it
         for every seed tried).
+    tag_clamp : bool
+        Beyond the paper (default False = the paper, whose clusters have "no explicit
+        association with tags"): every tagged part's p is fixed to one-hot at its tag's cluster
+        (tag t -> cluster t, the cluster its tag mean initialises) in every E-step, so the
+        tagged parts anchor their clusters and Ec pulls them to their own centre. Measured on
+        150 synthetic cars (docs/analysis.md).
+    d_weight : "all" or "label"
+        Which D pairs Ed pushes apart in the M-step. ``"all"`` (default, the paper): every
+        same-shape pair not in S, weight 1. ``"label"`` (beyond the paper): pair (a, b) weighted
+        by ``1 − p_a · p_b``, the probability (under the current, fixed p) that the two nodes
+        carry different labels, so Ed no longer pushes apart untagged copies of one part (a
+        wheel whose tag is missing vs the tagged wheels of its car) that Ec pulls together.
+    s_balance : "pairs" or "tag"
+        Same-tag S pairs drawn uniformly over pairs (``"pairs"``, default, the paper) or tag by
+        tag (``"tag"``, beyond the paper; :func:`sample_s_pairs`).
+    center_update : "adam", "median" or "median_batch"
+        ``"adam"`` (the paper): the centres are Adam parameters of the M-step only.
+        ``"median"`` (default, beyond the paper): in addition, after every epoch every centre is set to
+        the per-dimension median of the embeddings of the nodes whose argmax label it is (the
+        exact minimiser of Ec for hard p), so the centres cannot lag behind the embedding
+        (tag accuracy on 150 synthetic cars, 8 epochs: 0.371 -> 0.556 at seed 0, 0.274 -> 0.411
+        at seed 1; docs/analysis.md).
+        ``"median_batch"``: the same after every mini-batch, on the batch's nodes.
     n_threads : int or None
         ``torch.set_num_threads`` during fit (default 1: fastest on a shared 2-core machine;
         None: leave torch's setting).
@@ -511,6 +578,10 @@ class PartAnalyzer:
         warmup_steps: int = 1500,
         init_centers: str = "kmeans++",
         near_groups: Sequence[str] | None = ("lfd", "pca", "diameter", "area"),
+        tag_clamp: bool = False,
+        d_weight: str = "all",
+        center_update: str = "median",
+        s_balance: str = "pairs",
         tol: float = 1e-2,
         n_threads: int | None = 1,
         random_state: int | None = 0,
@@ -536,6 +607,10 @@ class PartAnalyzer:
         self.warmup_steps = warmup_steps
         self.init_centers = init_centers
         self.near_groups = None if near_groups is None else tuple(near_groups)
+        self.tag_clamp = tag_clamp
+        self.d_weight = d_weight
+        self.center_update = center_update
+        self.s_balance = s_balance
         self.tol = tol
         self.n_threads = n_threads
         self.random_state = random_state
@@ -544,7 +619,7 @@ class PartAnalyzer:
     _PARAMS = (
         "n_clusters", "lambda_c", "lambda_s", "lambda_d", "lambda_m", "delta", "margin",
         "n_sweeps", "eta", "eps", "batch_shapes", "n_pairs", "max_d_pairs", "n_epochs",
-        "learning_rate", "center_learning_rate", "m_steps", "warmup_steps", "init_centers", "near_groups", "tol", "n_threads", "random_state",
+        "learning_rate", "center_learning_rate", "m_steps", "warmup_steps", "init_centers", "near_groups", "tag_clamp", "d_weight", "center_update", "s_balance", "tol", "n_threads", "random_state",
     )
 
     def get_params(self, deep: bool = True) -> dict[str, Any]:
@@ -576,6 +651,13 @@ class PartAnalyzer:
             raise ConfigError(f"learning_rate must be > 0, got {self.learning_rate}")
         if self.init_centers not in ("normal", "kmeans++"):
             raise ConfigError(f"init_centers must be 'normal' or 'kmeans++', got {self.init_centers!r}")
+        if self.center_update not in ("adam", "median", "median_batch"):
+            raise ConfigError(f"center_update must be 'adam', 'median' or 'median_batch', "
+                              f"got {self.center_update!r}")
+        if self.s_balance not in ("pairs", "tag"):
+            raise ConfigError(f"s_balance must be 'pairs' or 'tag', got {self.s_balance!r}")
+        if self.d_weight not in ("all", "label", "tagged"):
+            raise ConfigError(f"d_weight must be 'all', 'label' or 'tagged', got {self.d_weight!r}")
         if not (isinstance(self.warmup_steps, (int, np.integer)) and self.warmup_steps >= 0):
             raise ConfigError(f"warmup_steps must be an integer >= 0, got {self.warmup_steps!r}")
         nc = self.n_clusters
@@ -716,6 +798,11 @@ class PartAnalyzer:
         P[~nonroot, 0] = 1.0
         near = np.argmin(dist[nonroot][:, 1:], axis=1) + 1
         P[np.flatnonzero(nonroot), near] = 1.0
+        fixed = self._fixed_labels(tg, par, D)
+        if fixed is not None:
+            rows = np.flatnonzero(fixed >= 1)
+            P[rows] = 0.0
+            P[rows, fixed[rows]] = 1.0
         m_bar = m_statistics(P, par)
         M = normc(m_bar, self.eps)
         self.init_proba_ = P[:, 1:].copy()
@@ -746,7 +833,8 @@ class PartAnalyzer:
                     fb = self.embedding_(xb)
                     distb = self._dist(fb, self.centers_param_.detach())
                 log_m = np.log(M)
-                pb = e_step(distb, lpar, levels, log_m, lam_c, lam_m, P[idx], self.n_sweeps)
+                pb = e_step(distb, lpar, levels, log_m, lam_c, lam_m, P[idx], self.n_sweeps,
+                            None if fixed is None else fixed[idx])
                 P[idx] = pb
                 nr = lpar >= 0
                 acc["Em"] += -float(np.einsum("nu,uv,nv->", pb[lpar[nr]], log_m, pb[nr]))
@@ -755,7 +843,8 @@ class PartAnalyzer:
                 # ---- pairs
                 excl = ~nr
                 s_pairs, near_rel = sample_s_pairs(tg[idx], x_all[idx], self.n_pairs, self.delta,
-                                                   rng, exclude=excl, basis=self._basis)
+                                                   rng, exclude=excl, basis=self._basis,
+                                                   balance=self.s_balance)
                 dp = d_pairs(shape_local[idx], tg[idx], near_rel, excl, self.max_d_pairs, rng)
                 acc["n_s_pairs"] += len(s_pairs)
                 acc["n_d_pairs"] += len(dp)
@@ -764,6 +853,12 @@ class PartAnalyzer:
                 nr_idx = torch.from_numpy(np.flatnonzero(nr))
                 sp, sw = _unique_pairs(s_pairs)
                 dpt = torch.from_numpy(dp)
+                dw = None
+                if self.d_weight == "label" and len(dp):
+                    dw = torch.from_numpy((1.0 - (pb[dp[:, 0]] * pb[dp[:, 1]]).sum(1)).astype(np.float32))
+                elif self.d_weight == "tagged" and len(dp):
+                    tb = tg[idx]
+                    dw = torch.from_numpy(((tb[dp[:, 0]] >= 0) & (tb[dp[:, 1]] >= 0)).astype(np.float32))
                 for step in range(self.m_steps):
                     opt.zero_grad()
                     f = self.embedding_(xb)
@@ -771,7 +866,8 @@ class PartAnalyzer:
                     es = ((f[sp[:, 0]] - f[sp[:, 1]]).abs().sum(1) * sw).sum() if len(sp) else f.sum() * 0
                     if len(dpt):
                         dd = (f[dpt[:, 0]] - f[dpt[:, 1]]).abs().sum(1)
-                        ed = torch.relu(self.margin - dd).sum()
+                        hinge = torch.relu(self.margin - dd)
+                        ed = (hinge * dw).sum() if dw is not None else hinge.sum()
                     else:
                         ed = f.sum() * 0
                     loss = lam_c * ec + lam_s * es + lam_d * ed
@@ -782,9 +878,20 @@ class PartAnalyzer:
                     if loss.requires_grad:
                         loss.backward()
                         opt.step()
+                if self.center_update == "median_batch":
+                    with torch.no_grad():
+                        fbn = self.embedding_(xb).numpy()
+                        lab = np.where(nr, pb[:, 1:].argmax(1), -1)
+                        self.centers_param_.copy_(torch.from_numpy(median_centers(
+                            fbn, lab, self.centers_param_.detach().numpy())))
                 # ---- M by stochastic EM (Eqs. eqn:updateM-minibatch, eqn:updatecm_minibatch)
                 m_bar = (1 - self.eta) * m_bar + self.eta * m_statistics(pb, lpar)
                 M = normc(m_bar, self.eps)
+            if self.center_update == "median":
+                lab = np.where(nonroot, P[:, 1:].argmax(1), -1)
+                with torch.no_grad():
+                    self.centers_param_.copy_(torch.from_numpy(median_centers(
+                        self._embed(feats).numpy(), lab, self.centers_param_.detach().numpy())))
             total = (lam_c * acc["Ec"] + lam_s * acc["Es"] + lam_d * acc["Ed"] + lam_m * acc["Em"]
                      - acc["H"])
             rec = {"epoch": epoch + 1, **acc, "total": total, "seconds": time.perf_counter() - te}
@@ -806,7 +913,7 @@ class PartAnalyzer:
         self.M_ = M
         self.m_bar_ = m_bar
         # final E-step over all shapes with the final parameters
-        self.proba_ = self._predict_proba_arrays(feats, si, par, depth, P)[:, 1:]
+        self.proba_ = self._predict_proba_arrays(feats, si, par, depth, P, fixed)[:, 1:]
         self.labels_cluster_ = np.where(par >= 0, self.proba_.argmax(1), -1)
         self.hierarchy_, self.cluster_to_label_, self.tag_map_ = build_hierarchy(
             self.M_, self.labels_cluster_, tg, self.tag_names_)
@@ -837,7 +944,7 @@ class PartAnalyzer:
                 idx = np.concatenate([shape_nodes[s] for s in perm[b0:b0 + self.batch_shapes]])
                 nr = par[idx] >= 0
                 sp, near = sample_s_pairs(tg[idx], x_all[idx], self.n_pairs, self.delta, rng, ~nr,
-                                          basis=self._basis)
+                                          basis=self._basis, balance=self.s_balance)
                 dp = d_pairs(shape_local[idx], tg[idx], near, ~nr, self.max_d_pairs, rng)
                 xb = self._tensors(feats, idx)
                 (sp, sw), dp = _unique_pairs(sp), torch.from_numpy(dp)
@@ -861,7 +968,13 @@ class PartAnalyzer:
                     opt.step()
 
     # ------------------------------------------------------------------ inference
-    def _predict_proba_arrays(self, feats, si, par, depth, p0=None):
+    def _fixed_labels(self, tg, par, D):
+        """(N,) label fixed by ``tag_clamp`` (tag t -> label t + 1), -1 free; None when off."""
+        if not self.tag_clamp:
+            return None
+        return np.where((tg >= 0) & (tg < D) & (par >= 0), tg + 1, -1).astype(np.int64)
+
+    def _predict_proba_arrays(self, feats, si, par, depth, p0=None, fixed=None):
         N = len(si)
         L = self.n_clusters_ + 1
         fx = self._embed(feats)
@@ -873,7 +986,7 @@ class PartAnalyzer:
             p0[np.flatnonzero(nr), np.argmin(dist[nr][:, 1:], 1) + 1] = 1
         levels = tree_levels(par, depth)
         return e_step(dist, par, levels, np.log(self.M_), self.lambda_c, self.lambda_m, p0,
-                      self.n_sweeps)
+                      self.n_sweeps, fixed)
 
     def predict_proba(self, features, shape_index, parent):
         """(N, D) cluster probabilities of new nodes (E-step with the learned f, c, M).
