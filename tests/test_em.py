@@ -17,7 +17,7 @@ from partminer.analysis.em import (
 from partminer.errors import ConvergenceWarning, NotFittedError, ValidationError
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _analysis_toy import DIMS, TOY_TAGS, toy_repository
+from _analysis_toy import TOY_TAGS, toy_repository
 
 # two shapes: 0 > {1 > {3, 4 > 6}, 2 > 5}   and   7 > {8, 9}
 PARENT = np.array([-1, 0, 0, 1, 1, 2, 4, -1, 7, 7])

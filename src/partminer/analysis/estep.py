@@ -1,0 +1,157 @@
+"""E-step and M kernels of the part-based analysis (Sec. 4.2, App. C), on plain arrays.
+
+* :func:`e_step`: the coordinate-descent update of App. ``app:pupdate`` for all nodes of one tree
+  depth at once, which is exactly sequential coordinate descent in topological order;
+  :func:`e_step_naive` is its per-node reference.
+* :func:`m_statistics`, :func:`normc`, :func:`optimal_m`: the sufficient statistics of M and the
+  closed form of Eq. ``eqn:optm``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def tree_levels(parent: np.ndarray, depth: np.ndarray) -> list[np.ndarray]:
+    """Node indices per depth ``1, 2, ...`` (roots excluded: their label is fixed)."""
+    order = np.argsort(depth, kind="stable")
+    ds = depth[order]
+    cuts = np.searchsorted(ds, np.arange(1, int(depth.max()) + 2))
+    return [order[cuts[i]:cuts[i + 1]] for i in range(len(cuts) - 1)]
+
+
+# ============================================================================ E-step kernels
+def e_step(dist, parent, levels, log_m, lam_c, lam_m, p0, n_sweeps=5, fixed=None):
+    """Coordinate descent on ``λc Ec + λm Em − H`` over p (Eq. ``eqn:clustering``, App. C).
+
+    Parameters
+    ----------
+    dist : (n, L) float
+        ``||f(x_n) − c_k||_1`` for labels ``k = 1..D`` (column 0, the root label, is ignored).
+    parent : (n,) int
+        Parent of every node (local index), ``-1`` for roots.
+    levels : list of (m_d,) int
+        Non-root nodes per depth 1, 2, ... (:func:`tree_levels`).
+    log_m : (L, L) float
+        ``ln M``; ``M[u, v]`` = P(parent label u | child label v).
+    lam_c, lam_m : float
+    p0 : (n, L) float
+        Starting probabilities; root rows must be one-hot at label 0.
+    n_sweeps : int
+        Number of passes over all coordinates (the paper: 5).
+    fixed : (n,) int, optional
+        Beyond the paper (``tag_clamp``): a label ``>= 1`` fixes that node's row to one-hot at
+        it (the node is not updated, its neighbours read the fixed row); ``-1`` = free.
+
+    Returns
+    -------
+    p : (n, L) float64
+        Updated probabilities (a copy). One sweep equals updating the nodes one at a time in
+        topological order (parents before children).
+    """
+    p = np.array(p0, dtype=np.float64, copy=True)
+    dist = np.asarray(dist, dtype=np.float64)
+    log_m = np.asarray(log_m, dtype=np.float64)
+    n, L = p.shape
+    fix_rows = None
+    if fixed is not None:
+        fixed = np.asarray(fixed, np.int64)
+        fix_rows = np.flatnonzero(fixed >= 1)
+        p[fix_rows] = 0.0
+        p[fix_rows, fixed[fix_rows]] = 1.0
+        if not len(fix_rows):
+            fix_rows = None
+    for _ in range(n_sweeps):
+        for d, nodes in enumerate(levels):
+            if len(nodes) == 0:
+                continue
+            logit = -lam_c * dist[nodes]
+            # parent term: λm Σ_l p_bl ln M_lk
+            logit += lam_m * (p[parent[nodes]] @ log_m)
+            # children term: λm Σ_{a∈C} Σ_l p_al ln M_kl; the children are exactly level d+1's
+            if d + 1 < len(levels) and len(levels[d + 1]):
+                ch = levels[d + 1]
+                pos = np.full(n, -1, np.int64)
+                pos[nodes] = np.arange(len(nodes))
+                csum = np.zeros((len(nodes), L))
+                np.add.at(csum, pos[parent[ch]], p[ch])
+                logit += lam_m * (csum @ log_m.T)
+            logit[:, 0] = -np.inf  # a non-root node never takes the root label
+            logit -= logit.max(axis=1, keepdims=True)
+            e = np.exp(logit)
+            new = e / e.sum(axis=1, keepdims=True)
+            if fix_rows is not None:
+                free = fixed[nodes] < 1
+                p[nodes[free]] = new[free]
+            else:
+                p[nodes] = new
+    return p
+
+
+def e_step_naive(dist, parent, log_m, lam_c, lam_m, p0, n_sweeps=5):
+    """Reference for :func:`e_step`: one node at a time, in index (topological) order."""
+    p = np.array(p0, dtype=np.float64, copy=True)
+    n, L = p.shape
+    children = [[] for _ in range(n)]
+    for i, b in enumerate(parent):
+        if b >= 0:
+            children[b].append(i)
+    order = sorted(range(n), key=lambda i: _depth_of(parent, i))
+    for _ in range(n_sweeps):
+        for i in order:
+            if parent[i] < 0:
+                continue
+            logit = np.empty(L)
+            for k in range(L):
+                s = -lam_c * dist[i, k]
+                for a in children[i]:
+                    s += lam_m * sum(p[a, l] * log_m[k, l] for l in range(L))
+                s += lam_m * sum(p[parent[i], l] * log_m[l, k] for l in range(L))
+                logit[k] = s
+            logit[0] = -np.inf
+            e = np.exp(logit - logit.max())
+            p[i] = e / e.sum()
+    return p
+
+
+def _depth_of(parent, i):
+    d = 0
+    while parent[i] >= 0:
+        i = parent[i]
+        d += 1
+    return d
+
+
+def e_objective(p, dist, parent, log_m, lam_c, lam_m):
+    """``λc Ec + λm Em − H`` of Eq. ``eqn:clustering`` (non-root nodes; the root is fixed)."""
+    nr = parent >= 0
+    q = p[nr]
+    ec = float((q[:, 1:] * dist[nr][:, 1:]).sum())
+    em = -float(np.einsum("nu,uv,nv->", p[parent[nr]], log_m, q))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        h = -float(np.where(q > 0, q * np.log(q), 0.0).sum())
+    return lam_c * ec + lam_m * em - h
+
+
+def m_statistics(p, parent):
+    """Sufficient statistics ``Σ_edges p_parent p_childᵀ`` (Eq. ``eqn:updateM-minibatch``).
+
+    Returns (L, L): entry ``[u, v]`` sums, over parent-child edges, P(parent = u) P(child = v).
+    """
+    nr = np.flatnonzero(parent >= 0)
+    return p[parent[nr]].T @ p[nr]
+
+
+def normc(m_bar, eps=1e-6):
+    """``normc(M̄) + ε`` (Eq. ``eqn:optm``): columns normalised to sum 1 (empty columns stay 0)."""
+    m_bar = np.asarray(m_bar, dtype=np.float64)
+    s = m_bar.sum(axis=0, keepdims=True)
+    return np.divide(m_bar, s, out=np.zeros_like(m_bar), where=s > 0) + eps
+
+
+def optimal_m(p, parent, eps=1e-6):
+    """The closed form Eq. ``eqn:optm``: ``M = normc(Σ_i Σ_(j,k)∈E_i p_ij p_ikᵀ) + ε``."""
+    return normc(m_statistics(p, parent), eps)
+
+
+# ============================================================================ pair sampling
