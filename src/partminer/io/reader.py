@@ -205,9 +205,7 @@ def _import(path: Path, facts: dict) -> dict:
 def _import_gltf_without_lines(path: Path, fmt: str) -> dict:
     """glTF with point/line primitives (modes 0-3): import a copy without those primitives."""
     import json
-    import os
     import struct
-    import tempfile
 
     data = path.read_bytes()
     if fmt == "glb":
@@ -238,10 +236,19 @@ def _import_gltf_without_lines(path: Path, fmt: str) -> dict:
         out = b"glTF" + struct.pack("<II", 2, 12 + len(body)) + body
     else:
         out = j
+    return _import_rewritten(path, out, fmt)
+
+
+def _import_rewritten(path: Path, data: bytes, fmt: str) -> dict:
+    """Import a rewritten copy (``data``) of the file at ``path`` through a temporary file;
+    importer errors name the original file."""
+    import os
+    import tempfile
+
     fd, tmp = tempfile.mkstemp(suffix="." + fmt)
     try:
         with os.fdopen(fd, "wb") as fh:
-            fh.write(out)
+            fh.write(data)
         try:
             scene = _assimp(Path(tmp))
         except (RuntimeError, ValueError, TypeError, OSError) as e:
@@ -267,8 +274,6 @@ def _import_obj_copy(path: Path, protect_spaces: bool = False, drop_lines: bool 
     into spaces in the node names. ``drop_lines``: point/line elements and faces of fewer than
     three vertices are removed (the binding cannot return them).
     """
-    import os
-    import tempfile
 
     text = path.read_bytes()
     if drop_lines or protect_spaces:  # (a copy is being made anyway: strip these too)
@@ -282,17 +287,7 @@ def _import_obj_copy(path: Path, protect_spaces: bool = False, drop_lines: bool 
             return m.group(1) + re.sub(rb"[ \t]", mark, m.group(2).rstrip(b" \t\r"))
 
         text = re.sub(rb"(?m)^([ \t]*o[ \t]+)([^\r\n]*)", protect, text)
-    fd, tmp = tempfile.mkstemp(suffix=".obj", dir=None)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(text)
-        try:
-            scene = _assimp(Path(tmp))
-        except (RuntimeError, ValueError, TypeError, OSError) as e:
-            raise _importer_error(path, "obj", str(e)) from None
-        data = extract(scene)
-    finally:
-        os.unlink(tmp)
+    data = _import_rewritten(path, text, "obj")
     if data["name"]:
         data["name"][0] = path.name
         if protect_spaces:
