@@ -67,6 +67,18 @@ def atomic_save_npz(path: str | Path, **arrays: np.ndarray) -> None:
     atomic_write_bytes(path, buf.getvalue())
 
 
+def atomic_torch_save(path: str | Path, obj: Any) -> None:
+    """``torch.save`` (state dicts, tensors) with an atomic rename; load with
+    ``torch.load(path, weights_only=True)``."""
+    import io
+
+    import torch
+
+    buf = io.BytesIO()
+    torch.save(obj, buf)
+    atomic_write_bytes(path, buf.getvalue())
+
+
 def run_record(stage: str, config: dict | None = None, seed: int | None = None, **extra) -> dict:
     """What a run writes beside its outputs: stage, config, version, seed, environment."""
     from . import __version__

@@ -826,7 +826,7 @@ class PartAnalyzer:
         ``weights.pt`` (state dicts) into ``folder``."""
         self._check_fitted()
         from .. import __version__
-        from ..runinfo import atomic_write_bytes, atomic_write_json
+        from ..runinfo import atomic_torch_save, atomic_write_json
 
         folder = Path(folder)
         folder.mkdir(parents=True, exist_ok=True)
@@ -846,16 +846,12 @@ class PartAnalyzer:
             "converged": bool(self.converged_),
             "history": self.history_,
         }
-        import io
-
-        buf = io.BytesIO()
-        torch.save({
+        atomic_torch_save(folder / "weights.pt", {
             "embedding": self.embedding_.state_dict(),
             "cluster_centers": torch.from_numpy(np.asarray(self.cluster_centers_, np.float32)),
             "M": torch.from_numpy(np.asarray(self.M_, np.float64)),
             "m_bar": torch.from_numpy(np.asarray(self.m_bar_, np.float64)),
-        }, buf)
-        atomic_write_bytes(folder / "weights.pt", buf.getvalue())
+        })
         atomic_write_json(folder / "model.json", meta)
         return folder
 

@@ -494,11 +494,9 @@ class HierarchicalSegmenter:
     # ------------------------------------------------------------------ persistence
     def save(self, folder: str | Path) -> Path:
         """Write ``model.json`` and ``classifier.pt`` into ``folder``."""
-        import io
 
-        import torch
 
-        from ..runinfo import atomic_write_bytes, atomic_write_json
+        from ..runinfo import atomic_torch_save, atomic_write_json
 
         self._check_fitted()
         folder = Path(folder)
@@ -519,9 +517,7 @@ class HierarchicalSegmenter:
             "n_train_shapes": getattr(self, "n_train_shapes_", None),
             "classifier": meta,
         }
-        buf = io.BytesIO()
-        torch.save(state, buf)
-        atomic_write_bytes(folder / "classifier.pt", buf.getvalue())
+        atomic_torch_save(folder / "classifier.pt", state)
         atomic_write_json(folder / "model.json", doc)
         return folder
 
