@@ -93,8 +93,7 @@ def ingest_cmd(
     except IngestError as e:  # --strict
         if as_json:
             typer.echo(_json.dumps({"error": str(e), "strict": True}))
-        typer.echo(f"error: {e}", err=True)
-        raise typer.Exit(1)
+        _fail(e, 1)
     except PartminerError as e:
         _fail(e)
     d = report.to_dict()
@@ -234,8 +233,7 @@ def features_cmd(
         rep = compute_part_features(workspace, jobs=jobs, scheduler=scheduler, force=force,
                                     config=PartFeatureConfig(backend=backend))
     except (PartminerError, ValueError) as e:
-        typer.echo(f"error: {e}", err=True)
-        raise typer.Exit(1)
+        _fail(e, 1)
     dims = ", ".join(f"{k} {v}" for k, v in rep["dims"].items())
     typer.echo(f"part features: {len(rep['computed'])} shapes computed ({rep['nodes']} nodes), "
                f"{len(rep['skipped'])} cached, {len(rep['failed'])} failed; back end {rep['backend']}")
@@ -244,11 +242,6 @@ def features_cmd(
         typer.echo(f"  failed {sid}: {msg}", err=True)
     if rep["failed"]:
         raise typer.Exit(1)
-
-
-def _analysis_error(err: Exception):
-    typer.echo(f"error: {err}", err=True)
-    raise typer.Exit(2)
 
 
 @app.command("analyze")
@@ -285,7 +278,7 @@ def analyze_cmd(
         model = run_analysis(workspace, cfg, seed=seed, epochs=epochs, clusters=clusters_v,
                              callback=show)
     except PartminerError as e:
-        _analysis_error(e)
+        _fail(e)
     h = model.hierarchy_
     typer.echo(f"{h.n_labels - 1} part labels ({len(model.tag_map_)} named by tags), "
                f"converged={model.converged_}; written to {Path(workspace) / 'models' / 'analysis'}")
@@ -302,7 +295,7 @@ def hierarchy_cmd(
     try:
         model, labels = load_analysis(workspace)
     except PartminerError as e:
-        _analysis_error(e)
+        _fail(e)
     counts = labels["label_name"].value_counts().to_dict()
     typer.echo(model.hierarchy_.describe({k: int(v) for k, v in counts.items()}))
 
@@ -339,8 +332,7 @@ def train_seg_cmd(
         seg = train_workspace(workspace, cfg, holdout=holdout, seed=seed, features=features,
                               labels=labels, synth_root=synth_root, jobs=jobs, scheduler=scheduler)
     except PartminerError as e:
-        typer.echo(f"error: {e}", err=True)
-        raise typer.Exit(2)
+        _fail(e)
     lam = ", ".join(f"{k}: {v:g}" for k, v in seg.lambda_.items())
     typer.echo(f"trained on {seg.n_train_shapes_} shapes, {len(seg.classifier_.leaves_)} leaf labels, "
                f"lambda {lam}; written to {Path(workspace) / 'models' / 'segmentation'}")
@@ -365,8 +357,7 @@ def segment_cmd(
     try:
         seg = load_workspace_model(workspace)
     except PartminerError as e:
-        typer.echo(f"error: {e}", err=True)
-        raise typer.Exit(2)
+        _fail(e)
     failed = 0
     for inp in inputs:
         try:
@@ -407,8 +398,7 @@ def eval_analysis_cmd(
     try:
         res = evaluate_analysis(workspace, seed=seed, epochs=epochs)
     except PartminerError as e:
-        typer.echo(f"error: {e}", err=True)
-        raise typer.Exit(2)
+        _fail(e)
     if as_json:
         typer.echo(to_json(res))
         return
@@ -497,8 +487,7 @@ def eval_segmentation_cmd(
             if curve:
                 flat["supervised_curve"] = es.supervised_curve(workspace, root, segmenter=seg)
     except PartminerError as e:
-        typer.echo(f"error: {e}", err=True)
-        raise typer.Exit(2)
+        _fail(e)
     if as_json:
         typer.echo(to_json(flat))
         return
