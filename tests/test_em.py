@@ -209,6 +209,25 @@ def test_predict_save_load_roundtrip(toy_fit, tmp_path):
     np.testing.assert_allclose(b.transform(f2), a.transform(f2), atol=1e-6)
     names = np.array(a.hierarchy_.labels)
     assert (names[pred[ty2 == 3]] == "wheel").all() and (names[pred[ty2 == 4]] == "hub").all()
+    for k in a.feature_groups_:  # the input scaling travels with the model
+        np.testing.assert_array_equal(b.input_mean_[k], a.input_mean_[k])
+        np.testing.assert_array_equal(b.input_scale_[k], a.input_scale_[k])
+
+
+def test_standardised_inputs_by_hand(toy_fit):
+    a, (feats, si, par, tg, typ) = toy_fit
+    assert a.standardize
+    idx = np.array([3, 1, 4])
+    for k in a.feature_groups_:
+        v = np.asarray(feats[k], np.float64)
+        sd = v.std(0)
+        expect = (v[idx] - v.mean(0)) / np.where(sd > 1e-8, sd, 1.0)
+        got = a._tensors({g: np.asarray(feats[g], np.float32) for g in feats}, idx)[k].numpy()
+        np.testing.assert_allclose(got, expect, rtol=1e-4, atol=1e-4)
+    raw = PartAnalyzer(standardize=False)
+    raw.feature_groups_ = a.feature_groups_
+    raw._fit_input_scaling(feats)
+    assert raw.input_mean_ == {} and raw.input_scale_ == {}
 
 
 def test_not_converging_warns():

@@ -334,6 +334,8 @@ class AnalysisConfig(StageConfig):
     center_update: str = "median"
     #: beyond the paper: "tag" draws same-tag S pairs tag by tag ("pairs" = the paper)
     s_balance: str = "pairs"
+    #: beyond the paper: standardise the network's inputs per dimension (False = the paper's raw x)
+    standardize: bool = True
     #: relative change of the per-epoch objective below which the fit counts as converged
     tol: float = 1e-2
     #: torch threads during the fit (None = torch's default; 1 is fastest on a shared 2-core box)

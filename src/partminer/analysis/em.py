@@ -264,6 +264,13 @@ class PartAnalyzer:
         (tag accuracy on 150 synthetic cars, 8 epochs: 0.371 -> 0.556 at seed 0, 0.274 -> 0.411
         at seed 1; docs/analysis.md).
         ``"median_batch"``: the same after every mini-batch, on the batch's nodes.
+    standardize : bool
+        Beyond the paper (default True): the network sees every input feature standardised
+        (per dimension, by the mean and standard deviation of the training nodes, stored with
+        the model); the δ rule of S still compares the raw x. The groups of App. A have very
+        different scales (HOG cells ~0.1, the voxel area ~1e-3), and unscaled the towers of the
+        small ones barely move. Tag accuracy on 150 synthetic cars, 8 epochs: 0.556 -> 0.621
+        (seed 0), 0.411 -> 0.565 (seed 1) (docs/analysis.md).
     n_threads : int or None
         ``torch.set_num_threads`` during fit (default 1: fastest on a shared 2-core machine;
         None: leave torch's setting).
@@ -299,6 +306,7 @@ class PartAnalyzer:
         d_weight: str = "all",
         center_update: str = "median",
         s_balance: str = "pairs",
+        standardize: bool = True,
         tol: float = 1e-2,
         n_threads: int | None = 1,
         random_state: int | None = 0,
@@ -328,6 +336,7 @@ class PartAnalyzer:
         self.d_weight = d_weight
         self.center_update = center_update
         self.s_balance = s_balance
+        self.standardize = standardize
         self.tol = tol
         self.n_threads = n_threads
         self.random_state = random_state
@@ -336,7 +345,7 @@ class PartAnalyzer:
     _PARAMS = (
         "n_clusters", "lambda_c", "lambda_s", "lambda_d", "lambda_m", "delta", "margin",
         "n_sweeps", "eta", "eps", "batch_shapes", "n_pairs", "max_d_pairs", "n_epochs",
-        "learning_rate", "center_learning_rate", "m_steps", "warmup_steps", "init_centers", "near_groups", "tag_clamp", "d_weight", "center_update", "s_balance", "tol", "n_threads", "random_state",
+        "learning_rate", "center_learning_rate", "m_steps", "warmup_steps", "init_centers", "near_groups", "tag_clamp", "d_weight", "center_update", "s_balance", "standardize", "tol", "n_threads", "random_state",
     )
 
     def get_params(self, deep: bool = True) -> dict[str, Any]:
@@ -387,7 +396,24 @@ class PartAnalyzer:
 
     # ------------------------------------------------------------------ helpers
     def _tensors(self, feats, idx):
-        return {k: torch.from_numpy(feats[k][idx]) for k in self.feature_groups_}
+        """Network inputs of rows ``idx`` (standardised when ``standardize``)."""
+        mean = getattr(self, "input_mean_", None)
+        if not mean:
+            return {k: torch.from_numpy(feats[k][idx]) for k in self.feature_groups_}
+        sc = self.input_scale_
+        return {k: torch.from_numpy((feats[k][idx] - mean[k]) / sc[k]) for k in self.feature_groups_}
+
+    def _fit_input_scaling(self, feats):
+        """Per-dimension mean and scale of every group (``standardize``; scale 1 for constant
+        dimensions)."""
+        self.input_mean_, self.input_scale_ = {}, {}
+        if not self.standardize:
+            return
+        for k in self.feature_groups_:
+            a = feats[k].astype(np.float64)
+            mu, sd = a.mean(0), a.std(0)
+            self.input_mean_[k] = mu.astype(np.float32)
+            self.input_scale_[k] = np.where(sd > 1e-8, sd, 1.0).astype(np.float32)
 
     def _embed(self, feats, idx=None, chunk=65536):
         n = len(next(iter(feats.values())))
@@ -467,6 +493,7 @@ class PartAnalyzer:
         torch.manual_seed(int(rng.integers(2**31)) if seed is not None else torch.seed() % 2**31)
         self.feature_groups_ = [k for k in PART_TOWERS if k in feats]
         self.feature_dims_ = {k: int(feats[k].shape[1]) for k in self.feature_groups_}
+        self._fit_input_scaling(feats)
         self.tag_names_ = list(tag_names)
         self.category_ = category
         self.n_clusters_ = D
@@ -851,6 +878,8 @@ class PartAnalyzer:
             "cluster_centers": torch.from_numpy(np.asarray(self.cluster_centers_, np.float32)),
             "M": torch.from_numpy(np.asarray(self.M_, np.float64)),
             "m_bar": torch.from_numpy(np.asarray(self.m_bar_, np.float64)),
+            **{f"input_mean.{k}": torch.from_numpy(v) for k, v in self.input_mean_.items()},
+            **{f"input_scale.{k}": torch.from_numpy(v) for k, v in self.input_scale_.items()},
         })
         atomic_write_json(folder / "model.json", meta)
         return folder
@@ -882,6 +911,10 @@ class PartAnalyzer:
         self.cluster_centers_ = w["cluster_centers"].numpy()
         self.M_ = w["M"].numpy()
         self.m_bar_ = w["m_bar"].numpy()
+        self.input_mean_ = {k: w[f"input_mean.{k}"].numpy() for k in self.feature_groups_
+                            if f"input_mean.{k}" in w}
+        self.input_scale_ = {k: w[f"input_scale.{k}"].numpy() for k in self.feature_groups_
+                             if f"input_scale.{k}" in w}
         self.n_clusters_ = int(meta["n_clusters"])
         self.category_ = meta.get("category")
         self.tag_names_ = list(meta["tag_names"])
