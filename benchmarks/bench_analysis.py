@@ -9,6 +9,7 @@ category, so categories can be run one at a time)::
     python benchmarks/bench_analysis.py --categories car chair --n 200
     python benchmarks/bench_analysis.py --real ../shared/data/real    # real vehicles only
     python benchmarks/bench_analysis.py --speed 2000 --categories car # 2000-shape fit: time, RSS
+    python benchmarks/bench_analysis.py --merge a.json b.json        # runs split over processes
 
 Every entry records the command's arguments, the seed, timings and peak RSS.
 """
@@ -118,8 +119,18 @@ def main(argv=None) -> int:
     ap.add_argument("--real", type=Path, default=None, help="../shared/data/real: run the real vehicles")
     ap.add_argument("--speed", type=int, default=0, help="time one fit on this many shapes instead")
     ap.add_argument("--out", type=Path, default=RESULTS)
+    ap.add_argument("--merge", type=Path, nargs="*", default=None,
+                    help="merge these result files (runs split over processes) into --out")
     ap.add_argument("-v", action="store_true")
     a = ap.parse_args(argv)
+    if a.merge:
+        results = json.loads(a.out.read_text()) if a.out.is_file() else {}
+        for f in a.merge:
+            results.update({k: v for k, v in json.loads(f.read_text()).items() if k != "_summary"})
+        results["_summary"] = summarise(results)
+        a.out.write_text(json.dumps(results, indent=2, default=float))
+        print(json.dumps(results["_summary"], indent=2))
+        return 0
     logging.basicConfig(level=logging.INFO if a.v else logging.WARNING,
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     results = json.loads(a.out.read_text()) if a.out.is_file() else {}

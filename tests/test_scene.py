@@ -104,3 +104,32 @@ def test_subtree_sum_matches_naive(toy_car):
     vals = np.arange(g.n_nodes, dtype=float) + 1
     naive = [sum(vals[j] for j in range(g.n_nodes) if i in g.ancestors(j, include_self=True)) for i in range(g.n_nodes)]
     assert g.subtree_sum(vals).tolist() == naive
+
+
+def test_scatter_add_and_count_pairs_match_add_at():
+    from partminer.geometry import count_pairs, scatter_add
+
+    rng = np.random.default_rng(3)
+    idx = rng.integers(0, 7, 200)
+    v2 = rng.normal(size=(200, 4))
+    ref = np.zeros((9, 4))
+    np.add.at(ref, idx, v2)
+    np.testing.assert_allclose(scatter_add(idx, v2, 9), ref, atol=1e-12)
+    v1 = rng.normal(size=200)
+    ref1 = np.zeros(9)
+    np.add.at(ref1, idx, v1)
+    np.testing.assert_allclose(scatter_add(idx, v1, 9), ref1, atol=1e-12)
+    vi = rng.integers(-5, 5, (200, 3))
+    refi = np.zeros((9, 3), np.int64)
+    np.add.at(refi, idx, vi)
+    got = scatter_add(idx, vi, 9)
+    assert got.dtype == np.int64 and (got == refi).all()
+    b = rng.integers(0, 5, 200)
+    refc = np.zeros((7, 5), np.int64)
+    np.add.at(refc, (idx, b), 1)
+    assert (count_pairs(idx, b, 7, 5) == refc).all()
+    w = rng.random(200)
+    refw = np.zeros((7, 5))
+    np.add.at(refw, (idx, b), w)
+    np.testing.assert_allclose(count_pairs(idx, b, 7, 5, weights=w), refw, atol=1e-12)
+    assert scatter_add(np.zeros(0, int), np.zeros((0, 2)), 3).shape == (3, 2)

@@ -21,6 +21,7 @@ import numpy as np
 
 from .analysis.hierarchy import CanonicalHierarchy
 from .errors import NotFittedError, ValidationError
+from .geometry import count_pairs
 
 log = logging.getLogger(__name__)
 
@@ -81,8 +82,7 @@ class LabelMapping:
         w = np.ones(len(target)) if weights is None else np.asarray(weights, float)
         ok = target >= 0
         T = len(targets)
-        co = np.zeros((hierarchy.n_labels, T))
-        np.add.at(co, (pred_leaf[ok], target[ok]), w[ok])
+        co = count_pairs(pred_leaf[ok], target[ok], hierarchy.n_labels, T, weights=w[ok])
         mp = {hierarchy.labels[i]: str(targets[int(np.argmax(co[i]))])
               for i in range(hierarchy.n_labels) if co[i].sum() > 0}
         return cls(hierarchy, targets, mp)

@@ -316,7 +316,7 @@ class AnalysisConfig(StageConfig):
     #: Adam step sizes for the network f and for the centres c; Adam steps per mini-batch
     learning_rate: float = 1e-3
     center_learning_rate: float = 0.2
-    m_steps: int = 5
+    m_steps: int = 3
     #: at most this many Adam steps on Es + Ed alone before the initialisation of Sec. 4.2,
     #: stopping once <= 5% of a batch's D pairs are within the margin (0 = the paper's init)
     warmup_steps: int = 1500

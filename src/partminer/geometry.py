@@ -28,6 +28,46 @@ FRONT_AXIS = 2
 WELD_TOLERANCE = 1e-5
 
 
+def scatter_add(index: np.ndarray, values: np.ndarray, n: int) -> np.ndarray:
+    """Row sums by group: ``out[g] = Σ_{i: index[i] = g} values[i]`` (``np.add.at`` semantics).
+
+    One ``np.bincount`` over ``index · C + column`` instead of the slow ``np.add.at``.
+
+    Parameters
+    ----------
+    index : (m,) int
+        Group of every row, in ``0..n-1``.
+    values : (m,) or (m, C) float or int
+    n : int
+        Number of groups.
+
+    Returns
+    -------
+    (n,) or (n, C) float64 (int64 when ``values`` is an integer array).
+    """
+    index = np.asarray(index, dtype=np.int64).reshape(-1)
+    v = np.asarray(values)
+    integer = v.dtype.kind in "iub"
+    if v.ndim == 1:
+        out = np.bincount(index, weights=v.astype(np.float64), minlength=n)[:n]
+    else:
+        c = v.shape[1]
+        key = (index[:, None] * c + np.arange(c)[None, :]).reshape(-1)
+        out = np.bincount(key, weights=v.astype(np.float64).reshape(-1),
+                          minlength=n * c)[:n * c].reshape(n, c)
+    return np.rint(out).astype(np.int64) if integer else out
+
+
+def count_pairs(a: np.ndarray, b: np.ndarray, na: int, nb: int,
+                weights: np.ndarray | None = None) -> np.ndarray:
+    """``C[i, j]`` = number (or weight sum) of items with ``a == i`` and ``b == j``; (na, nb)."""
+    a = np.asarray(a, np.int64).reshape(-1)
+    b = np.asarray(b, np.int64).reshape(-1)
+    w = None if weights is None else np.asarray(weights, np.float64).reshape(-1)
+    c = np.bincount(a * nb + b, weights=w, minlength=na * nb)[:na * nb].reshape(na, nb)
+    return c.astype(np.int64) if w is None else c
+
+
 def face_cross(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """Un-normalised face normals.
 

@@ -285,7 +285,7 @@ class SceneGraph:
         # one vectorised step per tree level, deepest first
         for d in range(self.max_depth, 0, -1):
             nodes = np.flatnonzero(depth == d)
-            np.add.at(out, self.parent[nodes], out[nodes])  # k-sized, not per face
+            out += geometry.scatter_add(self.parent[nodes], out[nodes], len(out)).astype(out.dtype)
         return out
 
     @cached_property

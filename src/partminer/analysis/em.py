@@ -218,7 +218,10 @@ class PartAnalyzer:
     n_epochs : int
         Passes over the data (30).
     learning_rate : float
-        Adam step for θ and c. ``m_steps``: Adam steps per mini-batch.
+        Adam step for θ and c. ``m_steps``: Adam steps per mini-batch (the paper does not say;
+        3: on 150 synthetic cars, 8 epochs, tag accuracy 1 step 0.589 / 0.540 (seeds 0 / 1),
+        2: 0.548 / 0.516, 3: 0.613 / 0.645, 5: 0.621 / 0.565, 20: 0.476 at seed 0 — within
+        noise from 1 to 5, worse at 20 (over-fitting), and 3 costs 40% less than 5).
     near_groups : tuple of str or None
         Feature groups compared by the ``||x − x'||² ≤ δ`` rule of S. Default: every group but
         the centre of mass, so that the "near-perfect repetitions" the rule is meant for (four
@@ -298,7 +301,7 @@ class PartAnalyzer:
         n_epochs: int = 30,
         learning_rate: float = 1e-3,
         center_learning_rate: float = 0.2,
-        m_steps: int = 5,
+        m_steps: int = 3,
         warmup_steps: int = 1500,
         init_centers: str = "kmeans++",
         near_groups: Sequence[str] | None = ("lfd", "pca", "diameter", "area"),

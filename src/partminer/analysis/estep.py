@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..geometry import scatter_add
+
 
 def tree_levels(parent: np.ndarray, depth: np.ndarray) -> list[np.ndarray]:
     """Node indices per depth ``1, 2, ...`` (roots excluded: their label is fixed)."""
@@ -73,8 +75,7 @@ def e_step(dist, parent, levels, log_m, lam_c, lam_m, p0, n_sweeps=5, fixed=None
                 ch = levels[d + 1]
                 pos = np.full(n, -1, np.int64)
                 pos[nodes] = np.arange(len(nodes))
-                csum = np.zeros((len(nodes), L))
-                np.add.at(csum, pos[parent[ch]], p[ch])
+                csum = scatter_add(pos[parent[ch]], p[ch], len(nodes))
                 logit += lam_m * (csum @ log_m.T)
             logit[:, 0] = -np.inf  # a non-root node never takes the root label
             logit -= logit.max(axis=1, keepdims=True)

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ValidationError
+from ..geometry import count_pairs
 
 ROOT = "root"
 
@@ -301,9 +302,8 @@ def build_hierarchy(M, node_cluster, node_tag, tag_names, min_parts: int = 1):
     sizes = np.bincount(node_cluster[nr], minlength=D)
     used = np.flatnonzero(sizes >= max(1, min_parts))
     T = len(tag_names)
-    counts = np.zeros((T, D), np.int64)
     m = nr & (node_tag >= 0)
-    np.add.at(counts, (node_tag[m], node_cluster[m]), 1)
+    counts = count_pairs(node_tag[m], node_cluster[m], T, D)
     tmap = assign_tags(counts[:, used])
     tag_map = {int(used[k]): tag_names[t] for k, t in tmap.items()}
     names = [ROOT] + [tag_map.get(int(k), f"cluster_{int(k)}") for k in used]

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..geometry import count_pairs
+
 
 def accuracy(pred, true, ignore: int | None = None) -> float:
     """Share of entries where ``pred == true`` (entries with ``true == ignore`` are skipped).
@@ -27,8 +29,7 @@ def contingency(a, b) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     b = np.asarray(b).reshape(-1)
     ua, ia = np.unique(a, return_inverse=True)
     ub, ib = np.unique(b, return_inverse=True)
-    c = np.zeros((len(ua), len(ub)), np.int64)
-    np.add.at(c, (ia, ib), 1)
+    c = count_pairs(ia, ib, len(ua), len(ub))
     return c, ua, ub
 
 

@@ -30,6 +30,7 @@ from torch import nn
 from ..analysis.embedding import FACE_HEAD, FACE_TOWERS, TowerNet
 from ..analysis.hierarchy import CanonicalHierarchy
 from ..errors import ConfigError, NotFittedError, ValidationError
+from ..geometry import scatter_add
 
 log = logging.getLogger(__name__)
 
@@ -153,8 +154,7 @@ def cc_probabilities(p_face: np.ndarray, face_cc: np.ndarray, n_cc: int | None =
     face_cc = np.asarray(face_cc, dtype=np.int64)
     n_cc = int(face_cc.max()) + 1 if n_cc is None else int(n_cc)
     w = np.ones(len(face_cc)) if weights is None else np.asarray(weights, dtype=np.float64)
-    out = np.zeros((n_cc, p_face.shape[1]))
-    np.add.at(out, face_cc, p_face * w[:, None])
+    out = scatter_add(face_cc, p_face * w[:, None], n_cc)
     tot = np.bincount(face_cc, weights=w, minlength=n_cc)
     empty = tot <= 0
     out[empty] = 1.0 / p_face.shape[1]

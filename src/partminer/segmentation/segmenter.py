@@ -34,6 +34,7 @@ from .. import __version__
 from ..analysis.hierarchy import CanonicalHierarchy
 from ..config import SegmentationConfig
 from ..errors import NotFittedError, ValidationError
+from ..geometry import scatter_add
 from ..scene import Mesh, SceneGraph, Shape
 from . import mrf
 from .classifier import FaceClassifier, cc_probabilities, deepest_known_labels
@@ -595,8 +596,7 @@ def _node_confidence(graph: SceneGraph, node_label: np.ndarray, proba: np.ndarra
     below = hierarchy.ancestor_matrix[np.ix_(node_label, leaves)].astype(np.float64)  # (k, nl)
     k = graph.n_nodes
     # sum of proba over each node's own faces, then up the tree
-    own = np.zeros((k, proba.shape[1]))
-    np.add.at(own, graph.face_node, proba)
+    own = scatter_add(graph.face_node, proba, k)
     sub = graph.subtree_sum(own)
     cnt = np.maximum(graph.face_count, 1)
     return (sub * below).sum(axis=1) / cnt
