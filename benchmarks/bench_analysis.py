@@ -98,6 +98,11 @@ def summarise(results: dict) -> dict:
     na = [results[c]["ground_truth"]["node_accuracy"] for c in cats if "ground_truth" in results[c]]
     nn = [results[c]["ground_truth"]["never_named_found"] for c in cats if "ground_truth" in results[c]]
     out["parent_recovery"] = float(np.mean(pr)) if pr else None
+    orc = {}
+    for c in cats:
+        for w, v in results[c].get("ground_truth", {}).get("parent_recovery_oracle", {}).items():
+            orc.setdefault(w, []).append(v)
+    out["parent_recovery_oracle"] = {w: float(np.mean(v)) for w, v in orc.items()}
     out["node_accuracy"] = float(np.mean(na)) if na else None
     out["never_named_found"] = float(np.nanmean(nn)) if nn else None
     out["categories"] = cats

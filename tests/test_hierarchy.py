@@ -93,3 +93,20 @@ def test_build_hierarchy_names_prunes_and_parents():
     assert tmap == {0: "body", 1: "wheel"}
     assert isinstance(h, CanonicalHierarchy)
     assert h.describe({"wheel": 3}).splitlines() == ["root  (0 parts)", "  body  (0 parts)", "    cluster_2  (0 parts)", "  wheel  (3 parts)"]
+
+
+def test_root_weight_discounts_flat_exports():
+    # labels 0 root, 1 body, 2 roof, 3 wheel. Roof: 45% of its edges from the root (flat
+    # exports), 40% from body, 15% from itself (fragments); wheel and body: root only.
+    M = np.array([
+        [0.0, 1.0, 0.45, 0.9],
+        [0.0, 0.0, 0.40, 0.05],
+        [0.0, 0.0, 0.15, 0.0],
+        [0.0, 0.0, 0.0, 0.05],
+    ]) + 1e-6
+    assert hierarchy_parent_from_m(M).tolist() == [-1, 0, 0, 0]              # the paper
+    assert hierarchy_parent_from_m(M, root_weight=0.1).tolist() == [-1, 0, 1, 0]
+    # body's and wheel's root evidence (1.0, 0.9 vs <= 0.05 elsewhere) survives the discount
+    assert hierarchy_parent_from_m(M, root_weight=0.3).tolist() == [-1, 0, 1, 0]
+    with pytest.raises(ValueError, match="root_weight"):
+        hierarchy_parent_from_m(M, root_weight=0.0)

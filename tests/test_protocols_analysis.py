@@ -230,3 +230,23 @@ def test_purity_many_to_one_against_naive():
     p, t = rng.integers(0, 7, 200), rng.integers(0, 4, 200)
     naive = sum(max(int(((p == c) & (t == g)).sum()) for g in range(4)) for c in range(7)) / 200
     assert purity(p, t) == naive
+
+
+def test_oracle_parent_recovery_by_hand():
+    from partminer.analysis.hierarchy import CanonicalHierarchy
+    from partminer.evaluation.protocols import oracle_parent_recovery
+
+    h = CanonicalHierarchy(["root", "body", "roof", "wheel"], [-1, 0, 1, 0])
+    # two deep shapes (root > body > roof, root > wheel), three flat ones (root > roof, wheel)
+    parent, label = [], []
+    for _ in range(2):
+        o = len(parent)
+        parent += [-1, o, o + 1, o]
+        label += [0, 1, 2, 3]
+    for _ in range(3):
+        o = len(parent)
+        parent += [-1, o, o]
+        label += [0, 2, 3]
+    # M column of roof: body 2, root 3 -> the paper's tree puts roof under the root
+    assert oracle_parent_recovery(label, parent, h, 1.0) == pytest.approx(2 / 3)
+    assert oracle_parent_recovery(label, parent, h, 0.1) == 1.0

@@ -336,6 +336,8 @@ class AnalysisConfig(StageConfig):
     s_balance: str = "pairs"
     #: beyond the paper: standardise the network's inputs per dimension (False = the paper's raw x)
     standardize: bool = True
+    #: beyond the paper: weight of "parent = whole object" evidence in the hierarchy (1 = the paper)
+    root_weight: float = 0.1
     #: relative change of the per-epoch objective below which the fit counts as converged
     tol: float = 1e-2
     #: torch threads during the fit (None = torch's default; 1 is fastest on a shared 2-core box)

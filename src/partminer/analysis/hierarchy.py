@@ -231,17 +231,29 @@ def directed_mst(weights, root: int = 0) -> np.ndarray:
     return parent
 
 
-def hierarchy_parent_from_m(M, labels=None) -> np.ndarray:
+def hierarchy_parent_from_m(M, labels=None, root_weight: float = 1.0) -> np.ndarray:
     """Parents of the labels ``labels`` (indices into M, 0 = root first) from M.
 
     The canonical hierarchy is the directed MST of the complete graph with edge costs
     ``−ln M[u, v]`` (the most likely tree under the multinomial of Eq. ``eq:Em``), rooted at
     the whole object (label 0). Returns (len(labels),) parent positions into ``labels``.
+
+    ``root_weight`` (beyond the paper; 1 = the paper) scales row 0 of M (parent = the whole
+    object) before the tree is taken. The whole object is an ancestor of every part, so an
+    artist's flat export (a roof directly under the root) is explained by every hierarchy,
+    while a roof under a body node is explained only by hierarchies with the body above the
+    roof: root edges are weak evidence. With ``root_weight < 1`` a label keeps the root as its
+    parent only when it has little evidence of any other parent. Measured with the
+    ground-truth node labels of 150 synthetic cars (M by Eq. ``eqn:optm``): right parents
+    0.708 at 1, 0.833 at 0.5, 0.917 at 0.3, 0.958 at 0.1 (docs/analysis.md).
     """
-    M = np.asarray(M, dtype=np.float64)
+    M = np.array(M, dtype=np.float64, copy=True)
     labels = np.arange(M.shape[0]) if labels is None else np.asarray(labels, np.int64)
     if labels[0] != 0:
         raise ValueError("labels[0] must be the root (0)")
+    if not (0 < root_weight <= 1):
+        raise ValueError(f"root_weight must be in (0, 1], got {root_weight}")
+    M[0] *= root_weight
     with np.errstate(divide="ignore"):
         w = -np.log(M[np.ix_(labels, labels)])
     return directed_mst(w, root=0)
@@ -270,7 +282,8 @@ def assign_tags(counts) -> dict[int, int]:
     return {int(k): int(t) for t, k in zip(rows, cols) if c[t, k] > 0}
 
 
-def build_hierarchy(M, node_cluster, node_tag, tag_names, min_parts: int = 1):
+def build_hierarchy(M, node_cluster, node_tag, tag_names, min_parts: int = 1,
+                    root_weight: float = 1.0):
     """The outputs of Sec. 4.3 from a fitted model.
 
     Parameters
@@ -284,6 +297,8 @@ def build_hierarchy(M, node_cluster, node_tag, tag_names, min_parts: int = 1):
     tag_names : list of str
     min_parts : int
         Clusters with fewer argmax parts are pruned from the hierarchy.
+    root_weight : float
+        See :func:`hierarchy_parent_from_m` (1 = the paper).
 
     Returns
     -------
@@ -307,7 +322,7 @@ def build_hierarchy(M, node_cluster, node_tag, tag_names, min_parts: int = 1):
     tmap = assign_tags(counts[:, used])
     tag_map = {int(used[k]): tag_names[t] for k, t in tmap.items()}
     names = [ROOT] + [tag_map.get(int(k), f"cluster_{int(k)}") for k in used]
-    parent = hierarchy_parent_from_m(M, np.concatenate([[0], used + 1]))
+    parent = hierarchy_parent_from_m(M, np.concatenate([[0], used + 1]), root_weight)
     cluster_to_label = np.full(D, -1, np.int64)
     cluster_to_label[used] = np.arange(1, len(used) + 1)
     h = CanonicalHierarchy(names, parent, np.concatenate([[-1], used]))

@@ -255,6 +255,8 @@ def ground_truth_evaluation(workspace, data, model, synth_root=None) -> dict:
         lg, pg = t2l.get(g), int(gt_h.parent[g])
         lpar = 0 if pg == 0 else t2l.get(pg)
         ok[gt_h.labels[g]] = bool(lg is not None and lpar is not None and int(lp[lg]) == lpar)
+    oracle = {f"{w:g}": oracle_parent_recovery(gt_label, data.parent, gt_h, w)
+              for w in sorted({1.0, float(getattr(model, "root_weight", 1.0))})}
     names = set(data.tag_names)
     never = {}
     for g in present.tolist():
@@ -275,6 +277,7 @@ def ground_truth_evaluation(workspace, data, model, synth_root=None) -> dict:
         "node_accuracy": node_acc,
         "node_purity": purity,
         "parent_recovery": float(np.mean(list(ok.values()))) if ok else float("nan"),
+        "parent_recovery_oracle": oracle,
         "per_label_parent": ok,
         "never_named": never,
         "never_named_found": (float(np.mean([v["found"] for v in never.values()]))
@@ -282,6 +285,29 @@ def ground_truth_evaluation(workspace, data, model, synth_root=None) -> dict:
         "n_gt_labels": int(len(present)),
         "n_learned_labels": int(model.hierarchy_.n_labels),
     }
+
+
+def oracle_parent_recovery(gt_label, parent, gt_hierarchy, root_weight: float = 1.0) -> float:
+    """Right parents of the hierarchy step alone: M by Eq. ``eqn:optm`` from the *ground-truth*
+    node labels (one-hot p; nodes mixing parts get one extra label), then the tree of
+    :func:`~partminer.analysis.hierarchy.hierarchy_parent_from_m`. The share of ground-truth
+    labels present whose parent is right: an upper bound for ``parent_recovery`` that a perfect
+    clustering would reach."""
+    from ..analysis.estep import optimal_m
+    from ..analysis.hierarchy import hierarchy_parent_from_m
+
+    gt_label = np.asarray(gt_label, np.int64)
+    parent = np.asarray(parent, np.int64)
+    L = gt_hierarchy.n_labels
+    nr = parent >= 0
+    lab = np.where(nr, np.where(gt_label < 0, L, gt_label), 0)
+    P = np.zeros((len(lab), L + 1))
+    P[np.arange(len(lab)), lab] = 1.0
+    par = hierarchy_parent_from_m(optimal_m(P, parent), np.arange(L + 1), root_weight)
+    present = [g for g in np.unique(gt_label[nr & (gt_label > 0)]).tolist()]
+    if not present:
+        return float("nan")
+    return float(np.mean([int(par[g]) == int(gt_hierarchy.parent[g]) for g in present]))
 
 
 # ============================================================================ all of it
@@ -326,4 +352,5 @@ def evaluate_analysis(workspace, config=None, seed: int = 0, epochs: int | None 
 
 
 __all__ = ["ROWS", "tag_accuracy_experiment", "nmi_experiment", "tag_folds",
-           "tag_frequency_table", "ground_truth_evaluation", "evaluate_analysis"]
+           "tag_frequency_table", "ground_truth_evaluation", "oracle_parent_recovery",
+           "evaluate_analysis"]
