@@ -427,3 +427,15 @@ def test_extra_node_columns_survive_a_rebuild(models, tmp_path):
                          suffixes=("", "_before"))
     assert len(old_rows) == len(nodes) and (old_rows["label"] == old_rows["label_before"]).all()
     assert new["label"].isna().sum() == 3  # the new shape's three nodes have no label yet
+
+
+def test_open_without_table_check_reads_no_table(models, tmp_path):
+    ws = ingest([models], tmp_path / "ws", category="car", jobs=1, progress=False)
+    wsp = tmp_path / "ws"
+    sid = Workspace.open(wsp).shape_ids()[0]
+    (wsp / "nodes.parquet").rename(wsp / "nodes.moved")
+    w2 = Workspace.open(wsp, check_tables=False)  # a worker's view: one shape's files only
+    assert not (wsp / "nodes.parquet").exists()
+    assert w2.load_shape(sid).graph.n_nodes >= 1
+    Workspace.open(wsp)  # the default check rebuilds the missing table
+    assert (wsp / "nodes.parquet").is_file()

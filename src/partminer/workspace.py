@@ -178,8 +178,12 @@ class Workspace:
         return ws
 
     @classmethod
-    def open(cls, path: str | Path) -> Workspace:
-        """Open an existing workspace; rebuild its tables if an ingest was interrupted."""
+    def open(cls, path: str | Path, check_tables: bool = True) -> Workspace:
+        """Open an existing workspace; rebuild its tables if an ingest was interrupted.
+
+        ``check_tables=False`` skips reading the tables (for per-shape worker jobs, which only
+        touch one shape's record and arrays: the check reads both parquet tables and would make
+        a stage over N shapes cost O(N²))."""
         path = Path(path)
         mpath = path / _MANIFEST
         if not mpath.is_file():
@@ -199,7 +203,8 @@ class Workspace:
                 f"partminer understands ({FORMAT_VERSION}); upgrade partminer"
             )
         ws = cls(path, manifest)
-        ws._ensure_tables()
+        if check_tables:
+            ws._ensure_tables()
         return ws
 
     def __repr__(self) -> str:

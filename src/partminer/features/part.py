@@ -382,7 +382,7 @@ def _shape_job(item: tuple[str, str, dict[str, Any]]) -> int:
     from ..workspace import Workspace
 
     ws_path, shape_id, cfg_dict = item
-    ws = Workspace.open(ws_path)
+    ws = Workspace.open(ws_path, check_tables=False)  # one shape: no O(N) table check
     shape = ws.load_shape(shape_id)
     feats = part_features(shape, PartFeatureConfig.from_dict(cfg_dict))
     ws.save_arrays(STAGE, shape_id, **feats)
