@@ -280,7 +280,7 @@ class PartAnalyzer:
         flat exports put parts directly under the root, which every hierarchy explains. 0.1:
         with the ground-truth labels of 150 synthetic cars, right parents 0.708 -> 0.958.
     n_threads : int or None
-        ``torch.set_num_threads`` during fit (default 1: fastest on a shared 2-core machine;
+        ``torch.set_num_threads`` and numpy's BLAS threads (threadpoolctl) during fit (default 1: fastest on a shared 2-core machine;
         None: leave torch's setting).
     random_state : int or None
     callback : callable(epoch, record) or None
@@ -488,11 +488,19 @@ class PartAnalyzer:
         else:
             d = int(self.n_clusters)
         d = max(1, min(d, int((par >= 0).sum())))
+        from contextlib import nullcontext
+
+        from threadpoolctl import threadpool_limits
+
         old_threads = torch.get_num_threads()
         if self.n_threads:
             torch.set_num_threads(int(self.n_threads))
+        # numpy's BLAS too: its idle threads spin against the other processes of a busy machine
+        # (a 985-wide SVD went from 1.4 s to 9.3 s with two other jobs running)
+        blas = threadpool_limits(int(self.n_threads)) if self.n_threads else nullcontext()
         try:
-            self._fit(feats, si, par, tg, depth, tag_names, d, category)
+            with blas:
+                self._fit(feats, si, par, tg, depth, tag_names, d, category)
         finally:
             if self.n_threads:
                 torch.set_num_threads(old_threads)

@@ -35,7 +35,7 @@ def near_pairs(x, delta, exclude=None, chunk=2048, basis=None):
     return np.concatenate(out).astype(np.int64) if out else np.zeros((0, 2), np.int64)
 
 
-def projection_basis(x, rank=32, sample=20000, seed=0):
+def projection_basis(x, rank=32, sample=5000, seed=0):
     """(S, r) orthonormal basis of the top principal directions of ``x`` (for :func:`near_pairs`)."""
     x = np.asarray(x, np.float32)
     if x.shape[1] <= rank:
@@ -43,8 +43,10 @@ def projection_basis(x, rank=32, sample=20000, seed=0):
     rng = np.random.default_rng(seed)
     xs = x[rng.choice(len(x), min(sample, len(x)), replace=False)].astype(np.float64)
     xs -= xs.mean(0)
-    _, _, vt = np.linalg.svd(xs, full_matrices=False)
-    return np.ascontiguousarray(vt[:rank].T)
+    # top eigenvectors of the scatter matrix = top right singular vectors of xs (one GEMM and a
+    # d x d eigendecomposition instead of an n x d SVD)
+    w, v = np.linalg.eigh(xs.T @ xs)
+    return np.ascontiguousarray(v[:, np.argsort(w)[::-1][:rank]])
 
 
 def sample_s_pairs(tags, x, n_pairs, delta, rng, exclude=None, basis=None, balance="pairs"):
