@@ -592,10 +592,11 @@ class PartAnalyzer:
                 ldepth = depth[idx]
                 levels = tree_levels(lpar, ldepth)
                 xb = self._tensors(feats, idx)
-                # ---- E-step (Eq. eqn:clustering)
+                # ---- E-step (Eq. eqn:clustering). f is computed once with its graph: the
+                # parameters do not change before the first M-step, which reuses it
+                f_first = self.embedding_(xb)
                 with torch.no_grad():
-                    fb = self.embedding_(xb)
-                    distb = self._dist(fb, self.centers_param_.detach())
+                    distb = self._dist(f_first.detach(), self.centers_param_.detach())
                 log_m = np.log(M)
                 pb = e_step(distb, lpar, levels, log_m, lam_c, lam_m, P[idx], self.n_sweeps,
                             None if fixed is None else fixed[idx])
@@ -625,7 +626,8 @@ class PartAnalyzer:
                     dw = torch.from_numpy(((tb[dp[:, 0]] >= 0) & (tb[dp[:, 1]] >= 0)).astype(np.float32))
                 for step in range(self.m_steps):
                     opt.zero_grad()
-                    f = self.embedding_(xb)
+                    f = f_first if step == 0 else self.embedding_(xb)
+                    f_first = None
                     ec = (pt * torch.cdist(f[nr_idx], self.centers_param_, p=1)).sum()
                     es = ((f[sp[:, 0]] - f[sp[:, 1]]).abs().sum(1) * sw).sum() if len(sp) else f.sum() * 0
                     if len(dpt):
