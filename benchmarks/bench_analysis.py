@@ -123,6 +123,9 @@ def main(argv=None) -> int:
     ap.add_argument("--work", type=Path, default=Path("/tmp/partminer_bench_analysis"))
     ap.add_argument("--real", type=Path, default=None, help="../shared/data/real: run the real vehicles")
     ap.add_argument("--speed", type=int, default=0, help="time one fit on this many shapes instead")
+    ap.add_argument("--prepare-only", action="store_true",
+                    help="with --speed: generate, ingest and featurise only (a later --speed run reuses it)")
+    ap.add_argument("--threads", type=int, default=1, help="torch threads of the --speed fit")
     ap.add_argument("--out", type=Path, default=RESULTS)
     ap.add_argument("--merge", type=Path, nargs="*", default=None,
                     help="merge these result files (runs split over processes) into --out")
@@ -149,8 +152,21 @@ def main(argv=None) -> int:
         from partminer.analysis.em import PartAnalyzer
 
         cat = cats[0] if cats else "car"
-        ws, root, t = prepare_synthetic(cat, a.speed, a.work / f"speed{a.speed}", a.seed, a.jobs)
+        work = a.work / f"speed{a.speed}"
+        done = work / "prepared.json"
+        if done.is_file():  # prepared by an earlier --prepare-only run
+            from partminer.workspace import Workspace
+
+            prep = json.loads(done.read_text())
+            ws, t = Workspace.open(prep["workspace"]), prep["timings"]
+        else:
+            ws, root, t = prepare_synthetic(cat, a.speed, work, a.seed, a.jobs)
+            done.write_text(json.dumps({"workspace": str(ws.path), "timings": t}))
+        if a.prepare_only:
+            print(json.dumps(t, indent=2))
+            return 0
         data = collect_part_data(ws)
+        cfg = cfg.replace(n_threads=a.threads)
         rss0 = _rss_mb()
         t0 = time.perf_counter()
         with warnings.catch_warnings():
@@ -159,7 +175,8 @@ def main(argv=None) -> int:
                 data.features, data.shape_index, data.parent, data.tags, data.tag_names)
         fit_s = time.perf_counter() - t0
         results["_speed"] = {"category": cat, "n_shapes": len(data.shape_ids), "n_nodes": len(data),
-                             "epochs": a.epochs, "fit_s": fit_s, "peak_rss_mb": _rss_mb(),
+                             "epochs": a.epochs, "threads": a.threads, "fit_s": fit_s,
+                             "epoch_s": [round(h["seconds"], 2) for h in m.history_], "peak_rss_mb": _rss_mb(),
                              "rss_before_fit_mb": rss0, "converged": bool(m.converged_),
                              "features_shapes_per_s": a.speed / t["features_s"], **t,
                              "command": " ".join(sys.argv)}

@@ -146,6 +146,28 @@ def test_pair_sets():
     assert {tuple(p) for p in dp.tolist()} == {(1, 3), (1, 4), (2, 3), (2, 4)}
 
 
+def test_sampled_d_pairs_are_a_uniform_subset_of_the_enumerated_set():
+    rng = np.random.default_rng(5)
+    sizes = [30, 12, 1, 25]
+    shape = np.repeat(np.arange(4), sizes)
+    n = len(shape)
+    tags = np.where(rng.random(n) < 0.3, rng.integers(0, 3, n), -1)
+    excl = np.zeros(n, bool)
+    excl[np.searchsorted(shape, np.arange(4))] = True  # roots
+    near = np.array([[1, 2], [3, 7], [40, 45]])
+    full = {tuple(p) for p in d_pairs(shape, tags, near, excl, 0, rng).tolist()}
+    counts = dict.fromkeys(full, 0)
+    for _ in range(300):
+        dp = d_pairs(shape, tags, near, excl, 60, rng)  # 60 * 4 < candidates: sampled
+        got = [tuple(p) for p in dp.tolist()]
+        assert len(got) == 60 == len(set(got)) and set(got) <= full
+        for p in got:
+            counts[p] += 1
+    c = np.array(list(counts.values()))
+    expect = 300 * 60 / len(full)
+    assert c.min() > 0.4 * expect and c.max() < 1.8 * expect  # every pair of D about equally often
+
+
 def test_input_errors():
     f = {"lfd": np.zeros((3, 2))}
     with pytest.raises(ValidationError, match="cycle"):
@@ -259,6 +281,10 @@ def test_near_pairs_with_projection_is_exact():
     full = {tuple(p) for p in near_pairs(x, 0.1).tolist()}
     fast = {tuple(p) for p in near_pairs(x, 0.1, basis=w).tolist()}
     assert fast == full and len(full) >= 25
+    # the k-d tree path returns exactly the brute-force list, in the same (i, j) order
+    excl = rng.random(len(x)) < 0.2
+    np.testing.assert_array_equal(near_pairs(x, 0.1, excl, basis=w, tree_dims=4),
+                                  near_pairs(x, 0.1, excl))
 
 
 def _e_step_fixed_naive(dist, parent, log_m, lam_c, lam_m, p0, fixed, n_sweeps):

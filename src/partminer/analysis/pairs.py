@@ -8,30 +8,42 @@ import numpy as np
 import torch
 
 
-def near_pairs(x, delta, exclude=None, chunk=2048, basis=None):
+def near_pairs(x, delta, exclude=None, chunk=2048, basis=None, tree_dims=16):
     """All pairs ``i < j`` with ``||x_i − x_j||² ≤ δ`` (chunked: memory O(chunk · n)).
 
     ``basis`` (S, r) with orthonormal columns (e.g. :func:`projection_basis`) makes it fast and
     still exact: distances after an orthogonal projection never exceed the true ones, so pairs
-    are pre-selected in r dimensions and then checked in full.
+    are pre-selected by a k-d tree radius search on the first ``tree_dims`` projected
+    coordinates and then checked in full (the near relation is sparse: on 8,000 car nodes,
+    28,000 candidates for 15,500 near pairs, 3x faster than the chunked all-pairs distances).
 
-    Returns (m, 2) int64."""
+    Returns (m, 2) int64, sorted by (i, j)."""
     n = len(x)
     x = np.ascontiguousarray(x, dtype=np.float32)
     keep = np.ones(n, bool) if exclude is None else ~np.asarray(exclude, bool)
-    xt = torch.from_numpy(x if basis is None else x @ np.asarray(basis, np.float32))
-    thr = delta if basis is None else delta * (1 + 1e-4) + 1e-6  # float32 slack, then exact check
+    if basis is not None:
+        from scipy.spatial import cKDTree
+
+        b = np.asarray(basis, np.float64)[:, :tree_dims]
+        cand = cKDTree(x @ b.astype(np.float32)).query_pairs(
+            np.sqrt(delta) * (1 + 1e-4) + 1e-6, output_type="ndarray")
+        if not len(cand):
+            return np.zeros((0, 2), np.int64)
+        r, c = np.minimum(cand[:, 0], cand[:, 1]), np.maximum(cand[:, 0], cand[:, 1])
+        m = keep[r] & keep[c]
+        r, c = r[m], c[m]
+        exact = ((x[r].astype(np.float64) - x[c]) ** 2).sum(1) <= delta
+        r, c = r[exact], c[exact]
+        o = np.lexsort((c, r))
+        return np.stack([r[o], c[o]], 1).astype(np.int64)
+    xt = torch.from_numpy(x)  # no basis: chunked all-pairs distances in full
     out = []
     for s in range(0, n, chunk):
         d2 = torch.cdist(xt[s:s + chunk], xt).pow_(2).numpy()
-        r, c = np.nonzero(d2 <= thr)
+        r, c = np.nonzero(d2 <= delta)
         r = r + s
         m = (c > r) & keep[r] & keep[c]
-        r, c = r[m], c[m]
-        if basis is not None and len(r):
-            exact = ((x[r].astype(np.float64) - x[c]) ** 2).sum(1) <= delta
-            r, c = r[exact], c[exact]
-        out.append(np.stack([r, c], 1))
+        out.append(np.stack([r[m], c[m]], 1))
     return np.concatenate(out).astype(np.int64) if out else np.zeros((0, 2), np.int64)
 
 
@@ -104,7 +116,7 @@ def sample_s_pairs(tags, x, n_pairs, delta, rng, exclude=None, basis=None, balan
     return np.concatenate([pairs_near, pairs_tag]).astype(np.int64), near
 
 
-def d_pairs(shape_local, tags, near, exclude, max_pairs, rng, enumerate_limit=2_000_000):
+def d_pairs(shape_local, tags, near, exclude, max_pairs, rng):
     """The set D of Eq. ``eq:Ed``: pairs of non-root nodes of the same shape not in S.
 
     Parameters
@@ -115,10 +127,9 @@ def d_pairs(shape_local, tags, near, exclude, max_pairs, rng, enumerate_limit=2_
         Near pairs (:func:`near_pairs`), excluded from D.
     exclude : (n,) bool
     max_pairs : int
-        Uniform subsample beyond this many (0 = all).
-    enumerate_limit : int
-        A shape with more candidate pairs than this gets ``4 · max_pairs`` random pairs
-        instead of an enumeration (memory stays bounded for scene graphs of thousands of nodes).
+        Uniform subsample beyond this many (0 = all). When the batch's shapes hold more than
+        ``4 · max_pairs`` candidate pairs they are sampled, not enumerated
+        (:func:`_sample_d_pairs`: the same distribution, memory and time O(max_pairs)).
 
     Returns
     -------
@@ -130,19 +141,17 @@ def d_pairs(shape_local, tags, near, exclude, max_pairs, rng, enumerate_limit=2_
     keep = np.flatnonzero(~np.asarray(exclude, bool))
     order = keep[np.argsort(shape_local[keep], kind="stable")]
     cuts = np.flatnonzero(np.diff(shape_local[order])) + 1
+    if max_pairs:
+        sizes = np.diff(np.concatenate([[0], cuts, [len(order)]]))
+        if (sizes * (sizes - 1) // 2).sum() > 4 * max_pairs:
+            return _sample_d_pairs(order, cuts, sizes, tags, near_key, n, max_pairs, rng)
     out = []
     for nodes in np.split(order, cuts):
         k = len(nodes)
         if k < 2:
             continue
-        if k * (k - 1) // 2 > enumerate_limit and max_pairs:
-            a = rng.integers(0, k, 4 * max_pairs)
-            b = rng.integers(0, k - 1, 4 * max_pairs)
-            b = b + (b >= a)
-            i, j = nodes[a], nodes[b]
-        else:
-            iu, ju = np.triu_indices(k, 1)
-            i, j = nodes[iu], nodes[ju]
+        iu, ju = np.triu_indices(k, 1)
+        i, j = nodes[iu], nodes[ju]
         lo, hi = np.minimum(i, j), np.maximum(i, j)
         ok = ~((tags[lo] >= 0) & (tags[lo] == tags[hi]))
         if len(near_key):
@@ -154,3 +163,37 @@ def d_pairs(shape_local, tags, near, exclude, max_pairs, rng, enumerate_limit=2_
     if max_pairs and len(pairs) > max_pairs:
         pairs = pairs[rng.choice(len(pairs), max_pairs, replace=False)]
     return pairs.astype(np.int64)
+
+
+def _sample_d_pairs(order, cuts, sizes, tags, near_key, n, max_pairs, rng):
+    """A uniform random subset of ``max_pairs`` pairs of D without enumerating D.
+
+    Used when the batch's shapes hold many more candidate pairs than ``max_pairs`` (a shape of
+    1,500 nodes alone has 1.1 M). Pairs are drawn uniformly over all same-shape pairs (a shape
+    with probability proportional to its pair count, then two distinct nodes of it), pairs in S
+    are rejected, duplicates dropped, and ``max_pairs`` of the distinct survivors kept at random:
+    by symmetry every subset of that size is equally likely, as with enumerating D and
+    subsampling it.
+    """
+    starts = np.concatenate([[0], cuts])
+    w = (sizes * (sizes - 1) / 2.0).astype(np.float64)
+    p = w / w.sum()
+    got = np.zeros(0, np.int64)
+    draw = int(1.5 * max_pairs) + 1000
+    for _ in range(20):
+        g = rng.choice(len(sizes), size=draw, p=p)
+        a = rng.integers(0, sizes[g])
+        b = rng.integers(0, sizes[g] - 1)
+        b = b + (b >= a)
+        i, j = order[starts[g] + a], order[starts[g] + b]
+        lo, hi = np.minimum(i, j), np.maximum(i, j)
+        ok = ~((tags[lo] >= 0) & (tags[lo] == tags[hi]))
+        key = lo * n + hi
+        if len(near_key):
+            ok &= ~np.isin(key, near_key)
+        got = np.unique(np.concatenate([got, key[ok]]))
+        if len(got) >= max_pairs:
+            break
+    if len(got) > max_pairs:
+        got = got[rng.choice(len(got), max_pairs, replace=False)]
+    return np.stack([got // n, got % n], 1).astype(np.int64)
