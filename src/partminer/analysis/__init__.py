@@ -129,7 +129,7 @@ def collect_part_data(workspace, shape_ids=None, tag_names=None) -> PartData:
         nd.append(g["node"].to_numpy(np.int64))
         offset += k
     return PartData(
-        features={key: np.concatenate(v).astype(np.float32) for key, v in rows.items()},
+        features={key: np.concatenate(v).astype(np.float32, copy=False) for key, v in rows.items()},
         shape_index=np.concatenate(si), parent=np.concatenate(par), tags=np.concatenate(tg),
         node=np.concatenate(nd), shape_ids=ids, tag_names=list(tag_names))
 

@@ -436,10 +436,14 @@ class PartAnalyzer:
                 out.append(self.embedding_(self._tensors(feats, idx[s:s + chunk])))
         return torch.cat(out) if out else torch.zeros((0, self.embedding_.out_dim))
 
-    def _near_x(self, feats):
+    def _near_x(self, feats, idx=None):
+        """The raw x compared by the δ rule of S, for rows ``idx`` (all by default; the fit
+        takes it batch by batch, never for all N nodes at once: 1 GB at 2,000 cars)."""
         groups = [k for k in self.feature_groups_ if self.near_groups is None or k in self.near_groups]
         groups = groups or list(self.feature_groups_)
-        return np.concatenate([feats[k] for k in groups], 1)
+        if idx is None:
+            return np.concatenate([feats[k] for k in groups], 1)
+        return np.concatenate([feats[k][idx] for k in groups], 1)
 
     def _dist(self, fx, centers):
         """(n, L) L1 distances, column 0 (root) = 0 (ignored by the E-step)."""
@@ -519,8 +523,9 @@ class PartAnalyzer:
         self.n_clusters_ = D
         N = len(si)
         L = D + 1
-        x_all = self._near_x(feats)
-        self._basis = projection_basis(x_all, seed=int(rng.integers(2**31)))
+        seed_b = int(rng.integers(2**31))
+        rows = np.random.default_rng(seed_b).choice(N, min(5000, N), replace=False)
+        self._basis = projection_basis(self._near_x(feats, np.sort(rows)), seed=seed_b)
 
         # shapes -> node lists (nodes of one shape stay together in every batch)
         uniq_shapes, shape_local = np.unique(si, return_inverse=True)
@@ -531,7 +536,7 @@ class PartAnalyzer:
         # ---- initialisation (Sec. 4.2)
         self.embedding_ = part_embedding(self.feature_dims_)  # Glorot
         if self.warmup_steps:
-            self._warmup(feats, x_all, tg, par, shape_local, shape_nodes, N, rng)
+            self._warmup(feats, tg, par, shape_local, shape_nodes, N, rng)
         fx = self._embed(feats)
         nonroot = par >= 0
         centers = torch.empty((D, fx.shape[1]))
@@ -607,7 +612,7 @@ class PartAnalyzer:
                 acc["H"] += -float(np.where(q > 0, q * np.log(np.where(q > 0, q, 1)), 0).sum())
                 # ---- pairs
                 excl = ~nr
-                s_pairs, near_rel = sample_s_pairs(tg[idx], x_all[idx], self.n_pairs, self.delta,
+                s_pairs, near_rel = sample_s_pairs(tg[idx], self._near_x(feats, idx), self.n_pairs, self.delta,
                                                    rng, exclude=excl, basis=self._basis,
                                                    balance=self.s_balance)
                 dp = d_pairs(shape_local[idx], tg[idx], near_rel, excl, self.max_d_pairs, rng)
@@ -691,7 +696,7 @@ class PartAnalyzer:
                 f"PartAnalyzer did not converge in {self.n_epochs} epochs (relative change of the "
                 f"objective above tol={self.tol}); increase n_epochs", ConvergenceWarning, stacklevel=3)
 
-    def _warmup(self, feats, x_all, tg, par, shape_local, shape_nodes, N, rng):
+    def _warmup(self, feats, tg, par, shape_local, shape_nodes, N, rng):
         """Beyond the paper: ``warmup_steps`` Adam steps on ``λs Es + λd Ed`` alone (cycling
         over shuffled mini-batches, ``m_steps`` steps per batch), before the initialisation.
 
@@ -709,7 +714,7 @@ class PartAnalyzer:
             for b0 in range(0, len(perm), self.batch_shapes):
                 idx = np.concatenate([shape_nodes[s] for s in perm[b0:b0 + self.batch_shapes]])
                 nr = par[idx] >= 0
-                sp, near = sample_s_pairs(tg[idx], x_all[idx], self.n_pairs, self.delta, rng, ~nr,
+                sp, near = sample_s_pairs(tg[idx], self._near_x(feats, idx), self.n_pairs, self.delta, rng, ~nr,
                                           basis=self._basis, balance=self.s_balance)
                 dp = d_pairs(shape_local[idx], tg[idx], near, ~nr, self.max_d_pairs, rng)
                 xb = self._tensors(feats, idx)
@@ -808,13 +813,12 @@ class PartAnalyzer:
         q = P[nr]
         h = -float(np.where(q > 0, q * np.log(np.where(q > 0, q, 1)), 0).sum())
         rng = np.random.default_rng(seed)
-        x_all = self._near_x(feats)
         us, sl = np.unique(si, return_inverse=True)
         es = ed = 0.0
         for b0 in range(0, len(us), self.batch_shapes):
             idx = np.flatnonzero((sl >= b0) & (sl < b0 + self.batch_shapes))
             excl = par[idx] < 0
-            sp, near = sample_s_pairs(tg[idx], x_all[idx], self.n_pairs, self.delta, rng, excl)
+            sp, near = sample_s_pairs(tg[idx], self._near_x(feats, idx), self.n_pairs, self.delta, rng, excl)
             dp = d_pairs(sl[idx], tg[idx], near, excl, self.max_d_pairs, rng)
             fb = fx[idx]
             if len(sp):
