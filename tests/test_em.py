@@ -252,6 +252,15 @@ def test_standardised_inputs_by_hand(toy_fit):
     assert raw.input_mean_ == {} and raw.input_scale_ == {}
 
 
+def test_chunked_column_mean_std_equals_numpy():
+    from partminer.analysis.em import _column_mean_std
+
+    a = np.random.default_rng(2).normal(3.0, 2.0, (1000, 7)).astype(np.float32)
+    mu, sd = _column_mean_std(a, chunk=64)
+    np.testing.assert_allclose(mu, a.astype(np.float64).mean(0), rtol=1e-12)
+    np.testing.assert_allclose(sd, a.astype(np.float64).std(0), rtol=1e-10)
+
+
 def test_not_converging_warns():
     feats, si, par, tg, _ = toy_repository(6, seed=1)
     with pytest.warns(ConvergenceWarning):

@@ -422,8 +422,7 @@ class PartAnalyzer:
         if not self.standardize:
             return
         for k in self.feature_groups_:
-            a = feats[k].astype(np.float64)
-            mu, sd = a.mean(0), a.std(0)
+            mu, sd = _column_mean_std(feats[k])
             self.input_mean_[k] = mu.astype(np.float32)
             self.input_scale_[k] = np.where(sd > 1e-8, sd, 1.0).astype(np.float32)
 
@@ -950,6 +949,20 @@ class PartAnalyzer:
         self.converged_ = bool(meta.get("converged", False))
         self.history_ = list(meta.get("history", []))
         return self
+
+
+def _column_mean_std(a, chunk: int = 16384):
+    """Per-column mean and (population) standard deviation of ``a`` (n, d) in float64, two
+    passes over row chunks: no float64 copy of the whole array (1.5 GB for 200,000 LFDs)."""
+    n = len(a)
+    mu = np.zeros(a.shape[1])
+    for s in range(0, n, chunk):
+        mu += a[s:s + chunk].sum(0, dtype=np.float64)
+    mu /= max(n, 1)
+    ss = np.zeros(a.shape[1])
+    for s in range(0, n, chunk):
+        ss += ((a[s:s + chunk].astype(np.float64) - mu) ** 2).sum(0)
+    return mu, np.sqrt(ss / max(n, 1))
 
 
 def _unique_pairs(pairs):
