@@ -14,6 +14,7 @@ from partminer.analysis.em import (
     PartAnalyzer, check_part_inputs, d_pairs, e_objective, e_step, e_step_naive, m_statistics,
     median_centers, normc, optimal_m, sample_s_pairs, tree_levels,
 )
+from partminer.analysis.estep import _depth_of
 from partminer.errors import ConvergenceWarning, NotFittedError, ValidationError
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -305,7 +306,7 @@ def _e_step_fixed_naive(dist, parent, log_m, lam_c, lam_m, p0, fixed, n_sweeps):
         p[i] = 0
         p[i, fixed[i]] = 1
     for _ in range(n_sweeps):
-        for i in np.argsort([_d(parent, i) for i in range(len(parent))], kind="stable"):
+        for i in np.argsort([_depth_of(parent, i) for i in range(len(parent))], kind="stable"):
             if parent[i] < 0 or fixed[i] >= 1:
                 continue
             ch = np.flatnonzero(parent == i)
@@ -314,13 +315,6 @@ def _e_step_fixed_naive(dist, parent, log_m, lam_c, lam_m, p0, fixed, n_sweeps):
             e = np.exp(logit - logit.max())
             p[i] = e / e.sum()
     return p
-
-
-def _d(parent, i):
-    d = 0
-    while parent[i] >= 0:
-        i, d = parent[i], d + 1
-    return d
 
 
 def test_e_step_with_fixed_rows_equals_loop():

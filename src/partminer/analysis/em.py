@@ -407,13 +407,21 @@ class PartAnalyzer:
             raise NotFittedError("PartAnalyzer is not fitted: call fit() or PartAnalyzer.load()")
 
     # ------------------------------------------------------------------ helpers
-    def _tensors(self, feats, idx):
-        """Network inputs of rows ``idx`` (standardised when ``standardize``)."""
+    def _tensors(self, feats, idx=None):
+        """Network inputs of rows ``idx`` (all rows when None; standardised when
+        ``standardize``)."""
+        rows = feats if idx is None else self._rows(feats, idx)
         mean = getattr(self, "input_mean_", None)
         if not mean:
-            return {k: torch.from_numpy(feats[k][idx]) for k in self.feature_groups_}
+            return {k: torch.from_numpy(np.ascontiguousarray(rows[k])) for k in self.feature_groups_}
         sc = self.input_scale_
-        return {k: torch.from_numpy((feats[k][idx] - mean[k]) / sc[k]) for k in self.feature_groups_}
+        return {k: torch.from_numpy((rows[k] - mean[k]) / sc[k]) for k in self.feature_groups_}
+
+    @staticmethod
+    def _rows(feats, idx):
+        """Rows ``idx`` of every feature group (one gather per batch, shared by the network
+        inputs and the δ rule)."""
+        return {k: v[idx] for k, v in feats.items()}
 
     def _fit_input_scaling(self, feats):
         """Per-dimension mean and scale of every group (``standardize``; scale 1 for constant
@@ -595,7 +603,8 @@ class PartAnalyzer:
                 lpar = np.where(par[idx] >= 0, pos[np.maximum(par[idx], 0)], -1)
                 ldepth = depth[idx]
                 levels = tree_levels(lpar, ldepth)
-                xb = self._tensors(feats, idx)
+                raw = self._rows(feats, idx)
+                xb = self._tensors(raw)
                 # ---- E-step (Eq. eqn:clustering). f is computed once with its graph: the
                 # parameters do not change before the first M-step, which reuses it
                 f_first = self.embedding_(xb)
@@ -611,7 +620,7 @@ class PartAnalyzer:
                 acc["H"] += -float(np.where(q > 0, q * np.log(np.where(q > 0, q, 1)), 0).sum())
                 # ---- pairs
                 excl = ~nr
-                s_pairs, near_rel = sample_s_pairs(tg[idx], self._near_x(feats, idx), self.n_pairs, self.delta,
+                s_pairs, near_rel = sample_s_pairs(tg[idx], self._near_x(raw), self.n_pairs, self.delta,
                                                    rng, exclude=excl, basis=self._basis,
                                                    balance=self.s_balance)
                 dp = d_pairs(shape_local[idx], tg[idx], near_rel, excl, self.max_d_pairs, rng)
@@ -713,10 +722,11 @@ class PartAnalyzer:
             for b0 in range(0, len(perm), self.batch_shapes):
                 idx = np.concatenate([shape_nodes[s] for s in perm[b0:b0 + self.batch_shapes]])
                 nr = par[idx] >= 0
-                sp, near = sample_s_pairs(tg[idx], self._near_x(feats, idx), self.n_pairs, self.delta, rng, ~nr,
+                raw = self._rows(feats, idx)
+                sp, near = sample_s_pairs(tg[idx], self._near_x(raw), self.n_pairs, self.delta, rng, ~nr,
                                           basis=self._basis, balance=self.s_balance)
                 dp = d_pairs(shape_local[idx], tg[idx], near, ~nr, self.max_d_pairs, rng)
-                xb = self._tensors(feats, idx)
+                xb = self._tensors(raw)
                 (sp, sw), dp = _unique_pairs(sp), torch.from_numpy(dp)
                 for _s in range(self.m_steps):
                     if done >= self.warmup_steps:

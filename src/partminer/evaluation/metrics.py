@@ -152,5 +152,5 @@ def purity(pred, true) -> float:
     if len(pred) == 0:
         return float("nan")
     nt = int(true.max()) + 1
-    counts = np.bincount(pred * nt + true, minlength=(int(pred.max()) + 1) * nt).reshape(-1, nt)
+    counts = count_pairs(pred, true, int(pred.max()) + 1, nt)
     return float(counts.max(1).sum() / len(pred))

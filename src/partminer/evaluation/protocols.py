@@ -293,17 +293,18 @@ def oracle_parent_recovery(gt_label, parent, gt_hierarchy, root_weight: float = 
     :func:`~partminer.analysis.hierarchy.hierarchy_parent_from_m`. The share of ground-truth
     labels present whose parent is right: an upper bound for ``parent_recovery`` that a perfect
     clustering would reach."""
-    from ..analysis.estep import optimal_m
+    from ..analysis.estep import normc
     from ..analysis.hierarchy import hierarchy_parent_from_m
+    from ..geometry import count_pairs
 
     gt_label = np.asarray(gt_label, np.int64)
     parent = np.asarray(parent, np.int64)
     L = gt_hierarchy.n_labels
     nr = parent >= 0
     lab = np.where(nr, np.where(gt_label < 0, L, gt_label), 0)
-    P = np.zeros((len(lab), L + 1))
-    P[np.arange(len(lab)), lab] = 1.0
-    par = hierarchy_parent_from_m(optimal_m(P, parent), np.arange(L + 1), root_weight)
+    # Eq. eqn:optm with one-hot p: M̄ = parent-child label counts over the edges
+    m_bar = count_pairs(lab[parent[nr]], lab[nr], L + 1, L + 1).astype(np.float64)
+    par = hierarchy_parent_from_m(normc(m_bar), np.arange(L + 1), root_weight)
     present = [g for g in np.unique(gt_label[nr & (gt_label > 0)]).tolist()]
     if not present:
         return float("nan")

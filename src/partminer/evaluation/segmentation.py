@@ -38,6 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from ..analysis.hierarchy import CanonicalHierarchy
+from ..geometry import count_pairs
 
 log = logging.getLogger(__name__)
 
@@ -136,7 +137,7 @@ def overlap_mapping(ours_labels, true_labels, ours: CanonicalHierarchy, theirs: 
         raise ValueError(f"{len(a)} of our labels for {len(g)} ground-truth labels")
     Lo, Lt = ours.n_labels, theirs.n_labels
     ok = (a >= 0) & (a < Lo) & (g >= 0) & (g < Lt)
-    C = np.bincount(a[ok] * Lt + g[ok], minlength=Lo * Lt).reshape(Lo, Lt)
+    C = count_pairs(a[ok], g[ok], Lo, Lt)
     sub = ours.ancestor_matrix.astype(np.int64) @ C  # faces of each label's subtree
     use = np.where((C.sum(axis=1) > 0)[:, None], C, sub)
     out = np.where(use.sum(axis=1) > 0, np.argmax(use, axis=1), -1).astype(np.int64)

@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ValidationError
+from ..geometry import count_pairs
 from ..scene import Mesh, SceneGraph, Shape
 from . import geometry as sg
 from .authors import PRESETS, carried_tags, category_key, make_authors, naming_rank, pick_author
@@ -251,7 +252,7 @@ def node_labels(graph: SceneGraph, face_leaf: np.ndarray, hierarchy) -> np.ndarr
     (k,) int
     """
     k, L = graph.n_nodes, hierarchy.n_labels
-    own = np.bincount(np.asarray(graph.face_node) * L + face_leaf, minlength=k * L).reshape(k, L)
+    own = count_pairs(graph.face_node, face_leaf, k, L)
     has = graph.subtree_sum(own) > 0  # (k, L): leaf labels present in each subtree
     anc = np.asarray(hierarchy.ancestor_matrix, dtype=bool)  # anc[b, a]: b is a or an ancestor of a
     in_shape = np.zeros(L, dtype=bool)
