@@ -156,3 +156,26 @@ def optimal_m(p, parent, eps=1e-6):
 
 
 # ============================================================================ pair sampling
+
+
+def median_centers(fx, labels, centers):
+    """Closed-form Ec step for the centres with hard labels: ``c_k`` = per-dimension median of
+    the embeddings of the nodes labelled ``k`` (the minimiser of Σ ||f − c_k||₁); clusters
+    without a node keep their centre.
+
+    Parameters
+    ----------
+    fx : (n, F) float
+    labels : (n,) int
+        Cluster index ``0..D−1``, ``-1`` ignored.
+    centers : (D, F) float
+
+    Returns
+    -------
+    (D, F) float32 (a copy)."""
+    fx = np.asarray(fx, np.float32)
+    labels = np.asarray(labels, np.int64)
+    out = np.array(centers, np.float32, copy=True)
+    for k in np.unique(labels[labels >= 0]):
+        out[k] = np.median(fx[labels == k], axis=0)
+    return out

@@ -197,3 +197,11 @@ def _sample_d_pairs(order, cuts, sizes, tags, near_key, n, max_pairs, rng):
     if len(got) > max_pairs:
         got = got[rng.choice(len(got), max_pairs, replace=False)]
     return np.stack([got // n, got % n], 1).astype(np.int64)
+
+
+def _unique_pairs(pairs):
+    """Distinct pairs and their multiplicities (the sum over the sampled S is unchanged)."""
+    if len(pairs) == 0:
+        return torch.zeros((0, 2), dtype=torch.int64), torch.zeros(0)
+    u, c = np.unique(np.sort(pairs, axis=1), axis=0, return_counts=True)
+    return torch.from_numpy(u), torch.from_numpy(c.astype(np.float32))
