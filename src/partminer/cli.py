@@ -76,7 +76,8 @@ def ingest_cmd(
 
     from .config import IngestConfig
     from .errors import IngestError, PartminerError
-    from .workspace import Workspace, ingest
+    from .ingest import ingest
+    from .workspace import Workspace
 
     try:
         cfg = IngestConfig(up_axis=up_axis)

@@ -69,7 +69,8 @@ def run_demo(out: str | Path = "partminer-demo", config: DemoConfig | None = Non
     from .config import SegmentationConfig
     from .synth import generate
     from .tags import TagDictionary, apply_tags, names_by_shape
-    from .workspace import Workspace, ingest
+    from .ingest import ingest
+    from .workspace import Workspace
 
     cfg = config or DemoConfig()
     say = echo or (lambda s: logger.info("%s", s))

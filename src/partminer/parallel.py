@@ -39,7 +39,7 @@ CONNECT_TIMEOUT = 20.0
 
 #: modules the forkserver imports once, so that every worker starts with them loaded
 FORKSERVER_PRELOAD = ["numpy", "scipy.sparse", "scipy.spatial", "partminer.scene", "partminer.io",
-                      "partminer.workspace"]
+                      "partminer.workspace", "partminer.ingest"]
 
 # thread pools of numeric libraries: one thread per worker process, or N workers oversubscribe
 _THREAD_VARS = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "NUMEXPR_NUM_THREADS")
