@@ -86,7 +86,8 @@ def summarise(results: dict) -> dict:
     out = {}
     for key in ("tag_accuracy", "nmi"):
         rows = {}
-        for row in ("chance", "lfd", "x", "no_ec", "no_em", "ours"):
+        extra = ("ours_label", "no_em_label", "supervised_rf") if key == "tag_accuracy" else ()
+        for row in ("chance", "lfd", "x", "no_ec", "no_em", "ours") + extra:
             v = [results[c][key].get(row) for c in cats]
             v = [x for x in v if x is not None and x == x]
             rows[row] = float(np.mean(v)) if v else None
@@ -117,6 +118,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--categories", nargs="*", default=None, help="default: all nine")
     ap.add_argument("--n", type=int, default=300, help="synthetic shapes per category")
+    ap.add_argument("--n-per", nargs="*", default=[], metavar="CATEGORY=N",
+                    help="per-category shape counts overriding --n (e.g. airplane=1000)")
     ap.add_argument("--epochs", type=int, default=30)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--jobs", type=int, default=None)
@@ -182,11 +185,13 @@ def main(argv=None) -> int:
                              "command": " ".join(sys.argv)}
         print(json.dumps(results["_speed"], indent=2))
     else:
+        n_per = {k: int(v) for k, v in (x.split("=", 1) for x in a.n_per)}
         for cat in cats:
             t0 = time.perf_counter()
-            ws, root, t = prepare_synthetic(cat, a.n, a.work, a.seed, a.jobs)
+            n_cat = n_per.get(cat, a.n)
+            ws, root, t = prepare_synthetic(cat, n_cat, a.work, a.seed, a.jobs)
             res = evaluate_analysis(ws, cfg, seed=a.seed, synth_root=root)
-            res.update(t, total_s=time.perf_counter() - t0, peak_rss_mb=_rss_mb(), n_requested=a.n,
+            res.update(t, total_s=time.perf_counter() - t0, peak_rss_mb=_rss_mb(), n_requested=n_cat,
                        epochs=a.epochs, seed=a.seed, command=" ".join(sys.argv))
             results[cat] = res
             print(cat, json.dumps({k: res.get(k) for k in ("tag_accuracy", "nmi")}), flush=True)

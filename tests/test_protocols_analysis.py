@@ -83,11 +83,12 @@ def test_tag_accuracy_experiment_on_toy():
     res = tag_accuracy_experiment(data, CFG, seed=0)
     tagged = np.flatnonzero(data.tags >= 0)
     assert res["n_heldout"] == round(0.3 * len(tagged))
-    # every toy part type is geometrically distinct: the NN rows and ours are perfect
-    for row in ("lfd", "x", "no_ec", "ours"):
+    # every toy part type is geometrically distinct: every NN row, the fitted labeling and
+    # the supervised reference are perfect
+    for row in ("lfd", "x", "no_ec", "no_em", "ours", "ours_label", "supervised_rf"):
         assert res[row] == 1.0, row
     # without Em, nothing ties the never-named spoiler's cluster down; it may cost accuracy
-    assert 0.5 < res["no_em"] <= res["ours"]
+    assert 0.5 < res["no_em_label"] <= res["ours_label"]
     # chance = sum_t q_t p_t, recomputed from the same held-out split
     rng = np.random.default_rng(0)
     held = rng.choice(tagged, res["n_heldout"], replace=False)

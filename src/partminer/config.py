@@ -334,6 +334,11 @@ class AnalysisConfig(StageConfig):
     center_update: str = "median"
     #: beyond the paper: "tag" draws same-tag S pairs tag by tag ("pairs" = the paper)
     s_balance: str = "pairs"
+    #: beyond the paper's letter: "tagged" draws n_pairs same-tag pairs and the near pairs apart
+    #: ("union" draws n_pairs from both lists together)
+    s_mix: str = "union"
+    #: beyond the paper: keep (ancestor, descendant) pairs, which share geometry, out of D
+    d_lineage: bool = False
     #: beyond the paper: standardise the network's inputs per dimension (False = the paper's raw x)
     standardize: bool = True
     #: beyond the paper: weight of "parent = whole object" evidence in the hierarchy (1 = the paper)

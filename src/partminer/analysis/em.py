@@ -61,7 +61,7 @@ from .inputs import check_part_inputs  # noqa: F401  (re-exported)
 from .inputs import column_mean_std as _column_mean_std  # noqa: F401
 from .inputs import subset_shapes as _subset
 from .pairs import (  # noqa: F401
-    _unique_pairs, d_pairs, near_pairs, projection_basis, sample_s_pairs,
+    _unique_pairs, d_pairs, lineage_pairs, near_pairs, projection_basis, sample_s_pairs,
 )
 
 logger = logging.getLogger(__name__)
@@ -203,6 +203,8 @@ class PartAnalyzer:
         d_weight: str = "all",
         center_update: str = "median",
         s_balance: str = "pairs",
+        s_mix: str = "union",
+        d_lineage: bool = False,
         standardize: bool = True,
         root_weight: float = 0.1,
         tol: float = 1e-2,
@@ -234,6 +236,8 @@ class PartAnalyzer:
         self.d_weight = d_weight
         self.center_update = center_update
         self.s_balance = s_balance
+        self.s_mix = s_mix
+        self.d_lineage = d_lineage
         self.standardize = standardize
         self.root_weight = root_weight
         self.tol = tol
@@ -244,7 +248,7 @@ class PartAnalyzer:
     _PARAMS = (
         "n_clusters", "lambda_c", "lambda_s", "lambda_d", "lambda_m", "delta", "margin",
         "n_sweeps", "eta", "eps", "batch_shapes", "n_pairs", "max_d_pairs", "n_epochs",
-        "learning_rate", "center_learning_rate", "m_steps", "warmup_steps", "init_centers", "near_groups", "tag_clamp", "d_weight", "center_update", "s_balance", "standardize", "root_weight", "tol", "n_threads", "random_state",
+        "learning_rate", "center_learning_rate", "m_steps", "warmup_steps", "init_centers", "near_groups", "tag_clamp", "d_weight", "center_update", "s_balance", "s_mix", "d_lineage", "standardize", "root_weight", "tol", "n_threads", "random_state",
     )
 
     def get_params(self, deep: bool = True) -> dict[str, Any]:
@@ -281,6 +285,8 @@ class PartAnalyzer:
         if self.center_update not in ("adam", "median", "median_batch"):
             raise ConfigError(f"center_update must be 'adam', 'median' or 'median_batch', "
                               f"got {self.center_update!r}")
+        if self.s_mix not in ("union", "tagged"):
+            raise ConfigError(f"s_mix must be 'union' or 'tagged', got {self.s_mix!r}")
         if self.s_balance not in ("pairs", "tag"):
             raise ConfigError(f"s_balance must be 'pairs' or 'tag', got {self.s_balance!r}")
         if self.d_weight not in ("all", "label", "tagged"):
@@ -511,7 +517,9 @@ class PartAnalyzer:
                 excl = ~nr
                 s_pairs, near_rel = sample_s_pairs(tg[idx], self._near_x(raw), self.n_pairs, self.delta,
                                                    rng, exclude=excl, basis=self._basis,
-                                                   balance=self.s_balance)
+                                                   balance=self.s_balance, mix=self.s_mix)
+                if self.d_lineage:
+                    near_rel = np.concatenate([near_rel, lineage_pairs(lpar)])
                 dp = d_pairs(shape_local[idx], tg[idx], near_rel, excl, self.max_d_pairs, rng)
                 acc["n_s_pairs"] += len(s_pairs)
                 acc["n_d_pairs"] += len(dp)
@@ -613,7 +621,12 @@ class PartAnalyzer:
                 nr = par[idx] >= 0
                 raw = self._rows(feats, idx)
                 sp, near = sample_s_pairs(tg[idx], self._near_x(raw), self.n_pairs, self.delta, rng, ~nr,
-                                          basis=self._basis, balance=self.s_balance)
+                                          basis=self._basis, balance=self.s_balance, mix=self.s_mix)
+                if self.d_lineage:
+                    pos = np.full(N, -1, np.int64)
+                    pos[idx] = np.arange(len(idx))
+                    lp = np.where(nr, pos[np.maximum(par[idx], 0)], -1)
+                    near = np.concatenate([near, lineage_pairs(lp)])
                 dp = d_pairs(shape_local[idx], tg[idx], near, ~nr, self.max_d_pairs, rng)
                 xb = self._tensors(raw)
                 (sp, sw), dp = _unique_pairs(sp), torch.from_numpy(dp)

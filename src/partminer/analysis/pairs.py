@@ -61,7 +61,8 @@ def projection_basis(x, rank=32, sample=5000, seed=0):
     return np.ascontiguousarray(v[:, np.argsort(w)[::-1][:rank]])
 
 
-def sample_s_pairs(tags, x, n_pairs, delta, rng, exclude=None, basis=None, balance="pairs"):
+def sample_s_pairs(tags, x, n_pairs, delta, rng, exclude=None, basis=None, balance="pairs",
+                   mix="union"):
     """Sample the set S of Eq. ``eq:Es`` within a mini-batch.
 
     Candidates: every pair of distinct nodes with the same tag, and every pair with
@@ -80,6 +81,12 @@ def sample_s_pairs(tags, x, n_pairs, delta, rng, exclude=None, basis=None, balan
         How the same-tag pairs are drawn: uniformly over all same-tag pairs (``"pairs"``, the
         paper), or a uniformly chosen tag first, then a pair of it (``"tag"``, beyond the
         paper: the most frequent tag no longer takes most of the pairs).
+    mix : "union" or "tagged"
+        ``"union"``: the ``n_pairs`` are drawn from the union of the same-tag and the near
+        pairs, so where near pairs abound (repeated parts, a node and its only child) they take
+        most of the draws. ``"tagged"`` (beyond the paper's letter, after its "we extract all
+        tagged parts and sample pairs from them"): ``n_pairs`` same-tag pairs, plus at most
+        ``n_pairs`` near pairs drawn separately.
 
     Returns
     -------
@@ -98,12 +105,15 @@ def sample_s_pairs(tags, x, n_pairs, delta, rng, exclude=None, basis=None, balan
     total = len(ni) + n_tag
     if total == 0 or n_pairs <= 0:
         return np.zeros((0, 2), np.int64), near
-    u = rng.random(n_pairs) * total
-    from_near = u < len(ni)
-    k_near = int(from_near.sum())
+    if mix == "tagged":
+        k_near = min(len(ni), n_pairs)
+        k_tag = n_pairs if n_tag > 0 else 0
+    else:
+        u = rng.random(n_pairs) * total
+        k_near = int((u < len(ni)).sum())
+        k_tag = n_pairs - k_near
     idx = rng.integers(0, len(ni), k_near) if len(ni) else np.zeros(0, np.int64)
     pairs_near = np.stack([ni[idx], nj[idx]], 1) if k_near else np.zeros((0, 2), np.int64)
-    k_tag = n_pairs - k_near
     if k_tag and n_tag > 0:
         wt = w if balance == "pairs" else (w > 0).astype(float)
         g = rng.choice(len(uniq), size=k_tag, p=wt / wt.sum())
@@ -114,6 +124,24 @@ def sample_s_pairs(tags, x, n_pairs, delta, rng, exclude=None, basis=None, balan
     else:
         pairs_tag = np.zeros((0, 2), np.int64)
     return np.concatenate([pairs_near, pairs_tag]).astype(np.int64), near
+
+
+def lineage_pairs(parent):
+    """Every (ancestor, descendant) pair of a forest given by ``parent`` (-1: a root), as
+    ``(m, 2)`` int64 rows ``(min, max)``; m = Σ depth. Used to keep a part and its sub-parts
+    (which share its geometry) out of D."""
+    parent = np.asarray(parent, np.int64)
+    node = np.arange(len(parent))
+    cur = parent.copy()
+    out = []
+    while True:
+        m = cur >= 0
+        if not m.any():
+            break
+        node, cur = node[m], cur[m]
+        out.append(np.stack([np.minimum(node, cur), np.maximum(node, cur)], 1))
+        cur = parent[cur]
+    return np.concatenate(out) if out else np.zeros((0, 2), np.int64)
 
 
 def d_pairs(shape_local, tags, near, exclude, max_pairs, rng):

@@ -22,10 +22,14 @@ Row definitions where the paper is not explicit (documented in ``docs/analysis.m
 * ``chance`` (tag accuracy): a guess drawn from the training tags' frequencies,
   ``Σ_t q_t p_t`` (q: training tag frequencies, p: held-out ones). ``chance`` (NMI): the
   expected NMI of a uniformly random assignment to k clusters (mean of 5 draws).
-* ``ours`` and ``no_em`` predict a held-out part's tag as the tag matched to its argmax label
-  (Sec. 4.3; a part in an unmatched ``cluster_N`` counts as wrong). ``no_ec`` has no centres to
-  classify with (Ec is the only term on c), so it predicts by 1-NN in its embedding f(x) among
-  the training-tagged parts, like the ``lfd`` and ``x`` rows in their spaces.
+* ``no_ec``, ``no_em`` and ``ours`` predict a held-out part's tag by 1-NN (L1, the metric f is
+  trained in) in their embedding f(x) among the training-tagged parts, as the ``lfd`` and ``x``
+  rows do in their spaces: the paper, "as our method is based on nearest-neighbors (NN)
+  classification, we compare against NN on features computed in the following ways". Beside
+  them, ``ours_label`` and ``no_em_label`` score the fitted labeling itself (the tag matched to a
+  part's argmax label, Sec. 4.3; a part in an unmatched ``cluster_N`` counts as wrong), and
+  ``supervised_rf`` (beyond the paper) a random forest trained on x of the training-tagged
+  parts: a reference for how far x separates the tags at all, not a row of the table.
 * NMI folds: the tag vocabulary, in a seeded random order, is split into 3 folds; a fold with
   fewer than 2 tags is merged with the next one (k-means with k = 1 has no information). With
   fewer than 4 tags there is a single fold holding every tag (the analysis then sees no tags).
@@ -64,16 +68,22 @@ def _x(data, groups=None):
     return np.concatenate([data.features[k] for k in keys], 1).astype(np.float32)
 
 
-def _nn_predict(feat, train_idx, test_idx, train_labels, chunk=4096):
-    """1-NN (Euclidean) label of every test row among the train rows."""
+def _nn_predict(feat, train_idx, test_idx, train_labels, chunk=4096, p=2.0):
+    """1-NN label of every test row among the train rows (Minkowski ``p``: 2 Euclidean, 1 L1)."""
     import torch
 
     a = torch.from_numpy(np.ascontiguousarray(feat[train_idx], np.float32))
     out = np.empty(len(test_idx), np.int64)
     for s in range(0, len(test_idx), chunk):
         b = torch.from_numpy(np.ascontiguousarray(feat[test_idx[s:s + chunk]], np.float32))
-        out[s:s + chunk] = train_labels[torch.cdist(b, a).argmin(1).numpy()]
+        out[s:s + chunk] = train_labels[torch.cdist(b, a, p=p).argmin(1).numpy()]
     return out
+
+
+def _f_nn(model, data, train, held):
+    """1-NN tags of ``held`` in the model's embedding f(x) (L1, the metric of Eqs. Ec–Ed)."""
+    fx = model.transform(data.features)
+    return _nn_predict(fx, train, held, data.tags[train], p=1.0)
 
 
 def _model_tags(model, tag_names):
@@ -91,10 +101,12 @@ def _config(config):
 
 # ============================================================================ Table tab:tagacc
 def tag_accuracy_experiment(data, config=None, seed: int = 0, holdout: float = 0.3,
-                            rows=ROWS) -> dict:
+                            rows=ROWS, supervised: bool = True) -> dict:
     """Tag accuracy on held-out tagged parts (Table ``tab:tagacc``).
 
-    Returns ``{row: accuracy}`` plus ``"n_heldout"``."""
+    Returns ``{row: accuracy}`` plus ``"n_heldout"``, ``"ours_label"`` / ``"no_em_label"`` (the
+    fitted labeling's own accuracy) and, with ``supervised``, ``"supervised_rf"`` (see the
+    module docstring)."""
     cfg = _config(config)
     rng = np.random.default_rng(seed)
     tagged = np.flatnonzero(data.tags >= 0)
@@ -121,14 +133,21 @@ def tag_accuracy_experiment(data, config=None, seed: int = 0, holdout: float = 0
         out["x"] = metrics.accuracy(pred, truth)
     if "no_ec" in rows:
         m = _fit(data, tags, names, cfg, seed, lambda_c=0.0)
-        fx = m.transform(data.features)
-        out["no_ec"] = metrics.accuracy(_nn_predict(fx, train, held, data.tags[train]), truth)
+        out["no_ec"] = metrics.accuracy(_f_nn(m, data, train, held), truth)
     if "no_em" in rows:
         m = _fit(data, tags, names, cfg, seed, lambda_m=0.0)
-        out["no_em"] = metrics.accuracy(_model_tags(m, names)[held], truth)
+        out["no_em"] = metrics.accuracy(_f_nn(m, data, train, held), truth)
+        out["no_em_label"] = metrics.accuracy(_model_tags(m, names)[held], truth)
     if "ours" in rows:
         m = _fit(data, tags, names, cfg, seed)
-        out["ours"] = metrics.accuracy(_model_tags(m, names)[held], truth)
+        out["ours"] = metrics.accuracy(_f_nn(m, data, train, held), truth)
+        out["ours_label"] = metrics.accuracy(_model_tags(m, names)[held], truth)
+    if supervised and len(np.unique(data.tags[train])) > 1:
+        from sklearn.ensemble import RandomForestClassifier
+
+        rf = RandomForestClassifier(n_estimators=200, random_state=seed, n_jobs=1)
+        X = _x(data)
+        out["supervised_rf"] = float(rf.fit(X[train], data.tags[train]).score(X[held], truth))
     logger.info("tag accuracy: %s", out)
     return out
 
