@@ -147,6 +147,56 @@ def test_pair_sets():
     assert {tuple(p) for p in dp.tolist()} == {(1, 3), (1, 4), (2, 3), (2, 4)}
 
 
+def test_s_mix_tagged_draws_n_pairs_of_each_kind():
+    rng = np.random.default_rng(0)
+    tags = np.array([-1, 0, 0, 1, -1, 0, -1])
+    x = np.array([[0.0], [5], [9], [3], [3.2], [20], [30]])
+    excl = np.array([True, False, False, False, False, False, True])
+    sp, near = sample_s_pairs(tags, x, 100, 0.1, rng, exclude=excl, mix="tagged")
+    keys = [tuple(sorted(p)) for p in sp.tolist()]
+    # the only near pair (3, 4) is drawn once (at most n_pairs near pairs, here all 1 of them);
+    # exactly n_pairs = 100 draws are same-tag pairs
+    assert near.tolist() == [[3, 4]]
+    assert keys.count((3, 4)) == 1 and len(keys) == 101
+    assert set(keys) - {(3, 4)} == {(1, 2), (1, 5), (2, 5)}
+    # no tags: only the near pairs
+    sp0, _ = sample_s_pairs(np.full(7, -1), x, 100, 0.1, rng, exclude=excl, mix="tagged")
+    assert sp0.tolist() == [[3, 4]]
+
+
+def test_lineage_pairs_against_brute_force():
+    from partminer.analysis.pairs import lineage_pairs
+
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        n = int(rng.integers(1, 30))
+        parent = np.full(n, -1)
+        for i in range(1, n):  # a forest: parents precede children, some new roots
+            parent[i] = -1 if rng.random() < 0.15 else int(rng.integers(0, i))
+        want = set()
+        for i in range(n):
+            a = parent[i]
+            while a >= 0:
+                want.add((min(a, i), max(a, i)))
+                a = parent[a]
+        got = lineage_pairs(parent)
+        assert len(got) == len(want) and {tuple(r) for r in got.tolist()} == want
+    assert lineage_pairs(np.array([-1, 0, 0, 1, 3])).tolist() == [[0, 1], [0, 2], [1, 3], [3, 4],
+                                                                 [0, 3], [1, 4], [0, 4]]
+
+
+def test_d_lineage_keeps_ancestor_descendant_pairs_out_of_d():
+    from partminer.analysis.pairs import lineage_pairs
+
+    rng = np.random.default_rng(0)
+    parent = np.array([-1, 0, 1, 1, 0])  # root 0; 1 has children 2, 3; 4 a leaf
+    shape = np.zeros(5, np.int64)
+    tags = np.full(5, -1)
+    excl = parent < 0
+    dp = d_pairs(shape, tags, lineage_pairs(parent), excl, 0, rng)
+    assert {tuple(p) for p in dp.tolist()} == {(1, 4), (2, 3), (2, 4), (3, 4)}
+
+
 def test_sampled_d_pairs_are_a_uniform_subset_of_the_enumerated_set():
     rng = np.random.default_rng(5)
     sizes = [30, 12, 1, 25]
@@ -346,7 +396,7 @@ def test_median_centers_by_hand_and_minimises_l1():
 
 @pytest.mark.parametrize("over", [{"tag_clamp": True}, {"d_weight": "label"}, {"d_weight": "tagged"},
                                   {"center_update": "adam"}, {"center_update": "median_batch"},
-                                  {"s_balance": "tag"}])
+                                  {"s_balance": "tag"}, {"s_mix": "tagged"}, {"d_lineage": True}])
 def test_switches_run_and_clamp_keeps_tags(over):
     feats, si, par, tg, _ = toy_repository(8, seed=2)
     with _nowarn():
@@ -359,6 +409,7 @@ def test_switches_run_and_clamp_keeps_tags(over):
 
 
 def test_bad_switch_values():
-    for k, v in (("d_weight", "some"), ("center_update", "sgd"), ("s_balance", "x")):
+    for k, v in (("d_weight", "some"), ("center_update", "sgd"), ("s_balance", "x"),
+                 ("s_mix", "all")):
         with pytest.raises(Exception, match=k):
             PartAnalyzer(**{k: v}).fit(*toy_repository(2, seed=0)[:4], TOY_TAGS)
