@@ -218,6 +218,11 @@ def test_cli_eval_analysis_json(toy_workspace):
         assert set(res[key]) >= {"chance", "lfd", "x", "no_ec", "no_em", "ours"}
     assert set(res["tag_frequency"]) == {"body", "wheel"}
     assert res["tag_frequency"]["wheel"]["final"] == 100.0
+    assert {"ours_label", "no_em_label", "supervised_rf"} <= set(res["tag_accuracy"])
+    r = CliRunner().invoke(app, ["eval", "analysis", str(toy_workspace), "--epochs", "4"])
+    assert r.exit_code == 0, r.output
+    assert "labeling of the collection (argmax label): ours " in r.output
+    assert r.output.splitlines()[1].split() == ["row", "tag", "acc", "NMI"]
 
 
 def test_purity_many_to_one_against_naive():

@@ -410,6 +410,11 @@ def eval_analysis_cmd(
         ta = res.get("tag_accuracy", {}).get(r, float("nan"))
         nm = res.get("nmi", {}).get(r, float("nan"))
         typer.echo(f"{r:8s} {ta:8.3f} {nm:8.3f}")
+    ta = res.get("tag_accuracy", {})
+    if "ours_label" in ta:
+        typer.echo(f"labeling of the collection (argmax label): ours {ta['ours_label']:.3f}, "
+                   f"no_em {ta.get('no_em_label', float('nan')):.3f}; supervised reference "
+                   f"(random forest on x) {ta.get('supervised_rf', float('nan')):.3f}")
     typer.echo(f"{'tag':16s} {'init %':>7s} {'final %':>7s}")
     for t, v in res.get("tag_frequency", {}).items():
         typer.echo(f"{t:16s} {v['init']:7.1f} {v['final']:7.1f}")
