@@ -351,7 +351,6 @@ def _e_step_fixed_naive(dist, parent, log_m, lam_c, lam_m, p0, fixed, n_sweeps):
     """Reference for ``e_step(..., fixed=...)``: rows of fixed nodes one-hot and never updated,
     the other nodes one at a time in topological order (reads the fixed rows)."""
     p = p0.copy()
-    L = p.shape[1]
     for i in np.flatnonzero(fixed >= 1):
         p[i] = 0
         p[i, fixed[i]] = 1

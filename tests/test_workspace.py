@@ -430,7 +430,7 @@ def test_extra_node_columns_survive_a_rebuild(models, tmp_path):
 
 
 def test_open_without_table_check_reads_no_table(models, tmp_path):
-    ws = ingest([models], tmp_path / "ws", category="car", jobs=1, progress=False)
+    ingest([models], tmp_path / "ws", category="car", jobs=1, progress=False)
     wsp = tmp_path / "ws"
     sid = Workspace.open(wsp).shape_ids()[0]
     (wsp / "nodes.parquet").rename(wsp / "nodes.moved")

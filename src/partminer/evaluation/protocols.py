@@ -197,7 +197,7 @@ def nmi_experiment(data, config=None, seed: int = 0, n_folds: int = 3, rows=ROWS
         tags[test_set] = -1
         tnames = [names[t] for t in train_tags]
 
-        def km(feat):
+        def km(feat, k=k, truth=truth):
             z = KMeans(n_clusters=k, n_init=10, random_state=seed).fit_predict(
                 np.asarray(feat, np.float64))
             return metrics.nmi(z, truth)
