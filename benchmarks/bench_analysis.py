@@ -132,6 +132,11 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path, default=RESULTS)
     ap.add_argument("--merge", type=Path, nargs="*", default=None,
                     help="merge these result files (runs split over processes) into --out")
+    ap.add_argument("--config", default="{}", help="JSON overrides of AnalysisConfig, e.g. '{\"merge_tagged\": true}'")
+    ap.add_argument("--experiments", nargs="+", default=["tag_accuracy", "nmi", "tag_frequency"],
+                    help="subset of tag_accuracy nmi tag_frequency (the ground-truth checks run with any)")
+    ap.add_argument("--reuse", action="store_true",
+                    help="use WORK/ws/CATEGORY and WORK/synth/CATEGORY from an earlier run as they are")
     ap.add_argument("-v", action="store_true")
     a = ap.parse_args(argv)
     if a.merge:
@@ -145,7 +150,7 @@ def main(argv=None) -> int:
     logging.basicConfig(level=logging.INFO if a.v else logging.WARNING,
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     results = json.loads(a.out.read_text()) if a.out.is_file() else {}
-    cfg = AnalysisConfig(n_epochs=a.epochs)
+    cfg = AnalysisConfig(n_epochs=a.epochs).replace(**json.loads(a.config))
     cats = a.categories if a.categories is not None else (list(CATEGORIES) if a.real is None else [])
 
     if a.speed:
@@ -189,11 +194,17 @@ def main(argv=None) -> int:
         for cat in cats:
             t0 = time.perf_counter()
             n_cat = n_per.get(cat, a.n)
-            ws, root, t = prepare_synthetic(cat, n_cat, a.work, a.seed, a.jobs)
-            res = evaluate_analysis(ws, cfg, seed=a.seed, synth_root=root)
+            if a.reuse and (a.work / "ws" / cat).is_dir():
+                from partminer.workspace import Workspace
+
+                ws, root, t = Workspace.open(a.work / "ws" / cat), a.work / "synth" / cat, {}
+            else:
+                ws, root, t = prepare_synthetic(cat, n_cat, a.work, a.seed, a.jobs)
+            res = evaluate_analysis(ws, cfg, seed=a.seed, synth_root=root, experiments=tuple(a.experiments))
             res.update(t, total_s=time.perf_counter() - t0, peak_rss_mb=_rss_mb(), n_requested=n_cat,
                        epochs=a.epochs, seed=a.seed, command=" ".join(sys.argv))
             results[cat] = res
+            res["config"] = cfg.to_dict()
             print(cat, json.dumps({k: res.get(k) for k in ("tag_accuracy", "nmi")}), flush=True)
             if "ground_truth" in res:
                 g = res["ground_truth"]

@@ -95,6 +95,40 @@ def test_build_hierarchy_names_prunes_and_parents():
     assert h.describe({"wheel": 3}).splitlines() == ["root  (0 parts)", "  body  (0 parts)", "    cluster_2  (0 parts)", "  wheel  (3 parts)"]
 
 
+def test_merge_tagged_joins_split_parts():
+    # clusters: 0 and 1 wheels (split, e.g. front / rear), 2 body, 3 untagged, 4 a mixed
+    # cluster (1 wheel, 1 body, 1 other tag) and 5 a cluster with a single tagged part
+    node_cluster = np.array([-1, 0, 0, 0, 1, 1, 2, 2, 2, 3, 3, 4, 4, 4, 5])
+    node_tag = np.array([-1, 0, 0, 0, 0, 0, 1, 1, 1, -1, -1, 0, 1, 2, 0])
+    # sufficient statistics, M index = cluster + 1: root -> body; body -> both wheel clusters,
+    # cluster 3, 4 and 5
+    m_bar = np.zeros((7, 7))
+    m_bar[0, 3] = 10
+    m_bar[3, 1], m_bar[3, 2], m_bar[3, 4], m_bar[3, 5], m_bar[3, 6] = 6, 4, 5, 3, 1
+    m_bar[0, 1] = 2  # some flat exports: wheels of cluster 0 straight under the root
+    from partminer.analysis.estep import normc
+
+    M = normc(m_bar)
+    names = ["wheel", "body", "door"]
+    h0, c2l0, _ = build_hierarchy(M, node_cluster, node_tag, names)
+    assert h0.labels == ["root", "wheel", "cluster_1", "body", "cluster_3", "door", "cluster_5"]
+    h, c2l, tmap = build_hierarchy(M, node_cluster, node_tag, names, merge_tagged=True, m_bar=m_bar)
+    # cluster 1 (2 wheels) joins wheel; 4 (no majority... 1 of 3 each) and 5 (1 tagged part) stay
+    assert tmap == {0: "wheel", 2: "body", 4: "door"}
+    assert h.labels == ["root", "wheel", "body", "cluster_3", "door", "cluster_5"]
+    np.testing.assert_array_equal(c2l, [1, 1, 2, 3, 4, 5])
+    np.testing.assert_array_equal(h.cluster, [-1, 0, 2, 3, 4, 5])
+    # the label-level statistics: wheel under body 10 times, under the root 2 times
+    np.testing.assert_array_equal(h.parent, [-1, 2, 0, 2, 2, 2])
+    # nothing to merge: the same tree as without the switch
+    h1, c2l1, _ = build_hierarchy(M, np.where(node_cluster == 1, 0, node_cluster), node_tag, names,
+                                  merge_tagged=True, m_bar=m_bar)
+    h2, c2l2, _ = build_hierarchy(M, np.where(node_cluster == 1, 0, node_cluster), node_tag, names)
+    assert h1.labels == h2.labels
+    np.testing.assert_array_equal(h1.parent, h2.parent)
+    np.testing.assert_array_equal(c2l1, c2l2)
+
+
 def test_root_weight_discounts_flat_exports():
     # labels 0 root, 1 body, 2 roof, 3 wheel. Roof: 45% of its edges from the root (flat
     # exports), 40% from body, 15% from itself (fragments); wheel and body: root only.

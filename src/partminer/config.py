@@ -339,6 +339,12 @@ class AnalysisConfig(StageConfig):
     s_mix: str = "union"
     #: beyond the paper: keep (ancestor, descendant) pairs, which share geometry, out of D
     d_lineage: bool = False
+    #: beyond the paper: "scaled" gives a D pair the margin σd·min(1, ||x−x'|| / median over the
+    #: batch's D pairs) ("fixed" = σd for every pair, the paper)
+    d_margin: str = "fixed"
+    #: beyond the paper (measured, docs/analysis.md): an unmatched cluster whose input tags are
+    #: mostly one matched tag joins that tag's label (False = the paper's one-to-one naming)
+    merge_tagged: bool = True
     #: beyond the paper: standardise the network's inputs per dimension (False = the paper's raw x)
     standardize: bool = True
     #: beyond the paper: weight of "parent = whole object" evidence in the hierarchy (1 = the paper)

@@ -156,6 +156,24 @@ class PartAnalyzer:
         (tag accuracy on 150 synthetic cars, 8 epochs: 0.371 -> 0.556 at seed 0, 0.274 -> 0.411
         at seed 1; docs/analysis.md).
         ``"median_batch"``: the same after every mini-batch, on the batch's nodes.
+    s_mix : "union" or "tagged"
+        How the ``n_pairs`` S pairs are drawn (:func:`sample_s_pairs`): from the union of the
+        same-tag and the near pairs (``"union"``, default), or ``n_pairs`` same-tag pairs plus
+        at most ``n_pairs`` near pairs. Measured not better (docs/analysis.md).
+    d_lineage : bool
+        Beyond the paper (default False): (ancestor, descendant) pairs, which share geometry,
+        are kept out of D. Measured not better.
+    d_margin : "fixed" or "scaled"
+        Ed's margin: σd for every pair (``"fixed"``, the paper), or σd·min(1, ||x−x'|| / the
+        median of the batch's D pairs) so that similar parts are pushed apart less. Measured
+        not better.
+    merge_tagged : bool
+        Beyond the paper (default True; False = the paper's one-to-one naming): after the linear
+        assignment of tags to clusters, an unmatched cluster with ≥ 2 input-tagged parts, at
+        least half of them one matched tag, joins that tag's label
+        (:func:`~partminer.analysis.hierarchy.build_hierarchy`). A part the clustering split
+        in two (front and rear wheels) is then labeled as one. Node accuracy over the nine
+        synthetic categories: 0.270 -> 0.339 (docs/analysis.md).
     standardize : bool
         Beyond the paper (default True): the network sees every input feature standardised
         (per dimension, by the mean and standard deviation of the training nodes, stored with
@@ -205,6 +223,8 @@ class PartAnalyzer:
         s_balance: str = "pairs",
         s_mix: str = "union",
         d_lineage: bool = False,
+        d_margin: str = "fixed",
+        merge_tagged: bool = True,
         standardize: bool = True,
         root_weight: float = 0.1,
         tol: float = 1e-2,
@@ -238,6 +258,8 @@ class PartAnalyzer:
         self.s_balance = s_balance
         self.s_mix = s_mix
         self.d_lineage = d_lineage
+        self.d_margin = d_margin
+        self.merge_tagged = merge_tagged
         self.standardize = standardize
         self.root_weight = root_weight
         self.tol = tol
@@ -248,7 +270,7 @@ class PartAnalyzer:
     _PARAMS = (
         "n_clusters", "lambda_c", "lambda_s", "lambda_d", "lambda_m", "delta", "margin",
         "n_sweeps", "eta", "eps", "batch_shapes", "n_pairs", "max_d_pairs", "n_epochs",
-        "learning_rate", "center_learning_rate", "m_steps", "warmup_steps", "init_centers", "near_groups", "tag_clamp", "d_weight", "center_update", "s_balance", "s_mix", "d_lineage", "standardize", "root_weight", "tol", "n_threads", "random_state",
+        "learning_rate", "center_learning_rate", "m_steps", "warmup_steps", "init_centers", "near_groups", "tag_clamp", "d_weight", "center_update", "s_balance", "s_mix", "d_lineage", "d_margin", "merge_tagged", "standardize", "root_weight", "tol", "n_threads", "random_state",
     )
 
     def get_params(self, deep: bool = True) -> dict[str, Any]:
@@ -285,6 +307,8 @@ class PartAnalyzer:
         if self.center_update not in ("adam", "median", "median_batch"):
             raise ConfigError(f"center_update must be 'adam', 'median' or 'median_batch', "
                               f"got {self.center_update!r}")
+        if self.d_margin not in ("fixed", "scaled"):
+            raise ConfigError(f"d_margin must be 'fixed' or 'scaled', got {self.d_margin!r}")
         if self.s_mix not in ("union", "tagged"):
             raise ConfigError(f"s_mix must be 'union' or 'tagged', got {self.s_mix!r}")
         if self.s_balance not in ("pairs", "tag"):
@@ -529,6 +553,12 @@ class PartAnalyzer:
                 sp, sw = _unique_pairs(s_pairs)
                 dpt = torch.from_numpy(dp)
                 dw = None
+                margin = self.margin
+                if self.d_margin == "scaled" and len(dp):
+                    nx = self._near_x(raw)
+                    dx = np.sqrt(((nx[dp[:, 0]].astype(np.float64) - nx[dp[:, 1]]) ** 2).sum(1))
+                    tau = max(float(np.median(dx)), 1e-12)
+                    margin = torch.from_numpy((self.margin * np.minimum(1.0, dx / tau)).astype(np.float32))
                 if self.d_weight == "label" and len(dp):
                     dw = torch.from_numpy((1.0 - (pb[dp[:, 0]] * pb[dp[:, 1]]).sum(1)).astype(np.float32))
                 elif self.d_weight == "tagged" and len(dp):
@@ -542,7 +572,7 @@ class PartAnalyzer:
                     es = ((f[sp[:, 0]] - f[sp[:, 1]]).abs().sum(1) * sw).sum() if len(sp) else f.sum() * 0
                     if len(dpt):
                         dd = (f[dpt[:, 0]] - f[dpt[:, 1]]).abs().sum(1)
-                        hinge = torch.relu(self.margin - dd)
+                        hinge = torch.relu(margin - dd)
                         ed = (hinge * dw).sum() if dw is not None else hinge.sum()
                     else:
                         ed = f.sum() * 0
@@ -592,7 +622,8 @@ class PartAnalyzer:
         self.proba_ = self._predict_proba_arrays(feats, si, par, depth, P, fixed)[:, 1:]
         self.labels_cluster_ = np.where(par >= 0, self.proba_.argmax(1), -1)
         self.hierarchy_, self.cluster_to_label_, self.tag_map_ = build_hierarchy(
-            self.M_, self.labels_cluster_, tg, self.tag_names_, root_weight=self.root_weight)
+            self.M_, self.labels_cluster_, tg, self.tag_names_, root_weight=self.root_weight,
+            merge_tagged=self.merge_tagged, m_bar=m_bar)
         self.labels_ = np.where(par >= 0, self.cluster_to_label_[np.maximum(self.labels_cluster_, 0)], 0)
         self.converged_ = converged
         self.fit_seconds_ = time.perf_counter() - t0

@@ -283,7 +283,7 @@ def assign_tags(counts) -> dict[int, int]:
 
 
 def build_hierarchy(M, node_cluster, node_tag, tag_names, min_parts: int = 1,
-                    root_weight: float = 1.0):
+                    root_weight: float = 1.0, merge_tagged: bool = False, m_bar=None):
     """The outputs of Sec. 4.3 from a fitted model.
 
     Parameters
@@ -299,6 +299,15 @@ def build_hierarchy(M, node_cluster, node_tag, tag_names, min_parts: int = 1,
         Clusters with fewer argmax parts are pruned from the hierarchy.
     root_weight : float
         See :func:`hierarchy_parent_from_m` (1 = the paper).
+    merge_tagged : bool
+        Beyond the paper (whose linear assignment is one-to-one): after the assignment, an
+        unmatched cluster holding at least 2 input-tagged parts, at least half of them with one
+        tag whose cluster was matched, joins that tag's label (one part split over several
+        clusters, e.g. front and rear wheels, is labeled as one). The tree is then taken from
+        the label-level sufficient statistics (``m_bar`` summed over the merged clusters).
+    m_bar : (D+1, D+1) float, optional
+        Sufficient statistics of M (Eq. ``eqn:updatecm_minibatch``); needed for merging (when
+        absent, ``M`` scaled by the cluster sizes stands in).
 
     Returns
     -------
@@ -321,9 +330,38 @@ def build_hierarchy(M, node_cluster, node_tag, tag_names, min_parts: int = 1,
     counts = count_pairs(node_tag[m], node_cluster[m], T, D)
     tmap = assign_tags(counts[:, used])
     tag_map = {int(used[k]): tag_names[t] for k, t in tmap.items()}
-    names = [ROOT] + [tag_map.get(int(k), f"cluster_{int(k)}") for k in used]
-    parent = hierarchy_parent_from_m(M, np.concatenate([[0], used + 1]), root_weight)
+    merged: dict[int, int] = {}  # cluster -> the matched cluster it joins
+    if merge_tagged:
+        tag_cluster = {t: int(used[k]) for k, t in tmap.items()}
+        for k in used.tolist():
+            if k in tag_map:
+                continue
+            col = counts[:, k]
+            n = int(col.sum())
+            t = int(col.argmax()) if n else -1
+            if n >= 2 and 2 * int(col[t]) >= n and t in tag_cluster:
+                merged[k] = tag_cluster[t]
+    own = np.array([k for k in used.tolist() if k not in merged], np.int64)
+    names = [ROOT] + [tag_map.get(int(k), f"cluster_{int(k)}") for k in own]
     cluster_to_label = np.full(D, -1, np.int64)
-    cluster_to_label[used] = np.arange(1, len(used) + 1)
-    h = CanonicalHierarchy(names, parent, np.concatenate([[-1], used]))
+    cluster_to_label[own] = np.arange(1, len(own) + 1)
+    for k, target in merged.items():
+        cluster_to_label[k] = cluster_to_label[target]
+    if not merged:
+        parent = hierarchy_parent_from_m(M, np.concatenate([[0], own + 1]), root_weight)
+    else:
+        if m_bar is None:
+            m_bar = M * np.concatenate([[1.0], sizes])[None, :]
+        group = np.full(D + 1, -1, np.int64)  # M index -> label (-1: pruned)
+        group[0] = 0
+        group[np.flatnonzero(cluster_to_label >= 0) + 1] = cluster_to_label[cluster_to_label >= 0]
+        keep = np.flatnonzero(group >= 0)
+        L1 = len(own) + 1
+        G = np.zeros((len(keep), L1))
+        G[np.arange(len(keep)), group[keep]] = 1.0
+        m_lab = G.T @ np.asarray(m_bar, np.float64)[np.ix_(keep, keep)] @ G
+        from .estep import normc
+
+        parent = hierarchy_parent_from_m(normc(m_lab, 1e-6), None, root_weight)
+    h = CanonicalHierarchy(names, parent, np.concatenate([[-1], own]))
     return h, cluster_to_label, tag_map
