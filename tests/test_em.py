@@ -395,7 +395,8 @@ def test_median_centers_by_hand_and_minimises_l1():
 
 @pytest.mark.parametrize("over", [{"tag_clamp": True}, {"d_weight": "label"}, {"d_weight": "tagged"},
                                   {"center_update": "adam"}, {"center_update": "median_batch"},
-                                  {"s_balance": "tag"}, {"s_mix": "tagged"}, {"d_lineage": True}])
+                                  {"s_balance": "tag"}, {"s_mix": "tagged"}, {"d_lineage": True},
+                                  {"d_margin": "scaled"}, {"merge_tagged": False}])
 def test_switches_run_and_clamp_keeps_tags(over):
     feats, si, par, tg, _ = toy_repository(8, seed=2)
     with _nowarn():
@@ -409,6 +410,6 @@ def test_switches_run_and_clamp_keeps_tags(over):
 
 def test_bad_switch_values():
     for k, v in (("d_weight", "some"), ("center_update", "sgd"), ("s_balance", "x"),
-                 ("s_mix", "all")):
+                 ("s_mix", "all"), ("d_margin", "relative")):
         with pytest.raises(Exception, match=k):
             PartAnalyzer(**{k: v}).fit(*toy_repository(2, seed=0)[:4], TOY_TAGS)
