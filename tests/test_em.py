@@ -287,6 +287,37 @@ def test_predict_save_load_roundtrip(toy_fit, tmp_path):
         np.testing.assert_array_equal(b.input_scale_[k], a.input_scale_[k])
 
 
+def test_embedding_norm_puts_f_on_a_sphere_and_survives_save_load(tmp_path):
+    import torch
+
+    from partminer.analysis.embedding import part_embedding
+
+    dims = {"lfd": 6, "pca": 9}
+    torch.manual_seed(0)
+    plain = part_embedding(dims)
+    torch.manual_seed(0)
+    normed = part_embedding(dims, output_norm=7.0)
+    x = {k: torch.randn(5, d) for k, d in dims.items()}
+    with torch.no_grad():
+        a, b = plain(x), normed(x)
+    # same weights: the same directions, every row at norm 7
+    np.testing.assert_allclose(torch.linalg.norm(b, dim=1).numpy(), 7.0, rtol=1e-5)
+    np.testing.assert_allclose(b.numpy(), (7.0 * a / torch.linalg.norm(a, dim=1, keepdim=True)).numpy(),
+                               rtol=1e-5, atol=1e-6)
+    with pytest.raises(ValueError, match="output_norm"):
+        part_embedding(dims, output_norm=0.0)
+    feats, si, par, tg, _ = toy_repository(6, seed=1)
+    with _nowarn():
+        m = PartAnalyzer(n_epochs=2, warmup_steps=50, embedding_norm=50.0, random_state=0).fit(
+            feats, si, par, tg, TOY_TAGS)
+    fx = m.transform(feats)
+    np.testing.assert_allclose(np.linalg.norm(fx, axis=1), 50.0, rtol=1e-4)
+    m.save(tmp_path / "m")
+    b2 = PartAnalyzer.load(tmp_path / "m")
+    assert b2.embedding_norm == 50.0
+    np.testing.assert_allclose(b2.transform(feats), fx, atol=1e-4)
+
+
 def test_standardised_inputs_by_hand(toy_fit):
     a, (feats, si, par, tg, typ) = toy_fit
     assert a.standardize
@@ -396,7 +427,8 @@ def test_median_centers_by_hand_and_minimises_l1():
 @pytest.mark.parametrize("over", [{"tag_clamp": True}, {"d_weight": "label"}, {"d_weight": "tagged"},
                                   {"center_update": "adam"}, {"center_update": "median_batch"},
                                   {"s_balance": "tag"}, {"s_mix": "tagged"}, {"d_lineage": True},
-                                  {"d_margin": "scaled"}, {"merge_tagged": False}])
+                                  {"d_margin": "scaled"}, {"merge_tagged": False},
+                                  {"embedding_norm": 50.0}])
 def test_switches_run_and_clamp_keeps_tags(over):
     feats, si, par, tg, _ = toy_repository(8, seed=2)
     with _nowarn():
@@ -410,6 +442,7 @@ def test_switches_run_and_clamp_keeps_tags(over):
 
 def test_bad_switch_values():
     for k, v in (("d_weight", "some"), ("center_update", "sgd"), ("s_balance", "x"),
-                 ("s_mix", "all"), ("d_margin", "relative")):
+                 ("s_mix", "all"), ("d_margin", "relative"),
+                 ("embedding_norm", -1.0)):
         with pytest.raises(Exception, match=k):
             PartAnalyzer(**{k: v}).fit(*toy_repository(2, seed=0)[:4], TOY_TAGS)

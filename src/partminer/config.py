@@ -345,6 +345,8 @@ class AnalysisConfig(StageConfig):
     #: beyond the paper (measured, docs/analysis.md): an unmatched cluster whose input tags are
     #: mostly one matched tag joins that tag's label (False = the paper's one-to-one naming)
     merge_tagged: bool = True
+    #: beyond the paper: f(x) scaled to this Euclidean norm (None = the paper's plain last layer)
+    embedding_norm: Any = None
     #: beyond the paper: standardise the network's inputs per dimension (False = the paper's raw x)
     standardize: bool = True
     #: beyond the paper: weight of "parent = whole object" evidence in the hierarchy (1 = the paper)

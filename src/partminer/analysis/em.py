@@ -174,6 +174,11 @@ class PartAnalyzer:
         (:func:`~partminer.analysis.hierarchy.build_hierarchy`). A part the clustering split
         in two (front and rear wheels) is then labeled as one. Node accuracy over the nine
         synthetic categories: 0.270 -> 0.339 (docs/analysis.md).
+    embedding_norm : float or None
+        Beyond the paper (default None = the paper's plain last layer): every f(x) is scaled to
+        this Euclidean norm, so Ed can no longer satisfy its margin by inflating the embedding.
+        Measured promising on synthetic cars (50: 1-NN, labeling and NMI up; docs/analysis.md),
+        not yet benchmarked on all categories.
     standardize : bool
         Beyond the paper (default True): the network sees every input feature standardised
         (per dimension, by the mean and standard deviation of the training nodes, stored with
@@ -225,6 +230,7 @@ class PartAnalyzer:
         d_lineage: bool = False,
         d_margin: str = "fixed",
         merge_tagged: bool = True,
+        embedding_norm: float | None = None,
         standardize: bool = True,
         root_weight: float = 0.1,
         tol: float = 1e-2,
@@ -260,6 +266,7 @@ class PartAnalyzer:
         self.d_lineage = d_lineage
         self.d_margin = d_margin
         self.merge_tagged = merge_tagged
+        self.embedding_norm = embedding_norm
         self.standardize = standardize
         self.root_weight = root_weight
         self.tol = tol
@@ -270,7 +277,7 @@ class PartAnalyzer:
     _PARAMS = (
         "n_clusters", "lambda_c", "lambda_s", "lambda_d", "lambda_m", "delta", "margin",
         "n_sweeps", "eta", "eps", "batch_shapes", "n_pairs", "max_d_pairs", "n_epochs",
-        "learning_rate", "center_learning_rate", "m_steps", "warmup_steps", "init_centers", "near_groups", "tag_clamp", "d_weight", "center_update", "s_balance", "s_mix", "d_lineage", "d_margin", "merge_tagged", "standardize", "root_weight", "tol", "n_threads", "random_state",
+        "learning_rate", "center_learning_rate", "m_steps", "warmup_steps", "init_centers", "near_groups", "tag_clamp", "d_weight", "center_update", "s_balance", "s_mix", "d_lineage", "d_margin", "merge_tagged", "embedding_norm", "standardize", "root_weight", "tol", "n_threads", "random_state",
     )
 
     def get_params(self, deep: bool = True) -> dict[str, Any]:
@@ -307,6 +314,9 @@ class PartAnalyzer:
         if self.center_update not in ("adam", "median", "median_batch"):
             raise ConfigError(f"center_update must be 'adam', 'median' or 'median_batch', "
                               f"got {self.center_update!r}")
+        if self.embedding_norm is not None and not (isinstance(self.embedding_norm, (int, float))
+                                                    and self.embedding_norm > 0):
+            raise ConfigError(f"embedding_norm must be None or > 0, got {self.embedding_norm!r}")
         if self.d_margin not in ("fixed", "scaled"):
             raise ConfigError(f"d_margin must be 'fixed' or 'scaled', got {self.d_margin!r}")
         if self.s_mix not in ("union", "tagged"):
@@ -460,7 +470,7 @@ class PartAnalyzer:
         shape_nodes = [order[starts[i]:starts[i + 1]] for i in range(len(uniq_shapes))]
 
         # ---- initialisation (Sec. 4.2)
-        self.embedding_ = part_embedding(self.feature_dims_)  # Glorot
+        self.embedding_ = part_embedding(self.feature_dims_, self.embedding_norm)  # Glorot
         if self.warmup_steps:
             self._warmup(feats, tg, par, shape_local, shape_nodes, N, rng)
         fx = self._embed(feats)
@@ -873,7 +883,7 @@ class PartAnalyzer:
         w = torch.load(wp, map_location="cpu", weights_only=True)
         self.feature_groups_ = list(meta["feature_groups"])
         self.feature_dims_ = {k: int(v) for k, v in meta["feature_dims"].items()}
-        self.embedding_ = part_embedding(self.feature_dims_)
+        self.embedding_ = part_embedding(self.feature_dims_, self.embedding_norm)
         self.embedding_.load_state_dict(w["embedding"])
         self.embedding_.eval()
         self.cluster_centers_ = w["cluster_centers"].numpy()

@@ -66,6 +66,9 @@ class TowerNet(nn.Module):
         activation): for f it is the embedding, for g the features fed to the softmax.
     final_activation : bool
         Apply a ReLU after the last head layer too.
+    output_norm : float, optional
+        Beyond the paper: scale every output row to this Euclidean norm (the embedding lives on
+        a sphere of that radius). None: the plain last layer.
     """
 
     def __init__(
@@ -74,8 +77,12 @@ class TowerNet(nn.Module):
         towers: Mapping[str, Sequence[int]],
         head: Sequence[int],
         final_activation: bool = False,
+        output_norm: float | None = None,
     ):
         super().__init__()
+        if output_norm is not None and not output_norm > 0:
+            raise ValueError(f"output_norm must be None or > 0, got {output_norm}")
+        self.output_norm = None if output_norm is None else float(output_norm)
         missing = sorted(set(input_dims) - set(towers))
         if missing:
             raise ValueError(f"no tower widths for feature groups {missing}")
@@ -91,12 +98,16 @@ class TowerNet(nn.Module):
 
     def forward(self, x: Mapping[str, torch.Tensor]) -> torch.Tensor:
         z = torch.cat([self.towers[k](x[k]) for k in self.keys], dim=1)
-        return self.head(z)
+        out = self.head(z)
+        if self.output_norm is not None:
+            out = self.output_norm * nn.functional.normalize(out, p=2.0, dim=1)
+        return out
 
 
-def part_embedding(input_dims: Mapping[str, int]) -> TowerNet:
-    """The embedding network f of App. A with the paper's widths (concat 512, output 64)."""
-    return TowerNet(input_dims, PART_TOWERS, PART_HEAD)
+def part_embedding(input_dims: Mapping[str, int], output_norm: float | None = None) -> TowerNet:
+    """The embedding network f of App. A with the paper's widths (concat 512, output 64);
+    ``output_norm`` (beyond the paper) puts the embedding on a sphere of that radius."""
+    return TowerNet(input_dims, PART_TOWERS, PART_HEAD, output_norm=output_norm)
 
 
 def face_network(input_dims: Mapping[str, int]) -> TowerNet:
