@@ -88,7 +88,7 @@ def summarise(results: dict) -> dict:
         rows = {}
         extra = ("ours_label", "no_em_label", "supervised_rf") if key == "tag_accuracy" else ()
         for row in ("chance", "lfd", "x", "no_ec", "no_em", "ours") + extra:
-            v = [results[c][key].get(row) for c in cats]
+            v = [(results[c].get(key) or {}).get(row) for c in cats]
             v = [x for x in v if x is not None and x == x]
             rows[row] = float(np.mean(v)) if v else None
         out[key] = rows
