@@ -29,7 +29,6 @@ RESULTS = HERE / "results" / "analysis_scale.json"
 
 def run(ws_path: Path, n: int, epochs: int, seed: int) -> dict:
     import numpy as np
-    from sklearn.ensemble import RandomForestClassifier
 
     from partminer import __version__
     from partminer.analysis import collect_part_data
@@ -39,10 +38,7 @@ def run(ws_path: Path, n: int, epochs: int, seed: int) -> dict:
 
     ws = Workspace.open(ws_path, check_tables=False)
     data = collect_part_data(ws, shape_ids=ws.shape_ids()[:n])
-    rng = np.random.default_rng(seed)  # the split of tag_accuracy_experiment
-    tagged = np.flatnonzero(data.tags >= 0)
-    held = rng.choice(tagged, int(round(0.3 * len(tagged))), replace=False)
-    train = np.setdiff1d(tagged, held)
+    train, held = P.holdout_split(data.tags, seed)  # the split of tag_accuracy_experiment
     tags = data.tags.copy()
     tags[held] = -1
     truth, names = data.tags[held], list(data.tag_names)
@@ -51,8 +47,7 @@ def run(ws_path: Path, n: int, epochs: int, seed: int) -> dict:
            "n_heldout": int(len(held)), "epochs": epochs, "seed": seed, "version": __version__}
     out["x"] = float(np.mean(P._nn_predict(X, train, held, data.tags[train]) == truth))
     out["lfd"] = float(np.mean(P._nn_predict(data.features["lfd"], train, held, data.tags[train]) == truth))
-    rf = RandomForestClassifier(n_estimators=200, random_state=seed, n_jobs=1)
-    out["supervised_rf"] = float(rf.fit(X[train], data.tags[train]).score(X[held], truth))
+    out["supervised_rf"] = P.supervised_rf_accuracy(data, train, held, seed)
     t0 = time.perf_counter()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")

@@ -69,6 +69,13 @@ logger = logging.getLogger(__name__)
 FEATURE_GROUPS: tuple[str, ...] = tuple(PART_TOWERS)
 
 
+def _local_parent(parent, idx, n):
+    """Parents of the rows ``idx`` as positions within ``idx`` (-1: a root)."""
+    pos = np.full(n, -1, np.int64)
+    pos[idx] = np.arange(len(idx))
+    return np.where(parent[idx] >= 0, pos[np.maximum(parent[idx], 0)], -1)
+
+
 # ============================================================================ the estimator
 def default_n_clusters(n_tags: int) -> int:
     """Default D: ``2·|T| + 5``.
@@ -173,12 +180,12 @@ class PartAnalyzer:
         least half of them one matched tag, joins that tag's label
         (:func:`~partminer.analysis.hierarchy.build_hierarchy`). A part the clustering split
         in two (front and rear wheels) is then labeled as one. Node accuracy over the nine
-        synthetic categories: 0.270 -> 0.339 (docs/analysis.md).
+        synthetic categories: 0.270 -> 0.324 (docs/analysis.md).
     embedding_norm : float or None
         Beyond the paper (default None = the paper's plain last layer): every f(x) is scaled to
         this Euclidean norm, so Ed can no longer satisfy its margin by inflating the embedding.
-        Measured promising on synthetic cars (50: 1-NN, labeling and NMI up; docs/analysis.md),
-        not yet benchmarked on all categories.
+        On synthetic cars 50 lifts the labeling; over the nine categories the NN tag accuracy
+        gains a little and the node accuracy does not (docs/analysis.md), so it stays off.
     standardize : bool
         Beyond the paper (default True): the network sees every input feature standardised
         (per dimension, by the mean and standard deviation of the training nodes, stored with
@@ -527,9 +534,7 @@ class PartAnalyzer:
             acc = dict(Ec=0.0, Es=0.0, Ed=0.0, Em=0.0, H=0.0, n_s_pairs=0, n_d_pairs=0)
             for b0 in range(0, len(perm), self.batch_shapes):
                 idx = np.concatenate([shape_nodes[s] for s in perm[b0:b0 + self.batch_shapes]])
-                pos = np.full(N, -1, np.int64)
-                pos[idx] = np.arange(len(idx))
-                lpar = np.where(par[idx] >= 0, pos[np.maximum(par[idx], 0)], -1)
+                lpar = _local_parent(par, idx, N)
                 ldepth = depth[idx]
                 levels = tree_levels(lpar, ldepth)
                 raw = self._rows(feats, idx)
@@ -549,7 +554,8 @@ class PartAnalyzer:
                 acc["H"] += -float(np.where(q > 0, q * np.log(np.where(q > 0, q, 1)), 0).sum())
                 # ---- pairs
                 excl = ~nr
-                s_pairs, near_rel = sample_s_pairs(tg[idx], self._near_x(raw), self.n_pairs, self.delta,
+                nx = self._near_x(raw)
+                s_pairs, near_rel = sample_s_pairs(tg[idx], nx, self.n_pairs, self.delta,
                                                    rng, exclude=excl, basis=self._basis,
                                                    balance=self.s_balance, mix=self.s_mix)
                 if self.d_lineage:
@@ -565,7 +571,6 @@ class PartAnalyzer:
                 dw = None
                 margin = self.margin
                 if self.d_margin == "scaled" and len(dp):
-                    nx = self._near_x(raw)
                     dx = np.sqrt(((nx[dp[:, 0]].astype(np.float64) - nx[dp[:, 1]]) ** 2).sum(1))
                     tau = max(float(np.median(dx)), 1e-12)
                     margin = torch.from_numpy((self.margin * np.minimum(1.0, dx / tau)).astype(np.float32))
@@ -664,10 +669,7 @@ class PartAnalyzer:
                 sp, near = sample_s_pairs(tg[idx], self._near_x(raw), self.n_pairs, self.delta, rng, ~nr,
                                           basis=self._basis, balance=self.s_balance, mix=self.s_mix)
                 if self.d_lineage:
-                    pos = np.full(N, -1, np.int64)
-                    pos[idx] = np.arange(len(idx))
-                    lp = np.where(nr, pos[np.maximum(par[idx], 0)], -1)
-                    near = np.concatenate([near, lineage_pairs(lp)])
+                    near = np.concatenate([near, lineage_pairs(_local_parent(par, idx, N))])
                 dp = d_pairs(shape_local[idx], tg[idx], near, ~nr, self.max_d_pairs, rng)
                 xb = self._tensors(raw)
                 (sp, sw), dp = _unique_pairs(sp), torch.from_numpy(dp)

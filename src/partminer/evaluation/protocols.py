@@ -99,6 +99,24 @@ def _config(config):
     return config or AnalysisConfig()
 
 
+def holdout_split(tags, seed: int = 0, holdout: float = 0.3):
+    """(train, held) indices of the tagged parts: ``holdout`` of them, seeded, lose their tag."""
+    rng = np.random.default_rng(seed)
+    tagged = np.flatnonzero(np.asarray(tags) >= 0)
+    held = rng.choice(tagged, max(1, int(round(holdout * len(tagged)))), replace=False)
+    return np.setdiff1d(tagged, held), held
+
+
+def supervised_rf_accuracy(data, train, held, seed: int = 0) -> float:
+    """Accuracy on ``held`` of a 200-tree random forest trained on x of ``train`` (a reference
+    for how far x separates the tags; not a row of Table ``tab:tagacc``)."""
+    from sklearn.ensemble import RandomForestClassifier
+
+    X = _x(data)
+    rf = RandomForestClassifier(n_estimators=200, random_state=seed, n_jobs=1)
+    return float(rf.fit(X[train], data.tags[train]).score(X[held], data.tags[held]))
+
+
 # ============================================================================ Table tab:tagacc
 def tag_accuracy_experiment(data, config=None, seed: int = 0, holdout: float = 0.3,
                             rows=ROWS, supervised: bool = True) -> dict:
@@ -108,13 +126,10 @@ def tag_accuracy_experiment(data, config=None, seed: int = 0, holdout: float = 0
     fitted labeling's own accuracy) and, with ``supervised``, ``"supervised_rf"`` (see the
     module docstring)."""
     cfg = _config(config)
-    rng = np.random.default_rng(seed)
-    tagged = np.flatnonzero(data.tags >= 0)
-    if len(tagged) < 2:
+    if (data.tags >= 0).sum() < 2:
         return {r: float("nan") for r in rows} | {"n_heldout": 0}
-    n_out = max(1, int(round(holdout * len(tagged))))
-    held = rng.choice(tagged, n_out, replace=False)
-    train = np.setdiff1d(tagged, held)
+    train, held = holdout_split(data.tags, seed, holdout)
+    n_out = len(held)
     tags = data.tags.copy()
     tags[held] = -1
     truth = data.tags[held]
@@ -143,11 +158,7 @@ def tag_accuracy_experiment(data, config=None, seed: int = 0, holdout: float = 0
         out["ours"] = metrics.accuracy(_f_nn(m, data, train, held), truth)
         out["ours_label"] = metrics.accuracy(_model_tags(m, names)[held], truth)
     if supervised and len(np.unique(data.tags[train])) > 1:
-        from sklearn.ensemble import RandomForestClassifier
-
-        rf = RandomForestClassifier(n_estimators=200, random_state=seed, n_jobs=1)
-        X = _x(data)
-        out["supervised_rf"] = float(rf.fit(X[train], data.tags[train]).score(X[held], truth))
+        out["supervised_rf"] = supervised_rf_accuracy(data, train, held, seed)
     logger.info("tag accuracy: %s", out)
     return out
 
