@@ -95,6 +95,28 @@ def summarise(results: dict) -> dict:
         r = rows
         if all(r.get(k) is not None for k in ("ours", "no_em", "no_ec", "x", "lfd")):
             out[key + "_paper_order"] = bool(r["ours"] >= r["no_em"] >= r["no_ec"] >= max(r["x"], r["lfd"]))
+    # beyond the paper (synthetic ground truth): the rows on the held-out parts whose tag is
+    # right, the share of wrong held-out tags, and NMI against the ground-truth labels
+    right = {}
+    for row in ("chance", "lfd", "x", "no_ec", "no_em", "ours", "ours_label", "no_em_label",
+                "supervised_rf"):
+        v = [((results[c].get("tag_accuracy") or {}).get("right_tags") or {}).get(row) for c in cats]
+        v = [x for x in v if x is not None and x == x]
+        if v:
+            right[row] = float(np.mean(v))
+    if right:
+        out["tag_accuracy_right_tags"] = right
+        noise = [results[c]["tag_accuracy"].get("heldout_tag_noise") for c in cats]
+        noise = [x for x in noise if x is not None]
+        out["heldout_tag_noise"] = float(np.mean(noise)) if noise else None
+    nmi_gt = {}
+    for row in ("chance", "lfd", "x", "no_ec", "no_em", "ours"):
+        v = [((results[c].get("nmi") or {}).get("ground_truth") or {}).get(row) for c in cats]
+        v = [x for x in v if x is not None and x == x]
+        if v:
+            nmi_gt[row] = float(np.mean(v))
+    if nmi_gt:
+        out["nmi_ground_truth"] = nmi_gt
     pr = [results[c]["ground_truth"]["parent_recovery"] for c in cats if "ground_truth" in results[c]]
     na = [results[c]["ground_truth"]["node_accuracy"] for c in cats if "ground_truth" in results[c]]
     nn = [results[c]["ground_truth"]["never_named_found"] for c in cats if "ground_truth" in results[c]]

@@ -15,7 +15,7 @@ from partminer.analysis import PartData
 from partminer.config import AnalysisConfig
 from partminer.evaluation import metrics
 from partminer.evaluation.protocols import (
-    nmi_experiment, tag_accuracy_experiment, tag_folds, tag_frequency_table,
+    holdout_split, nmi_experiment, tag_accuracy_experiment, tag_folds, tag_frequency_table,
 )
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -256,3 +256,38 @@ def test_oracle_parent_recovery_by_hand():
     # M column of roof: body 2, root 3 -> the paper's tree puts roof under the root
     assert oracle_parent_recovery(label, parent, h, 1.0) == pytest.approx(2 / 3)
     assert oracle_parent_recovery(label, parent, h, 0.1) == 1.0
+
+
+def test_tag_truth_by_hand():
+    from partminer.analysis.hierarchy import CanonicalHierarchy
+    from partminer.evaluation.protocols import tag_truth
+
+    h = CanonicalHierarchy(["root", "body", "wheel", "tire", "gas_tank"], [-1, 0, 0, 2, 1])
+    # nodes: root, tire tagged wheel (coarse, true), tire tagged tire, wheel tagged tire (too
+    # fine: false), tire tagged body (wrong), gas_tank tagged gastank (separators ignored),
+    # untagged wheel, a node mixing parts tagged wheel
+    names = ["wheel", "tire", "body", "gastank"]
+    tags = np.array([-1, 0, 1, 1, 2, 3, -1, 0])
+    gt = np.array([0, 3, 3, 2, 3, 4, 2, -1])
+    n = len(tags)
+    data = PartData({"x": np.zeros((n, 1), np.float32)}, np.zeros(n, np.int64),
+                    np.array([-1] + [0] * (n - 1)), tags, np.arange(n), ["s0"], names)
+    assert tag_truth(data, gt, h).tolist() == [False, True, True, False, False, True, False, False]
+
+
+def test_tag_accuracy_right_tags_and_nmi_ground_truth_on_toy():
+    data, typ = _toy_data()
+    tagged = np.flatnonzero(data.tags >= 0)
+    right = np.zeros(len(data), bool)
+    right[tagged[::2]] = True  # every other tagged part counts as rightly tagged
+    res = tag_accuracy_experiment(data, CFG, seed=0, rows=("chance", "x"), supervised=False,
+                                  tag_right=right)
+    _, held = holdout_split(data.tags, 0)
+    assert res["heldout_tag_noise"] == pytest.approx(1 - right[held].mean())
+    assert res["right_tags"]["n"] == int(right[held].sum())
+    assert res["right_tags"]["x"] == 1.0 and res["x"] == 1.0
+    # NMI against a ground truth equal to the part types = NMI against the tags here (1.0)
+    gt = np.where(data.parent >= 0, typ + 1, 0)
+    out = nmi_experiment(data, CFG, seed=0, rows=("chance", "lfd"), gt_label=gt)
+    assert out["ground_truth"]["lfd"] == pytest.approx(1.0)
+    assert out["ground_truth"]["chance"] < 0.2

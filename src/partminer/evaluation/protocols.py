@@ -107,24 +107,35 @@ def holdout_split(tags, seed: int = 0, holdout: float = 0.3):
     return np.setdiff1d(tagged, held), held
 
 
-def supervised_rf_accuracy(data, train, held, seed: int = 0) -> float:
-    """Accuracy on ``held`` of a 200-tree random forest trained on x of ``train`` (a reference
-    for how far x separates the tags; not a row of Table ``tab:tagacc``)."""
+def supervised_rf_predict(data, train, held, seed: int = 0) -> np.ndarray:
+    """Tags of ``held`` predicted by a 200-tree random forest trained on x of ``train``."""
     from sklearn.ensemble import RandomForestClassifier
 
     X = _x(data)
     rf = RandomForestClassifier(n_estimators=200, random_state=seed, n_jobs=1)
-    return float(rf.fit(X[train], data.tags[train]).score(X[held], data.tags[held]))
+    return rf.fit(X[train], data.tags[train]).predict(X[held])
+
+
+def supervised_rf_accuracy(data, train, held, seed: int = 0) -> float:
+    """Accuracy on ``held`` of a 200-tree random forest trained on x of ``train`` (a reference
+    for how far x separates the tags; not a row of Table ``tab:tagacc``)."""
+    return metrics.accuracy(supervised_rf_predict(data, train, held, seed), data.tags[held])
 
 
 # ============================================================================ Table tab:tagacc
 def tag_accuracy_experiment(data, config=None, seed: int = 0, holdout: float = 0.3,
-                            rows=ROWS, supervised: bool = True) -> dict:
+                            rows=ROWS, supervised: bool = True, tag_right=None) -> dict:
     """Tag accuracy on held-out tagged parts (Table ``tab:tagacc``).
 
     Returns ``{row: accuracy}`` plus ``"n_heldout"``, ``"ours_label"`` / ``"no_em_label"`` (the
     fitted labeling's own accuracy) and, with ``supervised``, ``"supervised_rf"`` (see the
-    module docstring)."""
+    module docstring).
+
+    ``tag_right`` (beyond the paper, synthetic data): a boolean per node, True where the input
+    tag is true of the part by the ground truth (:func:`tag_truth`). The result then also holds
+    ``"heldout_tag_noise"`` (share of held-out tags that are wrong: no geometric classifier
+    can predict them, so ``1 − heldout_tag_noise`` bounds every row, up to lucky guesses) and
+    ``"right_tags"``: every row scored on the held-out parts whose tag is right."""
     cfg = _config(config)
     if (data.tags >= 0).sum() < 2:
         return {r: float("nan") for r in rows} | {"n_heldout": 0}
@@ -140,25 +151,36 @@ def tag_accuracy_experiment(data, config=None, seed: int = 0, holdout: float = 0
     p = np.bincount(truth, minlength=T) / len(truth)
     if "chance" in rows:
         out["chance"] = float((q * p).sum())
+    pred: dict = {}
     if "lfd" in rows:
-        pred = _nn_predict(data.features["lfd"], train, held, data.tags[train])
-        out["lfd"] = metrics.accuracy(pred, truth)
+        pred["lfd"] = _nn_predict(data.features["lfd"], train, held, data.tags[train])
     if "x" in rows:
-        pred = _nn_predict(_x(data), train, held, data.tags[train])
-        out["x"] = metrics.accuracy(pred, truth)
+        pred["x"] = _nn_predict(_x(data), train, held, data.tags[train])
     if "no_ec" in rows:
         m = _fit(data, tags, names, cfg, seed, lambda_c=0.0)
-        out["no_ec"] = metrics.accuracy(_f_nn(m, data, train, held), truth)
+        pred["no_ec"] = _f_nn(m, data, train, held)
     if "no_em" in rows:
         m = _fit(data, tags, names, cfg, seed, lambda_m=0.0)
-        out["no_em"] = metrics.accuracy(_f_nn(m, data, train, held), truth)
-        out["no_em_label"] = metrics.accuracy(_model_tags(m, names)[held], truth)
+        pred["no_em"] = _f_nn(m, data, train, held)
+        pred["no_em_label"] = _model_tags(m, names)[held]
     if "ours" in rows:
         m = _fit(data, tags, names, cfg, seed)
-        out["ours"] = metrics.accuracy(_f_nn(m, data, train, held), truth)
-        out["ours_label"] = metrics.accuracy(_model_tags(m, names)[held], truth)
+        pred["ours"] = _f_nn(m, data, train, held)
+        pred["ours_label"] = _model_tags(m, names)[held]
     if supervised and len(np.unique(data.tags[train])) > 1:
-        out["supervised_rf"] = supervised_rf_accuracy(data, train, held, seed)
+        pred["supervised_rf"] = supervised_rf_predict(data, train, held, seed)
+    for row, pr in pred.items():
+        out[row] = metrics.accuracy(pr, truth)
+    if tag_right is not None:
+        right = np.asarray(tag_right, bool)[held]
+        out["heldout_tag_noise"] = float(1.0 - right.mean())
+        out["right_tags"] = {"n": int(right.sum())}
+        if right.any():
+            if "chance" in out:
+                pr_ = np.bincount(truth[right], minlength=T) / right.sum()
+                out["right_tags"]["chance"] = float((q * pr_).sum())
+            for row, pr in pred.items():
+                out["right_tags"][row] = metrics.accuracy(pr[right], truth[right])
     logger.info("tag accuracy: %s", out)
     return out
 
@@ -184,16 +206,21 @@ def tag_folds(n_tags: int, n_folds: int = 3, seed: int = 0) -> list[list[int]]:
     return [sorted(f) for f in merged]
 
 
-def nmi_experiment(data, config=None, seed: int = 0, n_folds: int = 3, rows=ROWS) -> dict:
+def nmi_experiment(data, config=None, seed: int = 0, n_folds: int = 3, rows=ROWS,
+                   gt_label=None) -> dict:
     """NMI of k-means on the parts with test tags (Table ``tab:embedeva``), mean over folds.
 
-    Returns ``{row: nmi}`` plus ``"folds"`` (the test tags of every fold)."""
+    Returns ``{row: nmi}`` plus ``"folds"`` (the test tags of every fold). With ``gt_label``
+    (beyond the paper, synthetic data: the ground-truth label of every node, -1 where
+    undefined), ``"ground_truth"`` holds the NMI of the same k-means clusterings against the
+    ground-truth labels of those parts instead of their (noisy) tags."""
     from sklearn.cluster import KMeans
 
     cfg = _config(config)
     names = list(data.tag_names)
     folds = tag_folds(len(names), n_folds, seed)
     scores = {r: [] for r in rows}
+    gt_scores = {r: [] for r in rows}
     for fi, test in enumerate(folds):
         test_set = np.isin(data.tags, test)
         idx = np.flatnonzero(test_set & (data.parent >= 0))
@@ -208,27 +235,40 @@ def nmi_experiment(data, config=None, seed: int = 0, n_folds: int = 3, rows=ROWS
         tags[test_set] = -1
         tnames = [names[t] for t in train_tags]
 
-        def km(feat, k=k, truth=truth):
-            z = KMeans(n_clusters=k, n_init=10, random_state=seed).fit_predict(
+        gt = None if gt_label is None else np.asarray(gt_label)[idx]
+        gt_ok = None if gt is None else gt > 0
+
+        def score(row, z, truth=truth):
+            scores[row].append(metrics.nmi(z, truth))
+            if gt is not None and gt_ok.any():
+                gt_scores[row].append(metrics.nmi(z[gt_ok], gt[gt_ok]))
+
+        def km(feat, k=k):
+            return KMeans(n_clusters=k, n_init=10, random_state=seed).fit_predict(
                 np.asarray(feat, np.float64))
-            return metrics.nmi(z, truth)
 
         rng = np.random.default_rng(seed + fi)
         if "chance" in scores:
-            scores["chance"].append(float(np.mean([metrics.nmi(rng.integers(0, k, len(idx)), truth)
-                                                   for _ in range(5)])))
+            draws = [rng.integers(0, k, len(idx)) for _ in range(5)]
+            scores["chance"].append(float(np.mean([metrics.nmi(z, truth) for z in draws])))
+            if gt is not None and gt_ok.any():
+                gt_scores["chance"].append(float(np.mean([metrics.nmi(z[gt_ok], gt[gt_ok])
+                                                          for z in draws])))
         if "lfd" in scores:
-            scores["lfd"].append(km(data.features["lfd"][idx]))
+            score("lfd", km(data.features["lfd"][idx]))
         if "x" in scores:
-            scores["x"].append(km(_x(data)[idx]))
+            score("x", km(_x(data)[idx]))
         for row, over in (("no_ec", {"lambda_c": 0.0}), ("no_em", {"lambda_m": 0.0}), ("ours", {})):
             if row in scores:
                 m = _fit(data, tags, tnames, cfg, seed, **over)
-                scores[row].append(km(m.transform({g: v[idx] for g, v in data.features.items()})))
+                score(row, km(m.transform({g: v[idx] for g, v in data.features.items()})))
         logger.info("NMI fold %d (test tags %s): %s", fi, [names[t] for t in test],
                     {r: v[-1] for r, v in scores.items() if v})
     out = {r: (float(np.mean(v)) if v else float("nan")) for r, v in scores.items()}
     out["folds"] = [[names[t] for t in f] for f in folds]
+    if gt_label is not None:
+        out["ground_truth"] = {r: (float(np.mean(v)) if v else float("nan"))
+                               for r, v in gt_scores.items()}
     return out
 
 
@@ -245,16 +285,11 @@ def tag_frequency_table(data, model) -> dict:
 
 
 # ============================================================================ ground truth (synthetic)
-def ground_truth_evaluation(workspace, data, model, synth_root=None) -> dict:
-    """Node-label accuracy, hierarchy recovery and never-named parts against the synthetic
-    ground truth (:func:`partminer.synth.ground_truth`).
-
-    Learned labels are matched one-to-one to ground-truth labels (linear assignment on the
-    node co-occurrence counts). Returns a dict with ``node_accuracy`` (non-root nodes whose
-    ground-truth label is defined), ``parent_recovery`` (ground-truth labels that occur in the
-    data), ``per_label_parent``, ``never_named`` ({label: {found, learned, precision, recall}}),
-    ``never_named_found`` (share). ``synth_root`` is passed to ``ground_truth``.
-    """
+def ground_truth_labels(workspace, data, synth_root=None):
+    """``(gt_label, hierarchy)``: the ground-truth label of every node of ``data`` (-1 where a
+    node mixes parts; :func:`partminer.synth.ground_truth`) and the ground-truth
+    :class:`~partminer.analysis.hierarchy.CanonicalHierarchy`. Raises where a shape has no
+    ground-truth sidecar (real data)."""
     from ..synth import ground_truth
     from ..workspace import Workspace
 
@@ -269,6 +304,44 @@ def ground_truth_evaluation(workspace, data, model, synth_root=None) -> dict:
         gt_h = gt.hierarchy if gt_h is None else gt_h
         sl = slice(starts[i], starts[i + 1])
         gt_label[sl] = np.asarray(gt.node_label)[data.node[sl]]
+    return gt_label, gt_h
+
+
+def _word(name: str) -> str:
+    return "".join(ch for ch in str(name).lower() if ch.isalnum())
+
+
+def tag_truth(data, gt_label, gt_hierarchy) -> np.ndarray:
+    """True for every tagged node whose tag is true of it by the ground truth: the tag names
+    the node's ground-truth label or one of that label's ancestors (``wheel`` on a tire is
+    coarse but true; ``door`` on a tire, or ``tire`` on a whole wheel, is not). Tag and label
+    names are compared lower-cased without separators (``gastank`` = ``gas_tank``). False for
+    untagged nodes and for nodes without a ground-truth label."""
+    gt_label = np.asarray(gt_label, np.int64)
+    words = {_word(n): i for i, n in enumerate(gt_hierarchy.labels)}
+    tag_gt = np.array([words.get(_word(n), -1) for n in data.tag_names] + [-1], np.int64)
+    anc = np.asarray(gt_hierarchy.ancestor_matrix, bool)  # anc[b, a]: b is a or an ancestor of a
+    t = np.where(data.tags >= 0, data.tags, len(data.tag_names))
+    b = tag_gt[t]
+    ok = (data.tags >= 0) & (gt_label > 0) & (b >= 0)
+    out = np.zeros(len(data), bool)
+    out[ok] = anc[b[ok], gt_label[ok]]
+    return out
+
+
+def ground_truth_evaluation(workspace, data, model, synth_root=None, gt=None) -> dict:
+    """Node-label accuracy, hierarchy recovery and never-named parts against the synthetic
+    ground truth (:func:`partminer.synth.ground_truth`).
+
+    Learned labels are matched one-to-one to ground-truth labels (linear assignment on the
+    node co-occurrence counts). Returns a dict with ``node_accuracy`` (non-root nodes whose
+    ground-truth label is defined), ``parent_recovery`` (ground-truth labels that occur in the
+    data), ``per_label_parent``, ``never_named`` ({label: {found, learned, precision, recall}}),
+    ``never_named_found`` (share), ``input_tag_noise`` (share of the input-tagged nodes whose
+    tag is not true of them, :func:`tag_truth`). ``synth_root`` is passed to ``ground_truth``;
+    ``gt``, the output of :func:`ground_truth_labels`, skips reading the sidecars again.
+    """
+    gt_label, gt_h = gt if gt is not None else ground_truth_labels(workspace, data, synth_root)
     m = (gt_label > 0) & (data.parent >= 0)
     learned = model.labels_
     l2t = metrics.match_labels(learned[m], gt_label[m])
@@ -312,6 +385,8 @@ def ground_truth_evaluation(workspace, data, model, synth_root=None) -> dict:
         "never_named": never,
         "never_named_found": (float(np.mean([v["found"] for v in never.values()]))
                               if never else float("nan")),
+        "input_tag_noise": (float(1.0 - tag_truth(data, gt_label, gt_h)[data.tags >= 0].mean())
+                            if (data.tags >= 0).any() else float("nan")),
         "n_gt_labels": int(len(present)),
         "n_learned_labels": int(model.hierarchy_.n_labels),
     }
@@ -362,26 +437,31 @@ def evaluate_analysis(workspace, config=None, seed: int = 0, epochs: int | None 
     out: dict = {"category": ws.category, "n_shapes": len(data.shape_ids), "n_nodes": len(data),
                  "n_tagged": int((data.tags >= 0).sum()), "tags": list(data.tag_names)}
     t0 = time.perf_counter()
+    gt = None
+    if ground_truth is not False:
+        try:
+            gt = ground_truth_labels(ws, data, synth_root)
+        except Exception as e:  # real data: no sidecars
+            if ground_truth:
+                raise
+            logger.info("no ground truth for %s (%s)", ws.path, e)
     if "tag_accuracy" in experiments:
-        out["tag_accuracy"] = tag_accuracy_experiment(data, cfg, seed)
+        out["tag_accuracy"] = tag_accuracy_experiment(
+            data, cfg, seed, tag_right=None if gt is None else tag_truth(data, *gt))
     if "nmi" in experiments:
-        out["nmi"] = nmi_experiment(data, cfg, seed)
+        out["nmi"] = nmi_experiment(data, cfg, seed, gt_label=None if gt is None else gt[0])
     model = None
     if "tag_frequency" in experiments or ground_truth is not False:
         model = _fit(data, data.tags, list(data.tag_names), cfg, seed)
         out["tag_frequency"] = tag_frequency_table(data, model)
         out["n_labels"] = model.hierarchy_.n_labels
-    if ground_truth is not False and model is not None:
-        try:
-            out["ground_truth"] = ground_truth_evaluation(ws, data, model, synth_root)
-        except Exception as e:  # real data: no sidecars
-            if ground_truth:
-                raise
-            logger.info("no ground truth for %s (%s)", ws.path, e)
+    if gt is not None and model is not None:
+        out["ground_truth"] = ground_truth_evaluation(ws, data, model, synth_root, gt=gt)
     out["seconds"] = time.perf_counter() - t0
     return out
 
 
 __all__ = ["ROWS", "tag_accuracy_experiment", "nmi_experiment", "tag_folds",
-           "tag_frequency_table", "ground_truth_evaluation", "oracle_parent_recovery",
-           "evaluate_analysis"]
+           "tag_frequency_table", "ground_truth_labels", "tag_truth", "ground_truth_evaluation",
+           "oracle_parent_recovery", "evaluate_analysis", "supervised_rf_accuracy",
+           "supervised_rf_predict", "holdout_split"]
