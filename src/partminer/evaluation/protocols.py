@@ -238,7 +238,7 @@ def nmi_experiment(data, config=None, seed: int = 0, n_folds: int = 3, rows=ROWS
         gt = None if gt_label is None else np.asarray(gt_label)[idx]
         gt_ok = None if gt is None else gt > 0
 
-        def score(row, z, truth=truth):
+        def score(row, z, truth=truth, gt=gt, gt_ok=gt_ok):
             scores[row].append(metrics.nmi(z, truth))
             if gt is not None and gt_ok.any():
                 gt_scores[row].append(metrics.nmi(z[gt_ok], gt[gt_ok]))
