@@ -219,6 +219,32 @@ def test_sampled_d_pairs_are_a_uniform_subset_of_the_enumerated_set():
     assert c.min() > 0.4 * expect and c.max() < 1.8 * expect  # every pair of D about equally often
 
 
+def test_d_pairs_node_sampling_weighs_shapes_by_node_count():
+    rng = np.random.default_rng(3)
+    sizes = [11, 101]  # 10 and 100 non-root nodes: 45 and 4,950 candidate pairs
+    shape = np.repeat(np.arange(2), sizes)
+    n = len(shape)
+    tags = np.full(n, -1)
+    tags[[1, 2, 20, 21]] = 0  # same-tag pairs are in S, never in D
+    excl = np.zeros(n, bool)
+    excl[[0, 11]] = True
+    near = np.array([[3, 4], [30, 31]])
+    full = {tuple(p) for p in d_pairs(shape, tags, near, excl, 0, rng).tolist()}
+    small = big = 0
+    for _ in range(200):
+        dp = d_pairs(shape, tags, near, excl, 40, rng, sampling="nodes")
+        got = [tuple(p) for p in dp.tolist()]
+        assert len(got) == len(set(got)) <= 40 and set(got) <= full  # distinct pairs of D
+        s = int((shape[dp[:, 0]] == 0).sum())
+        small += s
+        big += len(got) - s
+    # the small shape is drawn with probability 10/110 = 0.091 (few repeats among its 43 D
+    # pairs), against 43/4,990 = 0.009 of the pairs when every pair is equally likely
+    assert 0.07 < small / (small + big) < 0.11
+    with pytest.raises(ValueError, match="sampling"):
+        d_pairs(shape, tags, near, excl, 40, rng, sampling="shapes")
+
+
 def test_input_errors():
     f = {"lfd": np.zeros((3, 2))}
     with pytest.raises(ValidationError, match="cycle"):
@@ -424,7 +450,7 @@ def test_median_centers_by_hand_and_minimises_l1():
     assert all(cost(c[0]) <= cost(c[0] + rng.normal(0, 1, 2)) for _ in range(200))
 
 
-@pytest.mark.parametrize("over", [{"tag_clamp": True}, {"d_weight": "label"}, {"d_weight": "tagged"},
+@pytest.mark.parametrize("over", [{"tag_clamp": True}, {"d_weight": "all"}, {"d_sampling": "pairs"}, {"d_weight": "tagged"},
                                   {"center_update": "adam"}, {"center_update": "median_batch"},
                                   {"s_balance": "tag"}, {"s_mix": "tagged"}, {"d_lineage": True},
                                   {"d_margin": "scaled"}, {"merge_tagged": False},

@@ -327,8 +327,9 @@ class AnalysisConfig(StageConfig):
     #: beyond the paper: fix every tagged part's p to its tag's cluster in the E-step
     #: (False = the paper; see docs/analysis.md)
     tag_clamp: bool = False
-    #: beyond the paper: "label" weights Ed's pair (a, b) by 1 - p_a.p_b ("all" = the paper)
-    d_weight: str = "all"
+    #: beyond the paper (measured, docs/analysis.md): "label" weights Ed's pair (a, b) by
+    #: 1 - p_a.p_b ("all" = the paper)
+    d_weight: str = "label"
     #: beyond the paper: "median" also sets every centre to its members' median after each epoch
     #: (measured better on 150 synthetic cars, docs/analysis.md; "adam" = the paper)
     center_update: str = "median"
@@ -339,6 +340,9 @@ class AnalysisConfig(StageConfig):
     s_mix: str = "union"
     #: beyond the paper: keep (ancestor, descendant) pairs, which share geometry, out of D
     d_lineage: bool = False
+    #: beyond the paper (measured, docs/analysis.md): "nodes" subsamples D with shapes in
+    #: proportion to their node count ("pairs" = every same-shape pair equally likely, the paper)
+    d_sampling: str = "nodes"
     #: beyond the paper: "scaled" gives a D pair the margin σd·min(1, ||x−x'|| / median over the
     #: batch's D pairs) ("fixed" = σd for every pair, the paper)
     d_margin: str = "fixed"

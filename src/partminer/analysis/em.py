@@ -146,12 +146,13 @@ class PartAnalyzer:
         (tag t -> cluster t, the cluster its tag mean initialises) in every E-step, so the
         tagged parts anchor their clusters and Ec pulls them to their own centre. Measured on
         150 synthetic cars (docs/analysis.md).
-    d_weight : "all" or "label"
-        Which D pairs Ed pushes apart in the M-step. ``"all"`` (default, the paper): every
-        same-shape pair not in S, weight 1. ``"label"`` (beyond the paper): pair (a, b) weighted
-        by ``1 − p_a · p_b``, the probability (under the current, fixed p) that the two nodes
-        carry different labels, so Ed no longer pushes apart untagged copies of one part (a
-        wheel whose tag is missing vs the tagged wheels of its car) that Ec pulls together.
+    d_weight : "label", "all" or "tagged"
+        Which D pairs Ed pushes apart in the M-step. ``"all"`` (the paper): every
+        same-shape pair not in S, weight 1. ``"label"`` (default since session 4, beyond the
+        paper): pair (a, b) weighted by ``1 − p_a · p_b``, the probability (under the current,
+        fixed p) that the two nodes carry different labels, so Ed no longer pushes apart
+        fragments or untagged copies of one part that Ec pulls together (on synthetic cars
+        16–42% of the D pairs join two nodes of the same ground-truth part).
     s_balance : "pairs" or "tag"
         Same-tag S pairs drawn uniformly over pairs (``"pairs"``, default, the paper) or tag by
         tag (``"tag"``, beyond the paper; :func:`sample_s_pairs`).
@@ -170,6 +171,12 @@ class PartAnalyzer:
     d_lineage : bool
         Beyond the paper (default False): (ancestor, descendant) pairs, which share geometry,
         are kept out of D. Measured not better.
+    d_sampling : "nodes" or "pairs"
+        How D is subsampled to ``max_d_pairs`` (:func:`d_pairs`): every same-shape pair
+        equally likely (``"pairs"``, the paper's sum over D, so a shape weighs with the square
+        of its node count: the largest shape of a 50-car batch takes half of D), or shapes in
+        proportion to their node count (``"nodes"``, default since session 4: every node in as
+        many pairs, whatever the size of its shape).
     d_margin : "fixed" or "scaled"
         Ed's margin: σd for every pair (``"fixed"``, the paper), or σd·min(1, ||x−x'|| / the
         median of the batch's D pairs) so that similar parts are pushed apart less. Measured
@@ -230,11 +237,12 @@ class PartAnalyzer:
         init_centers: str = "kmeans++",
         near_groups: Sequence[str] | None = ("lfd", "pca", "diameter", "area"),
         tag_clamp: bool = False,
-        d_weight: str = "all",
+        d_weight: str = "label",
         center_update: str = "median",
         s_balance: str = "pairs",
         s_mix: str = "union",
         d_lineage: bool = False,
+        d_sampling: str = "nodes",
         d_margin: str = "fixed",
         merge_tagged: bool = True,
         embedding_norm: float | None = None,
@@ -271,6 +279,7 @@ class PartAnalyzer:
         self.s_balance = s_balance
         self.s_mix = s_mix
         self.d_lineage = d_lineage
+        self.d_sampling = d_sampling
         self.d_margin = d_margin
         self.merge_tagged = merge_tagged
         self.embedding_norm = embedding_norm
@@ -284,7 +293,7 @@ class PartAnalyzer:
     _PARAMS = (
         "n_clusters", "lambda_c", "lambda_s", "lambda_d", "lambda_m", "delta", "margin",
         "n_sweeps", "eta", "eps", "batch_shapes", "n_pairs", "max_d_pairs", "n_epochs",
-        "learning_rate", "center_learning_rate", "m_steps", "warmup_steps", "init_centers", "near_groups", "tag_clamp", "d_weight", "center_update", "s_balance", "s_mix", "d_lineage", "d_margin", "merge_tagged", "embedding_norm", "standardize", "root_weight", "tol", "n_threads", "random_state",
+        "learning_rate", "center_learning_rate", "m_steps", "warmup_steps", "init_centers", "near_groups", "tag_clamp", "d_weight", "center_update", "s_balance", "s_mix", "d_lineage", "d_sampling", "d_margin", "merge_tagged", "embedding_norm", "standardize", "root_weight", "tol", "n_threads", "random_state",
     )
 
     def get_params(self, deep: bool = True) -> dict[str, Any]:
@@ -326,6 +335,8 @@ class PartAnalyzer:
             raise ConfigError(f"embedding_norm must be None or > 0, got {self.embedding_norm!r}")
         if self.d_margin not in ("fixed", "scaled"):
             raise ConfigError(f"d_margin must be 'fixed' or 'scaled', got {self.d_margin!r}")
+        if self.d_sampling not in ("pairs", "nodes"):
+            raise ConfigError(f"d_sampling must be 'pairs' or 'nodes', got {self.d_sampling!r}")
         if self.s_mix not in ("union", "tagged"):
             raise ConfigError(f"s_mix must be 'union' or 'tagged', got {self.s_mix!r}")
         if self.s_balance not in ("pairs", "tag"):
@@ -560,7 +571,8 @@ class PartAnalyzer:
                                                    balance=self.s_balance, mix=self.s_mix)
                 if self.d_lineage:
                     near_rel = np.concatenate([near_rel, lineage_pairs(lpar)])
-                dp = d_pairs(shape_local[idx], tg[idx], near_rel, excl, self.max_d_pairs, rng)
+                dp = d_pairs(shape_local[idx], tg[idx], near_rel, excl, self.max_d_pairs, rng,
+                             sampling=self.d_sampling)
                 acc["n_s_pairs"] += len(s_pairs)
                 acc["n_d_pairs"] += len(dp)
                 # ---- M-step: Adam on θ and c (Eq. eqn:embedding), p and M fixed
@@ -670,7 +682,8 @@ class PartAnalyzer:
                                           basis=self._basis, balance=self.s_balance, mix=self.s_mix)
                 if self.d_lineage:
                     near = np.concatenate([near, lineage_pairs(_local_parent(par, idx, N))])
-                dp = d_pairs(shape_local[idx], tg[idx], near, ~nr, self.max_d_pairs, rng)
+                dp = d_pairs(shape_local[idx], tg[idx], near, ~nr, self.max_d_pairs, rng,
+                             sampling=self.d_sampling)
                 xb = self._tensors(raw)
                 (sp, sw), dp = _unique_pairs(sp), torch.from_numpy(dp)
                 for _s in range(self.m_steps):
@@ -773,7 +786,8 @@ class PartAnalyzer:
             idx = np.flatnonzero((sl >= b0) & (sl < b0 + self.batch_shapes))
             excl = par[idx] < 0
             sp, near = sample_s_pairs(tg[idx], self._near_x(feats, idx), self.n_pairs, self.delta, rng, excl)
-            dp = d_pairs(sl[idx], tg[idx], near, excl, self.max_d_pairs, rng)
+            dp = d_pairs(sl[idx], tg[idx], near, excl, self.max_d_pairs, rng,
+                             sampling=self.d_sampling)
             fb = fx[idx]
             if len(sp):
                 es += float((fb[sp[:, 0]] - fb[sp[:, 1]]).abs().sum())

@@ -144,7 +144,7 @@ def lineage_pairs(parent):
     return np.concatenate(out) if out else np.zeros((0, 2), np.int64)
 
 
-def d_pairs(shape_local, tags, near, exclude, max_pairs, rng):
+def d_pairs(shape_local, tags, near, exclude, max_pairs, rng, sampling="pairs"):
     """The set D of Eq. ``eq:Ed``: pairs of non-root nodes of the same shape not in S.
 
     Parameters
@@ -158,6 +158,13 @@ def d_pairs(shape_local, tags, near, exclude, max_pairs, rng):
         Uniform subsample beyond this many (0 = all). When the batch's shapes hold more than
         ``4 · max_pairs`` candidate pairs they are sampled, not enumerated
         (:func:`_sample_d_pairs`: the same distribution, memory and time O(max_pairs)).
+    sampling : "pairs" or "nodes"
+        ``"pairs"`` (the paper's sum over D): every same-shape pair equally likely, so a shape
+        weighs with the square of its node count (on synthetic cars the largest shape of a
+        50-shape batch takes half of D). ``"nodes"`` (beyond the paper): a shape is drawn with
+        probability proportional to its node count, then two of its nodes, so every node
+        takes part in the same expected number of pairs whatever the size of its shape; D is
+        then always sampled (``max_pairs`` draws, duplicates and S pairs dropped).
 
     Returns
     -------
@@ -169,8 +176,13 @@ def d_pairs(shape_local, tags, near, exclude, max_pairs, rng):
     keep = np.flatnonzero(~np.asarray(exclude, bool))
     order = keep[np.argsort(shape_local[keep], kind="stable")]
     cuts = np.flatnonzero(np.diff(shape_local[order])) + 1
+    if sampling not in ("pairs", "nodes"):
+        raise ValueError(f"sampling must be 'pairs' or 'nodes', got {sampling!r}")
+    sizes = np.diff(np.concatenate([[0], cuts, [len(order)]]))
+    if sampling == "nodes" and max_pairs and (sizes >= 2).any():
+        w = np.where(sizes >= 2, sizes, 0).astype(np.float64)
+        return _sample_d_pairs(order, cuts, sizes, tags, near_key, n, max_pairs, rng, weight=w)
     if max_pairs:
-        sizes = np.diff(np.concatenate([[0], cuts, [len(order)]]))
         if (sizes * (sizes - 1) // 2).sum() > 4 * max_pairs:
             return _sample_d_pairs(order, cuts, sizes, tags, near_key, n, max_pairs, rng)
     out = []
@@ -193,7 +205,7 @@ def d_pairs(shape_local, tags, near, exclude, max_pairs, rng):
     return pairs.astype(np.int64)
 
 
-def _sample_d_pairs(order, cuts, sizes, tags, near_key, n, max_pairs, rng):
+def _sample_d_pairs(order, cuts, sizes, tags, near_key, n, max_pairs, rng, weight=None):
     """A uniform random subset of ``max_pairs`` pairs of D without enumerating D.
 
     Used when the batch's shapes hold many more candidate pairs than ``max_pairs`` (a shape of
@@ -201,14 +213,16 @@ def _sample_d_pairs(order, cuts, sizes, tags, near_key, n, max_pairs, rng):
     with probability proportional to its pair count, then two distinct nodes of it), pairs in S
     are rejected, duplicates dropped, and ``max_pairs`` of the distinct survivors kept at random:
     by symmetry every subset of that size is equally likely, as with enumerating D and
-    subsampling it.
+    subsampling it. ``weight`` (one per shape) replaces the pair counts as the shapes'
+    probabilities (``d_pairs(sampling="nodes")``).
     """
     starts = np.concatenate([[0], cuts])
-    w = (sizes * (sizes - 1) / 2.0).astype(np.float64)
+    w = (sizes * (sizes - 1) / 2.0).astype(np.float64) if weight is None else np.asarray(weight, np.float64)
     p = w / w.sum()
     got = np.zeros(0, np.int64)
-    draw = int(1.5 * max_pairs) + 1000
-    for _ in range(20):
+    # weighted: one round of max_pairs draws (refills would favour the shapes with many pairs)
+    draw, rounds = (int(1.5 * max_pairs) + 1000, 20) if weight is None else (int(max_pairs), 1)
+    for _ in range(rounds):
         g = rng.choice(len(sizes), size=draw, p=p)
         a = rng.integers(0, sizes[g])
         b = rng.integers(0, sizes[g] - 1)
