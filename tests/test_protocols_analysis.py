@@ -291,3 +291,55 @@ def test_tag_accuracy_right_tags_and_nmi_ground_truth_on_toy():
     out = nmi_experiment(data, CFG, seed=0, rows=("chance", "lfd"), gt_label=gt)
     assert out["ground_truth"]["lfd"] == pytest.approx(1.0)
     assert out["ground_truth"]["chance"] < 0.2
+
+
+def test_whole_object_nodes_take_the_root_label(tmp_path):
+    """Wrapper nodes holding every face of their shape are the whole object: left out of the
+    analysis arrays, their children re-hung from the root, the root label in the outputs."""
+    pytest.importorskip("partminer.workspace")
+    import warnings
+
+    from partminer import io as pio
+    from partminer.analysis import collect_part_data, labels_frame
+    from partminer.analysis.em import PartAnalyzer
+    from partminer.features.part import compute_part_features
+    from partminer.tags import TagDictionary, apply_tags
+    from partminer.workspace import Workspace, ingest
+
+    body, wheel = ((-1, 0.2, -2), (1, 1, 2)), ((-1.2, 0, -1.5), (-1, 0.4, -1))
+    (tmp_path / "m").mkdir()
+    # shape a: Scene > Sketchfab_model > root > {body, wheel}; shape b: car > {body, wheel}
+    pio.write_glb(boxes_shape([body, wheel], [-1, 0, 1, 2, 2],
+                              ["Scene", "Sketchfab_model", "root", "body", "wheel"], [3, 4],
+                              shape_id="a"), tmp_path / "m" / "a.glb")
+    pio.write_glb(boxes_shape([body, wheel], [-1, 0, 0], ["car", "body", "wheel"], [1, 2],
+                              shape_id="b"), tmp_path / "m" / "b.glb")
+    ingest([tmp_path / "m"], tmp_path / "ws", jobs=1, category="car", progress=False)
+    ws = Workspace.open(tmp_path / "ws")
+    compute_part_features(ws, jobs=1, progress=False)
+    apply_tags(ws, TagDictionary({"body": ["body"], "wheel": ["wheel"]}, category="car"))
+    nodes = ws.nodes_table()
+    ids = ws.shape_ids()
+    ia = [i for i, s in enumerate(ids) if nodes[nodes.shape_id == s].shape[0] == 5][0]
+    full = collect_part_data(ws, whole_as_root=False)
+    data = collect_part_data(ws)
+    assert len(full) == 8 and len(data) == 6
+    assert data.whole_nodes.tolist() == [[ia, 1], [ia, 2]]
+    a = data.shape_index == ia
+    assert data.node[a].tolist() == [0, 3, 4]
+    root = np.flatnonzero(a)[0]
+    assert data.parent[a].tolist() == [-1, root, root]
+    assert data.tag_names == ["body", "wheel"]
+    assert data.tags[a].tolist() == [-1, 0, 1]
+    for g, v in data.features.items():  # the kept rows, unchanged
+        np.testing.assert_array_equal(v[a], full.features[g][full.shape_index == ia][[0, 3, 4]])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        m = PartAnalyzer(n_clusters=2, n_epochs=2, warmup_steps=20).fit(
+            data.features, data.shape_index, data.parent, data.tags, data.tag_names)
+    fr = labels_frame(m, data)
+    assert len(fr) == 8
+    fa = fr[fr.shape_id == ids[ia]]
+    assert fa.node.tolist() == [0, 1, 2, 3, 4]
+    assert fa.label_name.tolist()[:3] == ["root", "root", "root"]
+    assert fa.confidence.tolist()[:3] == [1.0, 1.0, 1.0]

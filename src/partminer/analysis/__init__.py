@@ -45,6 +45,9 @@ class PartData:
         Node index within its shape.
     shape_ids : list of str
     tag_names : list of str
+    whole_nodes : (K, 2) int, optional
+        ``(shape index, node)`` of the nodes left out as the whole object (see
+        :func:`collect_part_data`, ``whole_as_root``); they carry the root label.
     """
 
     features: dict
@@ -54,6 +57,7 @@ class PartData:
     node: np.ndarray
     shape_ids: list
     tag_names: list
+    whole_nodes: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.parent)
@@ -64,10 +68,11 @@ class PartData:
 
     def with_tags(self, tags: np.ndarray) -> PartData:
         return PartData(self.features, self.shape_index, self.parent, np.asarray(tags, np.int64),
-                        self.node, self.shape_ids, self.tag_names)
+                        self.node, self.shape_ids, self.tag_names, self.whole_nodes)
 
 
-def collect_part_data(workspace, shape_ids=None, tag_names=None) -> PartData:
+def collect_part_data(workspace, shape_ids=None, tag_names=None,
+                      whole_as_root: bool = True) -> PartData:
     """Read the nodes table (``tag`` column) and the cached ``part_features`` of a workspace.
 
     Parameters
@@ -78,6 +83,14 @@ def collect_part_data(workspace, shape_ids=None, tag_names=None) -> PartData:
     tag_names : list of str, optional
         Tag vocabulary (default: the workspace's TagDictionary order, else the sorted tags that
         occur).
+    whole_as_root : bool
+        Beyond the paper (default True): a non-root node whose subtree holds every face of its
+        shape (a wrapper such as ``RootNode`` or ``Sketchfab_model > root``, or the object's
+        own node under a file root) *is* the whole object, as the root is. Such nodes are left
+        out of the arrays, their children hang from the root, and they carry the root label
+        in the outputs (``PartData.whole_nodes``). Otherwise they form a "whole object"
+        cluster that takes the place of the root as the parent of every top-level part
+        (41% of synthetic cars and 79% of tables have one). False keeps every node.
 
     Raises
     ------
@@ -104,7 +117,7 @@ def collect_part_data(workspace, shape_ids=None, tag_names=None) -> PartData:
     tag_index = {t: i for i, t in enumerate(tag_names)}
     groups = list(next(iter(feats.values())).keys())
     rows = {g: [] for g in groups}
-    si, par, tg, nd = [], [], [], []
+    si, par, tg, nd, whole = [], [], [], [], []
     offset = 0
     by_shape = {s: g for s, g in nodes.groupby("shape_id", sort=False)}
     for i, sid in enumerate(ids):
@@ -120,18 +133,38 @@ def collect_part_data(workspace, shape_ids=None, tag_names=None) -> PartData:
                     f"for {k} nodes; recompute them (`partminer features {ws.path}`)")
             rows[key].append(f[key])
         p = g["parent"].to_numpy(np.int64)
-        par.append(np.where(p >= 0, p + offset, -1))
         t = np.array([tag_index.get(x, -1) if isinstance(x, str) else -1 for x in g["tag"].tolist()],
                      np.int64)
         t[p < 0] = -1  # the root carries the fixed root label
+        nodes_i = g["node"].to_numpy(np.int64)
+        keep = np.ones(k, bool)
+        if whole_as_root and k > 1:
+            nf = g["n_faces"].to_numpy(np.int64)
+            keep = (p < 0) | (nf < nf[p < 0].max())
+        if not keep.all():
+            if (p >= k).any():
+                raise WorkspaceError(f"workspace {ws.path}: shape {sid}: bad parent index")
+            root = int(np.flatnonzero(p < 0)[0])
+            # a whole-object node's ancestors hold every face too: its kept children hang
+            # from the root
+            p = np.where((p >= 0) & ~keep[np.maximum(p, 0)], root, p)
+            new_index = np.cumsum(keep) - 1
+            p = np.where(p >= 0, new_index[np.maximum(p, 0)], -1)[keep]
+            whole.append(np.stack([np.full((~keep).sum(), i), nodes_i[~keep]], 1))
+            for key in groups:
+                rows[key][-1] = rows[key][-1][keep]
+            t, nodes_i = t[keep], nodes_i[keep]
+            k = int(keep.sum())
+        par.append(np.where(p >= 0, p + offset, -1))
         tg.append(t)
         si.append(np.full(k, i, np.int64))
-        nd.append(g["node"].to_numpy(np.int64))
+        nd.append(nodes_i)
         offset += k
     return PartData(
         features={key: np.concatenate(v).astype(np.float32, copy=False) for key, v in rows.items()},
         shape_index=np.concatenate(si), parent=np.concatenate(par), tags=np.concatenate(tg),
-        node=np.concatenate(nd), shape_ids=ids, tag_names=list(tag_names))
+        node=np.concatenate(nd), shape_ids=ids, tag_names=list(tag_names),
+        whole_nodes=np.concatenate(whole) if whole else np.zeros((0, 2), np.int64))
 
 
 def labels_frame(model, data: PartData):
@@ -140,13 +173,24 @@ def labels_frame(model, data: PartData):
 
     names = np.asarray(model.hierarchy_.labels, dtype=object)
     conf = np.where(data.parent >= 0, model.proba_.max(1), 1.0)
-    return pd.DataFrame({
+    frame = pd.DataFrame({
         "shape_id": data.shape_id.astype(str),
         "node": data.node.astype(np.int64),
         "label": model.labels_.astype(np.int64),
         "label_name": names[model.labels_].astype(str),
         "confidence": conf.astype(np.float64),
     })
+    w = data.whole_nodes
+    if w is not None and len(w):  # whole-object nodes: the root label
+        extra = pd.DataFrame({
+            "shape_id": np.asarray(data.shape_ids, dtype=object)[w[:, 0]].astype(str),
+            "node": w[:, 1].astype(np.int64), "label": np.zeros(len(w), np.int64),
+            "label_name": np.full(len(w), names[0]).astype(str),
+            "confidence": np.ones(len(w))})
+        pos = np.concatenate([data.shape_index, w[:, 0]])  # shapes in data order
+        order = np.lexsort((np.concatenate([data.node, w[:, 1]]), pos))
+        frame = pd.concat([frame, extra], ignore_index=True).iloc[order].reset_index(drop=True)
+    return frame
 
 
 def run_analysis(workspace, config=None, seed: int | None = 0, epochs: int | None = None,
