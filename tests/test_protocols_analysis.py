@@ -321,8 +321,8 @@ def test_whole_object_nodes_take_the_root_label(tmp_path):
     nodes = ws.nodes_table()
     ids = ws.shape_ids()
     ia = [i for i, s in enumerate(ids) if nodes[nodes.shape_id == s].shape[0] == 5][0]
-    full = collect_part_data(ws, whole_as_root=False)
-    data = collect_part_data(ws)
+    full = collect_part_data(ws)
+    data = collect_part_data(ws, whole_as_root=True)
     assert len(full) == 8 and len(data) == 6
     assert data.whole_nodes.tolist() == [[ia, 1], [ia, 2]]
     a = data.shape_index == ia

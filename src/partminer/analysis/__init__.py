@@ -72,7 +72,7 @@ class PartData:
 
 
 def collect_part_data(workspace, shape_ids=None, tag_names=None,
-                      whole_as_root: bool = True) -> PartData:
+                      whole_as_root: bool = False) -> PartData:
     """Read the nodes table (``tag`` column) and the cached ``part_features`` of a workspace.
 
     Parameters
@@ -84,13 +84,14 @@ def collect_part_data(workspace, shape_ids=None, tag_names=None,
         Tag vocabulary (default: the workspace's TagDictionary order, else the sorted tags that
         occur).
     whole_as_root : bool
-        Beyond the paper (default True): a non-root node whose subtree holds every face of its
-        shape (a wrapper such as ``RootNode`` or ``Sketchfab_model > root``, or the object's
-        own node under a file root) *is* the whole object, as the root is. Such nodes are left
-        out of the arrays, their children hang from the root, and they carry the root label
-        in the outputs (``PartData.whole_nodes``). Otherwise they form a "whole object"
-        cluster that takes the place of the root as the parent of every top-level part
-        (41% of synthetic cars and 79% of tables have one). False keeps every node.
+        Beyond the paper (default False: every node is kept, as the paper does): a non-root
+        node whose subtree holds every face of its shape (a wrapper such as ``RootNode`` or
+        ``Sketchfab_model > root``, or the object's own node under a file root; 41% of
+        synthetic cars and 79% of tables have one) is taken as the whole object, as the root
+        is: left out of the arrays, its children hung from the root, the root label in the
+        outputs (``PartData.whole_nodes``). Measured worse on 500 synthetic cars and 500
+        tables (node accuracy 0.348 -> 0.305 and 0.431 -> 0.339, right parents 0.375 -> 0.167
+        and 0.143 -> 0; docs/analysis.md), so it is off.
 
     Raises
     ------
