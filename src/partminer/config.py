@@ -353,8 +353,9 @@ class AnalysisConfig(StageConfig):
     embedding_norm: Any = None
     #: beyond the paper: standardise the network's inputs per dimension (False = the paper's raw x)
     standardize: bool = True
-    #: beyond the paper: weight of "parent = whole object" evidence in the hierarchy (1 = the paper)
-    root_weight: float = 0.1
+    #: weight of "parent = whole object" evidence in the hierarchy (1 = the paper; 0.1 measured
+    #: worse with learned labels in session 4, docs/analysis.md)
+    root_weight: float = 1.0
     #: relative change of the per-epoch objective below which the fit counts as converged
     tol: float = 1e-2
     #: torch threads during the fit (None = torch's default; 1 is fastest on a shared 2-core box)

@@ -201,10 +201,14 @@ class PartAnalyzer:
         small ones barely move. Tag accuracy on 150 synthetic cars, 8 epochs: 0.556 -> 0.621
         (seed 0), 0.411 -> 0.565 (seed 1) (docs/analysis.md).
     root_weight : float
-        Beyond the paper (1 = the paper): the weight of "parent = whole object" evidence when
-        the canonical hierarchy is taken from M (:func:`~partminer.analysis.hierarchy.hierarchy_parent_from_m`):
-        flat exports put parts directly under the root, which every hierarchy explains. 0.1:
-        with the ground-truth labels of 150 synthetic cars, right parents 0.708 -> 0.958.
+        The weight of "parent = whole object" evidence when the canonical hierarchy is taken
+        from M (:func:`~partminer.analysis.hierarchy.hierarchy_parent_from_m`; default 1 = the
+        paper): flat exports put parts directly under the root, which every hierarchy
+        explains. With the ground-truth labels of 150 synthetic cars, 0.1 raises right parents
+        from 0.708 to 0.958, but with learned labels it lets clusters of group nodes take the
+        root's place: on 500 cars / chairs / tables / airplanes (session 4) right parents at
+        1.0 vs 0.1 are 0.417 / 0.182 / 0.143 / 0.100 vs 0.375 / 0.000 / 0.143 / 0.100, so the
+        default went back to the paper's 1 (docs/analysis.md).
     n_threads : int or None
         ``torch.set_num_threads`` and numpy's BLAS threads (threadpoolctl) during fit (default 1: fastest on a shared 2-core machine;
         None: leave torch's setting).
@@ -247,7 +251,7 @@ class PartAnalyzer:
         merge_tagged: bool = True,
         embedding_norm: float | None = None,
         standardize: bool = True,
-        root_weight: float = 0.1,
+        root_weight: float = 1.0,
         tol: float = 1e-2,
         n_threads: int | None = 1,
         random_state: int | None = 0,

@@ -359,7 +359,7 @@ def ground_truth_evaluation(workspace, data, model, synth_root=None, gt=None) ->
         lpar = 0 if pg == 0 else t2l.get(pg)
         ok[gt_h.labels[g]] = bool(lg is not None and lpar is not None and int(lp[lg]) == lpar)
     oracle = {f"{w:g}": oracle_parent_recovery(gt_label, data.parent, gt_h, w)
-              for w in sorted({1.0, float(getattr(model, "root_weight", 1.0))})}
+              for w in sorted({0.1, 1.0, float(getattr(model, "root_weight", 1.0))})}
     names = set(data.tag_names)
     never = {}
     for g in present.tolist():
