@@ -343,3 +343,25 @@ def test_whole_object_nodes_take_the_root_label(tmp_path):
     assert fa.node.tolist() == [0, 1, 2, 3, 4]
     assert fa.label_name.tolist()[:3] == ["root", "root", "root"]
     assert fa.confidence.tolist()[:3] == [1.0, 1.0, 1.0]
+
+
+def test_cli_eval_analysis_prints_ground_truth_rows(monkeypatch, tmp_path):
+    from typer.testing import CliRunner
+
+    import partminer.evaluation.protocols as prot
+    from partminer.cli import app
+
+    rows = {"chance": 0.1, "lfd": 0.5, "x": 0.6, "no_ec": 0.7, "no_em": 0.75, "ours": 0.8}
+    res = {"category": "car", "n_shapes": 3, "n_nodes": 9, "n_tagged": 4,
+           "tag_accuracy": {**rows, "ours_label": 0.5, "no_em_label": 0.4, "supervised_rf": 0.9,
+                            "heldout_tag_noise": 0.25,
+                            "right_tags": {"n": 3, **rows, "ours": 0.875, "ours_label": 0.625}},
+           "nmi": {**rows, "ground_truth": {"x": 0.5, "ours": 0.625}},
+           "tag_frequency": {}}
+    monkeypatch.setattr(prot, "evaluate_analysis", lambda *a, **k: res)
+    r = CliRunner().invoke(app, ["eval", "analysis", str(tmp_path)])
+    assert r.exit_code == 0, r.output
+    lines = r.output.splitlines()
+    assert ("held-out tags wrong by the ground truth: 0.250; on the 3 rightly tagged: chance 0.100, "
+            "lfd 0.500, x 0.600, no_ec 0.700, no_em 0.750, ours 0.875, ours_label 0.625") in lines
+    assert "NMI against the ground-truth labels: x 0.500, ours 0.625" in lines

@@ -415,6 +415,15 @@ def eval_analysis_cmd(
         typer.echo(f"labeling of the collection (argmax label): ours {ta['ours_label']:.3f}, "
                    f"no_em {ta.get('no_em_label', float('nan')):.3f}; supervised reference "
                    f"(random forest on x) {ta.get('supervised_rf', float('nan')):.3f}")
+    rt = ta.get("right_tags")
+    if rt and rt.get("n"):
+        typer.echo(f"held-out tags wrong by the ground truth: {ta['heldout_tag_noise']:.3f}; on the "
+                   f"{rt['n']} rightly tagged: " + ", ".join(
+                       f"{r} {rt[r]:.3f}" for r in (*ROWS, "ours_label", "supervised_rf") if r in rt))
+    nm_gt = res.get("nmi", {}).get("ground_truth")
+    if nm_gt:
+        typer.echo("NMI against the ground-truth labels: " + ", ".join(
+            f"{r} {v:.3f}" for r, v in nm_gt.items()))
     typer.echo(f"{'tag':16s} {'init %':>7s} {'final %':>7s}")
     for t, v in res.get("tag_frequency", {}).items():
         typer.echo(f"{t:16s} {v['init']:7.1f} {v['final']:7.1f}")
