@@ -245,7 +245,9 @@ def hierarchy_parent_from_m(M, labels=None, root_weight: float = 1.0) -> np.ndar
     roof: root edges are weak evidence. With ``root_weight < 1`` a label keeps the root as its
     parent only when it has little evidence of any other parent. Measured with the
     ground-truth node labels of 150 synthetic cars (M by Eq. ``eqn:optm``): right parents
-    0.708 at 1, 0.833 at 0.5, 0.917 at 0.3, 0.958 at 0.1 (docs/analysis.md).
+    0.708 at 1, 0.833 at 0.5, 0.917 at 0.3, 0.958 at 0.1 (docs/analysis.md). With *learned*
+    labels a small weight lets a cluster of group nodes take the root's place, and 1 was as
+    good or better on four categories, so ``PartAnalyzer`` uses 1 by default (session 4).
     """
     M = np.array(M, dtype=np.float64, copy=True)
     labels = np.arange(M.shape[0]) if labels is None else np.asarray(labels, np.int64)
