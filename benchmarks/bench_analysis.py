@@ -77,6 +77,29 @@ def prepare_real(real: Path, work: Path, jobs: int | None):
     return ws
 
 
+PAPER_ROWS = ("chance", "lfd", "x", "no_ec", "no_em", "ours")
+
+
+def _row_means(results: dict, cats, path, rows, drop_missing: bool = False) -> dict:
+    """Mean over ``cats`` of ``results[cat][path...][row]`` for every row (missing and NaN
+    values skipped); a row with no value is None, or left out with ``drop_missing``."""
+    import numpy as np
+
+    out = {}
+    for row in rows:
+        v = []
+        for c in cats:
+            d = results[c]
+            for key in path:
+                d = (d or {}).get(key)
+            x = (d or {}).get(row)
+            if x is not None and x == x:
+                v.append(x)
+        if v or not drop_missing:
+            out[row] = float(np.mean(v)) if v else None
+    return out
+
+
 def summarise(results: dict) -> dict:
     """Means over the synthetic categories, and the paper's row-ordering check."""
     import numpy as np
@@ -85,36 +108,20 @@ def summarise(results: dict) -> dict:
             and c != "real_vehicles"]
     out = {}
     for key in ("tag_accuracy", "nmi"):
-        rows = {}
         extra = ("ours_label", "no_em_label", "supervised_rf") if key == "tag_accuracy" else ()
-        for row in ("chance", "lfd", "x", "no_ec", "no_em", "ours") + extra:
-            v = [(results[c].get(key) or {}).get(row) for c in cats]
-            v = [x for x in v if x is not None and x == x]
-            rows[row] = float(np.mean(v)) if v else None
-        out[key] = rows
-        r = rows
+        r = out[key] = _row_means(results, cats, (key,), PAPER_ROWS + extra)
         if all(r.get(k) is not None for k in ("ours", "no_em", "no_ec", "x", "lfd")):
             out[key + "_paper_order"] = bool(r["ours"] >= r["no_em"] >= r["no_ec"] >= max(r["x"], r["lfd"]))
     # beyond the paper (synthetic ground truth): the rows on the held-out parts whose tag is
     # right, the share of wrong held-out tags, and NMI against the ground-truth labels
-    right = {}
-    for row in ("chance", "lfd", "x", "no_ec", "no_em", "ours", "ours_label", "no_em_label",
-                "supervised_rf"):
-        v = [((results[c].get("tag_accuracy") or {}).get("right_tags") or {}).get(row) for c in cats]
-        v = [x for x in v if x is not None and x == x]
-        if v:
-            right[row] = float(np.mean(v))
+    right = _row_means(results, cats, ("tag_accuracy", "right_tags"),
+                       PAPER_ROWS + ("ours_label", "no_em_label", "supervised_rf"), drop_missing=True)
     if right:
         out["tag_accuracy_right_tags"] = right
         noise = [results[c]["tag_accuracy"].get("heldout_tag_noise") for c in cats]
         noise = [x for x in noise if x is not None]
         out["heldout_tag_noise"] = float(np.mean(noise)) if noise else None
-    nmi_gt = {}
-    for row in ("chance", "lfd", "x", "no_ec", "no_em", "ours"):
-        v = [((results[c].get("nmi") or {}).get("ground_truth") or {}).get(row) for c in cats]
-        v = [x for x in v if x is not None and x == x]
-        if v:
-            nmi_gt[row] = float(np.mean(v))
+    nmi_gt = _row_means(results, cats, ("nmi", "ground_truth"), PAPER_ROWS, drop_missing=True)
     if nmi_gt:
         out["nmi_ground_truth"] = nmi_gt
     pr = [results[c]["ground_truth"]["parent_recovery"] for c in cats if "ground_truth" in results[c]]
