@@ -148,9 +148,12 @@ def tag_accuracy_experiment(data, config=None, seed: int = 0, holdout: float = 0
     out: dict = {"n_heldout": int(n_out)}
     T = len(names)
     q = np.bincount(data.tags[train], minlength=T) / max(len(train), 1)
-    p = np.bincount(truth, minlength=T) / len(truth)
+
+    def chance(t):  # Σ_t q_t p_t: a guess from the training frequencies q, scored on t
+        return float((q * np.bincount(t, minlength=T) / len(t)).sum())
+
     if "chance" in rows:
-        out["chance"] = float((q * p).sum())
+        out["chance"] = chance(truth)
     pred: dict = {}
     if "lfd" in rows:
         pred["lfd"] = _nn_predict(data.features["lfd"], train, held, data.tags[train])
@@ -177,8 +180,7 @@ def tag_accuracy_experiment(data, config=None, seed: int = 0, holdout: float = 0
         out["right_tags"] = {"n": int(right.sum())}
         if right.any():
             if "chance" in out:
-                pr_ = np.bincount(truth[right], minlength=T) / right.sum()
-                out["right_tags"]["chance"] = float((q * pr_).sum())
+                out["right_tags"]["chance"] = chance(truth[right])
             for row, pr in pred.items():
                 out["right_tags"][row] = metrics.accuracy(pr[right], truth[right])
     logger.info("tag accuracy: %s", out)
