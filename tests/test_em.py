@@ -404,6 +404,57 @@ def test_near_pairs_with_projection_is_exact():
                                   near_pairs(x, 0.1, excl))
 
 
+def _near_data(seed=2):
+    """Three feature groups, 12 shapes; clusters of near copies plus pairs placed just inside
+    and just outside δ = 0.1 (the float64 boundary check decides those)."""
+    rng = np.random.default_rng(seed)
+    base = rng.normal(0, 1, (20, 60)).astype(np.float32)
+    x = np.concatenate([base, base + rng.normal(0, 0.02, base.shape).astype(np.float32),
+                        rng.normal(0, 1, (40, 60)).astype(np.float32)])
+    u = rng.normal(0, 1, 60)
+    u /= np.linalg.norm(u)
+    for k, r in enumerate((0.99999, 1.00001, 0.9999, 1.0001)):
+        x[60 + k] = x[k] + (np.sqrt(0.1 * r) * u).astype(np.float32)
+    x = x[rng.permutation(len(x))]
+    shape = np.sort(rng.integers(0, 12, len(x)))
+    excl = rng.random(len(x)) < 0.15
+    return [x[:, :50], x[:, 50:57], x[:, 57:]], x, shape, excl
+
+
+def test_near_relation_equals_near_pairs_on_every_batch():
+    from partminer.analysis.pairs import NearRelation, near_pairs, projection_basis
+
+    groups, x, shape, excl = _near_data()
+    want_all = {(i, j) for i in range(len(x)) for j in range(i + 1, len(x))
+                if not excl[i] and not excl[j]
+                and ((x[i].astype(np.float64) - x[j]) ** 2).sum() <= 0.1}
+    assert len(want_all) >= 12
+    for basis in (None, projection_basis(x, rank=8)):
+        rel = NearRelation(groups, 0.1, excl, shape, basis, tree_dims=4, chunk=7)
+        assert len(rel) == len(want_all)
+        rng = np.random.default_rng(3)
+        for _ in range(6):
+            shapes = rng.permutation(12)[:rng.integers(1, 12)]
+            idx = np.concatenate([np.flatnonzero(shape == s) for s in shapes])
+            got = rel.restrict(shapes, idx)
+            np.testing.assert_array_equal(got, near_pairs(x[idx], 0.1, excl[idx]))
+            glob = {tuple(sorted((int(idx[a]), int(idx[b])))) for a, b in got.tolist()}
+            inside = set(idx.tolist())
+            assert glob == {p for p in want_all if p[0] in inside and p[1] in inside}
+        # the whole set at once; restrict leaves no state behind
+        allidx = np.arange(len(x))
+        np.testing.assert_array_equal(rel.restrict(np.arange(12), allidx),
+                                      near_pairs(x, 0.1, excl))
+
+
+def test_near_relation_without_pairs():
+    from partminer.analysis.pairs import NearRelation
+
+    x = np.eye(5, dtype=np.float32) * 10
+    rel = NearRelation([x], 0.1, np.zeros(5, bool), np.array([0, 0, 1, 1, 2]))
+    assert len(rel) == 0 and rel.restrict([0, 2], [0, 1, 4]).shape == (0, 2)
+
+
 def _e_step_fixed_naive(dist, parent, log_m, lam_c, lam_m, p0, fixed, n_sweeps):
     """Reference for ``e_step(..., fixed=...)``: rows of fixed nodes one-hot and never updated,
     the other nodes one at a time in topological order (reads the fixed rows)."""

@@ -61,7 +61,8 @@ from .inputs import check_part_inputs  # noqa: F401  (re-exported)
 from .inputs import column_mean_std as _column_mean_std  # noqa: F401
 from .inputs import subset_shapes as _subset
 from .pairs import (  # noqa: F401
-    _unique_pairs, d_pairs, lineage_pairs, near_pairs, projection_basis, sample_s_pairs,
+    NearRelation, _unique_pairs, d_pairs, lineage_pairs, near_pairs, projection_basis,
+    sample_s_pairs,
 )
 
 logger = logging.getLogger(__name__)
@@ -394,11 +395,14 @@ class PartAnalyzer:
                 out.append(self.embedding_(self._tensors(feats, idx[s:s + chunk])))
         return torch.cat(out) if out else torch.zeros((0, self.embedding_.out_dim))
 
+    def _near_group_names(self):
+        groups = [k for k in self.feature_groups_ if self.near_groups is None or k in self.near_groups]
+        return groups or list(self.feature_groups_)
+
     def _near_x(self, feats, idx=None):
         """The raw x compared by the δ rule of S, for rows ``idx`` (all by default; the fit
         takes it batch by batch, never for all N nodes at once: 1 GB at 2,000 cars)."""
-        groups = [k for k in self.feature_groups_ if self.near_groups is None or k in self.near_groups]
-        groups = groups or list(self.feature_groups_)
+        groups = self._near_group_names()
         if idx is None:
             return np.concatenate([feats[k] for k in groups], 1)
         return np.concatenate([feats[k][idx] for k in groups], 1)
@@ -490,6 +494,12 @@ class PartAnalyzer:
         order = np.argsort(shape_local, kind="stable")
         starts = np.searchsorted(shape_local[order], np.arange(len(uniq_shapes) + 1))
         shape_nodes = [order[starts[i]:starts[i + 1]] for i in range(len(uniq_shapes))]
+        # the δ-rule near pairs of all nodes, once (each batch takes its own from them)
+        tn = time.perf_counter()
+        self._near = NearRelation([feats[k] for k in self._near_group_names()], self.delta,
+                                  par < 0, shape_local, self._basis)
+        logger.info("near pairs (delta=%g): %d in %.1fs", self.delta, len(self._near),
+                    time.perf_counter() - tn)
 
         # ---- initialisation (Sec. 4.2)
         self.embedding_ = part_embedding(self.feature_dims_, self.embedding_norm)  # Glorot
@@ -569,10 +579,10 @@ class PartAnalyzer:
                 acc["H"] += -float(np.where(q > 0, q * np.log(np.where(q > 0, q, 1)), 0).sum())
                 # ---- pairs
                 excl = ~nr
-                nx = self._near_x(raw)
-                s_pairs, near_rel = sample_s_pairs(tg[idx], nx, self.n_pairs, self.delta,
-                                                   rng, exclude=excl, basis=self._basis,
-                                                   balance=self.s_balance, mix=self.s_mix)
+                s_pairs, near_rel = sample_s_pairs(
+                    tg[idx], None, self.n_pairs, self.delta, rng, exclude=excl,
+                    balance=self.s_balance, mix=self.s_mix,
+                    near=self._near.restrict(perm[b0:b0 + self.batch_shapes], idx))
                 if self.d_lineage:
                     near_rel = np.concatenate([near_rel, lineage_pairs(lpar)])
                 dp = d_pairs(shape_local[idx], tg[idx], near_rel, excl, self.max_d_pairs, rng,
@@ -587,6 +597,7 @@ class PartAnalyzer:
                 dw = None
                 margin = self.margin
                 if self.d_margin == "scaled" and len(dp):
+                    nx = self._near_x(raw)
                     dx = np.sqrt(((nx[dp[:, 0]].astype(np.float64) - nx[dp[:, 1]]) ** 2).sum(1))
                     tau = max(float(np.median(dx)), 1e-12)
                     margin = torch.from_numpy((self.margin * np.minimum(1.0, dx / tau)).astype(np.float32))
@@ -644,7 +655,7 @@ class PartAnalyzer:
                 converged = False
             prev = total
 
-        self._basis = None
+        self._basis = self._near = None
         self.cluster_centers_ = self.centers_param_.detach().clone().numpy()
         del self.centers_param_
         self.M_ = M
@@ -682,8 +693,9 @@ class PartAnalyzer:
                 idx = np.concatenate([shape_nodes[s] for s in perm[b0:b0 + self.batch_shapes]])
                 nr = par[idx] >= 0
                 raw = self._rows(feats, idx)
-                sp, near = sample_s_pairs(tg[idx], self._near_x(raw), self.n_pairs, self.delta, rng, ~nr,
-                                          basis=self._basis, balance=self.s_balance, mix=self.s_mix)
+                sp, near = sample_s_pairs(
+                    tg[idx], None, self.n_pairs, self.delta, rng, ~nr, balance=self.s_balance,
+                    mix=self.s_mix, near=self._near.restrict(perm[b0:b0 + self.batch_shapes], idx))
                 if self.d_lineage:
                     near = np.concatenate([near, lineage_pairs(_local_parent(par, idx, N))])
                 dp = d_pairs(shape_local[idx], tg[idx], near, ~nr, self.max_d_pairs, rng,

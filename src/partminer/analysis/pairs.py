@@ -47,6 +47,109 @@ def near_pairs(x, delta, exclude=None, chunk=2048, basis=None, tree_dims=16):
     return np.concatenate(out).astype(np.int64) if out else np.zeros((0, 2), np.int64)
 
 
+class NearRelation:
+    """The δ-rule near pairs of all nodes of a fit, computed once and restricted to a
+    mini-batch on demand (the same pairs :func:`near_pairs` finds within the batch).
+
+    The fit's batches are random sets of whole shapes, drawn anew each epoch, so the near pairs
+    of a batch were found again for every batch of every epoch (0.1–0.4 s each: 1,200 times
+    in a 2,000-car fit, 4 of its 17 minutes). Here all pairs ``i < j`` with
+    ``||x_i − x_j||² ≤ δ`` are found once (31 s at 2,000 cars, 5.5 M pairs), without the
+    concatenated (N, S) copy of x (0.8 GB there): the projection and the distances are taken
+    group by group, in chunks.
+
+    Exactness: a k-d tree on the first ``tree_dims`` projected coordinates gives the candidates
+    (projections never lengthen distances), the full ``rank`` projected coordinates and then
+    the full float32 distances drop most of them, and a pair whose float32 distance is within
+    a relative 1e-3 of δ is decided by :func:`near_pairs`'s own float64 expression. The
+    relation restricted to a batch therefore equals ``near_pairs`` on that batch, pair for pair.
+
+    Parameters
+    ----------
+    groups : sequence of (N, s_k) float32
+        The feature groups compared by the δ rule, in the order the rule concatenates them.
+    delta : float
+    exclude : (N,) bool
+        Nodes never paired (roots).
+    shape_of : (N,) int
+        Shape number of every node, 0 .. n_shapes − 1 (batches are sets of whole shapes).
+    basis : (S, r) float, orthonormal columns (:func:`projection_basis`), or None
+        None (x narrower than the basis rank): the tree works on x itself.
+    """
+
+    def __init__(self, groups, delta, exclude, shape_of, basis=None, tree_dims=16, chunk=20000):
+        from scipy.spatial import cKDTree
+
+        groups = [np.asarray(g) for g in groups]
+        n = len(groups[0])
+        self.n = n
+        keep = ~np.asarray(exclude, bool)
+        dims = np.cumsum([0] + [g.shape[1] for g in groups])
+        if basis is None:
+            proj = np.concatenate(groups, 1).astype(np.float32)
+        else:
+            b = np.asarray(basis, np.float32)
+            proj = np.zeros((n, b.shape[1]), np.float32)
+            for s in range(0, n, chunk):
+                for k, g in enumerate(groups):
+                    proj[s:s + chunk] += np.asarray(g[s:s + chunk], np.float32) @ b[dims[k]:dims[k + 1]]
+        rows = np.flatnonzero(keep)
+        # a wider margin than near_pairs' for the float32 rounding of the projected coordinates
+        radius = np.sqrt(delta) * (1 + 1e-3) + 1e-4
+        cand = cKDTree(proj[rows, :tree_dims]).query_pairs(radius, output_type="ndarray")
+        cand = rows[cand] if len(cand) else np.zeros((0, 2), np.int64)
+        out = []
+        for s in range(0, len(cand), 10 * chunk):
+            c = cand[s:s + 10 * chunk]
+            c = c[((proj[c[:, 0]] - proj[c[:, 1]]) ** 2).sum(1) <= radius ** 2]
+            for t in range(0, len(c), chunk):
+                cc = c[t:t + chunk]
+                d2 = np.zeros(len(cc), np.float32)
+                for g in groups:
+                    d2 += ((g[cc[:, 0]] - g[cc[:, 1]]) ** 2).sum(1)
+                near = d2 < delta * (1 - 1e-3)
+                edge = np.flatnonzero(np.abs(d2 - delta) <= 1e-3 * delta)
+                if len(edge):
+                    a, z = cc[edge, 0], cc[edge, 1]
+                    xa = np.concatenate([g[a] for g in groups], 1).astype(np.float32)
+                    xz = np.concatenate([g[z] for g in groups], 1).astype(np.float32)
+                    near[edge] = ((xa.astype(np.float64) - xz) ** 2).sum(1) <= delta
+                out.append(cc[near])
+        del cand, proj
+        pairs = np.concatenate(out) if out else np.zeros((0, 2), np.int64)
+        i, j = np.minimum(pairs[:, 0], pairs[:, 1]), np.maximum(pairs[:, 0], pairs[:, 1])
+        shape_of = np.asarray(shape_of, np.int64)
+        si = shape_of[i]
+        o = np.argsort(si, kind="stable")
+        idt = np.int32 if n < 2**31 else np.int64
+        self._i, self._j = i[o].astype(idt), j[o].astype(idt)
+        self._ptr = np.searchsorted(si[o], np.arange(int(shape_of.max(initial=-1)) + 2))
+        self._local = np.full(n, -1, np.int64)
+
+    def __len__(self):
+        return len(self._i)
+
+    def restrict(self, shapes, idx):
+        """Near pairs among the nodes ``idx`` (all nodes of the shapes ``shapes``), in the
+        batch's local numbering (positions in ``idx``): (m, 2) int64, ``i < j``, sorted by
+        (i, j), as :func:`near_pairs` returns them."""
+        idx = np.asarray(idx, np.int64)
+        self._local[idx] = np.arange(len(idx))
+        try:
+            shapes = np.asarray(shapes, np.int64)
+            lo, hi = self._ptr[shapes], self._ptr[shapes + 1]
+            ln = hi - lo
+            sel = np.repeat(lo - np.concatenate([[0], np.cumsum(ln)[:-1]]), ln) + np.arange(ln.sum())
+            a, b = self._local[self._i[sel]], self._local[self._j[sel]]
+            m = (a >= 0) & (b >= 0)
+            a, b = a[m], b[m]
+        finally:
+            self._local[idx] = -1
+        r, c = np.minimum(a, b), np.maximum(a, b)
+        o = np.lexsort((c, r))
+        return np.stack([r[o], c[o]], 1).astype(np.int64)
+
+
 def projection_basis(x, rank=32, sample=5000, seed=0):
     """(S, r) orthonormal basis of the top principal directions of ``x`` (for :func:`near_pairs`)."""
     x = np.asarray(x, np.float32)
@@ -62,7 +165,7 @@ def projection_basis(x, rank=32, sample=5000, seed=0):
 
 
 def sample_s_pairs(tags, x, n_pairs, delta, rng, exclude=None, basis=None, balance="pairs",
-                   mix="union"):
+                   mix="union", near=None):
     """Sample the set S of Eq. ``eq:Es`` within a mini-batch.
 
     Candidates: every pair of distinct nodes with the same tag, and every pair with
@@ -87,6 +190,8 @@ def sample_s_pairs(tags, x, n_pairs, delta, rng, exclude=None, basis=None, balan
         most of the draws. ``"tagged"`` (beyond the paper's letter, after its "we extract all
         tagged parts and sample pairs from them"): ``n_pairs`` same-tag pairs, plus at most
         ``n_pairs`` near pairs drawn separately.
+    near : (m, 2) int, optional
+        The near pairs, already known (:meth:`NearRelation.restrict`); ``x`` is then unused.
 
     Returns
     -------
@@ -94,7 +199,10 @@ def sample_s_pairs(tags, x, n_pairs, delta, rng, exclude=None, basis=None, balan
     near : (m, 2) int64
         Every near pair ``i < j`` (used to keep S pairs out of D).
     """
-    near = near_pairs(x, delta, exclude, basis=basis)
+    if near is None:
+        near = near_pairs(x, delta, exclude, basis=basis)
+    else:
+        near = np.asarray(near, np.int64).reshape(-1, 2)
     ni, nj = near[:, 0], near[:, 1]
     tagged = np.flatnonzero((tags >= 0) if exclude is None else (tags >= 0) & ~exclude)
     t_sorted = tagged[np.argsort(tags[tagged], kind="stable")]
