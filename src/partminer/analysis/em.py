@@ -359,14 +359,25 @@ class PartAnalyzer:
             raise NotFittedError("PartAnalyzer is not fitted: call fit() or PartAnalyzer.load()")
 
     # ------------------------------------------------------------------ helpers
-    def _tensors(self, feats, idx=None):
+    def _tensors(self, feats, idx=None, inplace=False):
         """Network inputs of rows ``idx`` (all rows when None; standardised when
-        ``standardize``)."""
+        ``standardize``). ``inplace``: ``feats`` is a gathered copy (:meth:`_rows`) that may be
+        standardised in place (the same float32 values, without two temporaries per group)."""
         rows = feats if idx is None else self._rows(feats, idx)
         mean = getattr(self, "input_mean_", None)
         if not mean:
             return {k: torch.from_numpy(np.ascontiguousarray(rows[k])) for k in self.feature_groups_}
         sc = self.input_scale_
+        if inplace or idx is not None:
+            out = {}
+            for k in self.feature_groups_:
+                r = rows[k]
+                if r.dtype != np.float32 or not r.flags.writeable or not r.flags.c_contiguous:
+                    r = np.array(r, dtype=np.float32, order="C")  # a copy
+                np.subtract(r, mean[k], out=r)
+                np.divide(r, sc[k], out=r)
+                out[k] = torch.from_numpy(r)
+            return out
         return {k: torch.from_numpy((rows[k] - mean[k]) / sc[k]) for k in self.feature_groups_}
 
     @staticmethod
@@ -563,7 +574,8 @@ class PartAnalyzer:
                 ldepth = depth[idx]
                 levels = tree_levels(lpar, ldepth)
                 raw = self._rows(feats, idx)
-                xb = self._tensors(raw)
+                nx = self._near_x(raw) if self.d_margin == "scaled" else None
+                xb = self._tensors(raw, inplace=True)  # raw is standardised in place
                 # ---- E-step (Eq. eqn:clustering). f is computed once with its graph: the
                 # parameters do not change before the first M-step, which reuses it
                 f_first = self.embedding_(xb)
@@ -597,7 +609,6 @@ class PartAnalyzer:
                 dw = None
                 margin = self.margin
                 if self.d_margin == "scaled" and len(dp):
-                    nx = self._near_x(raw)
                     dx = np.sqrt(((nx[dp[:, 0]].astype(np.float64) - nx[dp[:, 1]]) ** 2).sum(1))
                     tau = max(float(np.median(dx)), 1e-12)
                     margin = torch.from_numpy((self.margin * np.minimum(1.0, dx / tau)).astype(np.float32))
@@ -700,7 +711,7 @@ class PartAnalyzer:
                     near = np.concatenate([near, lineage_pairs(_local_parent(par, idx, N))])
                 dp = d_pairs(shape_local[idx], tg[idx], near, ~nr, self.max_d_pairs, rng,
                              sampling=self.d_sampling)
-                xb = self._tensors(raw)
+                xb = self._tensors(raw, inplace=True)
                 (sp, sw), dp = _unique_pairs(sp), torch.from_numpy(dp)
                 for _s in range(self.m_steps):
                     if done >= self.warmup_steps:
