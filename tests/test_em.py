@@ -354,6 +354,18 @@ def test_standardised_inputs_by_hand(toy_fit):
         expect = (v[idx] - v.mean(0)) / np.where(sd > 1e-8, sd, 1.0)
         got = a._tensors({g: np.asarray(feats[g], np.float32) for g in feats}, idx)[k].numpy()
         np.testing.assert_allclose(got, expect, rtol=1e-4, atol=1e-4)
+    # the in-place path gives the same float32 values as the out-of-place one, and leaves the
+    # caller's arrays alone unless handed a gathered copy
+    f32 = {g: np.asarray(feats[g], np.float32).copy() for g in feats}
+    before = {g: v.copy() for g, v in f32.items()}
+    mean, sc = a.input_mean_, a.input_scale_
+    ref = {k: (f32[k] - mean[k]) / sc[k] for k in a.feature_groups_}
+    whole = a._tensors(f32)
+    gathered = a._tensors(a._rows(f32, np.arange(len(f32[a.feature_groups_[0]]))), inplace=True)
+    for k in a.feature_groups_:
+        np.testing.assert_array_equal(whole[k].numpy(), ref[k])
+        np.testing.assert_array_equal(gathered[k].numpy(), ref[k])
+        np.testing.assert_array_equal(f32[k], before[k])
     raw = PartAnalyzer(standardize=False)
     raw.feature_groups_ = a.feature_groups_
     raw._fit_input_scaling(feats)
