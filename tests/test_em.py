@@ -467,6 +467,39 @@ def test_near_relation_without_pairs():
     assert len(rel) == 0 and rel.restrict([0, 2], [0, 1, 4]).shape == (0, 2)
 
 
+def test_fit_with_and_without_the_near_pair_cache_is_the_same(monkeypatch):
+    import partminer.analysis.em as em_mod
+
+    feats, si, par, tg, _ = toy_repository(6, seed=2)
+    kw = dict(n_clusters=4, n_epochs=2, warmup_steps=30, n_threads=1, random_state=5)
+    a = PartAnalyzer(**kw).fit(feats, si, par, tg, TOY_TAGS)
+    monkeypatch.setattr(em_mod, "NEAR_CACHE_MAX_CANDIDATES", -1)  # every batch finds its own
+    b = PartAnalyzer(**kw).fit(feats, si, par, tg, TOY_TAGS)
+    assert [h["n_s_pairs"] for h in a.history_] == [h["n_s_pairs"] for h in b.history_]
+    assert a.history_[-1]["Es"] == b.history_[-1]["Es"]
+    np.testing.assert_array_equal(a.proba_, b.proba_)
+
+
+def test_near_candidate_estimate():
+    from scipy.spatial import cKDTree
+
+    from partminer.analysis.pairs import NearRelation
+
+    groups, x, shape, excl = _near_data()
+    keep = np.flatnonzero(~excl)
+    exact = len(cKDTree(x[keep][:, :16]).query_pairs(np.sqrt(0.1) * (1 + 1e-3) + 1e-4))
+    assert NearRelation.estimate_candidates(groups, 0.1, excl) == exact
+    # a sample: unbiased, so the mean over seeds is near the full count
+    rng = np.random.default_rng(0)
+    big = np.repeat(rng.normal(0, 1, (300, 5)), 4, axis=0) + rng.normal(0, 0.01, (1200, 5))
+    big = big.astype(np.float32)
+    none = np.zeros(len(big), bool)
+    full = NearRelation.estimate_candidates([big], 0.1, none, tree_dims=5)
+    est = np.mean([NearRelation.estimate_candidates([big], 0.1, none, tree_dims=5, sample=600, seed=s)
+                   for s in range(20)])
+    assert full >= 1800 and abs(est - full) < 0.1 * full
+
+
 def _e_step_fixed_naive(dist, parent, log_m, lam_c, lam_m, p0, fixed, n_sweeps):
     """Reference for ``e_step(..., fixed=...)``: rows of fixed nodes one-hot and never updated,
     the other nodes one at a time in topological order (reads the fixed rows)."""

@@ -67,6 +67,11 @@ from .pairs import (  # noqa: F401
 
 logger = logging.getLogger(__name__)
 
+#: the δ-rule near pairs are cached for the whole fit (:class:`~.pairs.NearRelation`) when its
+#: estimated k-d tree candidates are at most this many (16 bytes each while it is built; 2,000
+#: cars: 12 M); beyond, each batch finds its own (the same pairs, slower)
+NEAR_CACHE_MAX_CANDIDATES = 40_000_000
+
 FEATURE_GROUPS: tuple[str, ...] = tuple(PART_TOWERS)
 
 
@@ -418,6 +423,10 @@ class PartAnalyzer:
             return np.concatenate([feats[k] for k in groups], 1)
         return np.concatenate([feats[k][idx] for k in groups], 1)
 
+    def _batch_near(self, shapes, idx):
+        """The batch's near pairs from the fit's cache, or None (no cache: found per batch)."""
+        return None if self._near is None else self._near.restrict(shapes, idx)
+
     def _dist(self, fx, centers):
         """(n, L) L1 distances, column 0 (root) = 0 (ignored by the E-step)."""
         d = torch.cdist(fx, centers, p=1)
@@ -507,10 +516,18 @@ class PartAnalyzer:
         shape_nodes = [order[starts[i]:starts[i + 1]] for i in range(len(uniq_shapes))]
         # the δ-rule near pairs of all nodes, once (each batch takes its own from them)
         tn = time.perf_counter()
-        self._near = NearRelation([feats[k] for k in self._near_group_names()], self.delta,
-                                  par < 0, shape_local, self._basis)
-        logger.info("near pairs (delta=%g): %d in %.1fs", self.delta, len(self._near),
-                    time.perf_counter() - tn)
+        near_groups = [feats[k] for k in self._near_group_names()]
+        est = NearRelation.estimate_candidates(near_groups, self.delta, par < 0, self._basis,
+                                               seed=seed_b)
+        if est <= NEAR_CACHE_MAX_CANDIDATES:
+            self._near = NearRelation(near_groups, self.delta, par < 0, shape_local, self._basis)
+            logger.info("near pairs (delta=%g): %d in %.1fs", self.delta, len(self._near),
+                        time.perf_counter() - tn)
+        else:
+            self._near = None
+            logger.info("near pairs: about %.3g candidates, above NEAR_CACHE_MAX_CANDIDATES; "
+                        "found batch by batch", est)
+        del near_groups
 
         # ---- initialisation (Sec. 4.2)
         self.embedding_ = part_embedding(self.feature_dims_, self.embedding_norm)  # Glorot
@@ -574,7 +591,8 @@ class PartAnalyzer:
                 ldepth = depth[idx]
                 levels = tree_levels(lpar, ldepth)
                 raw = self._rows(feats, idx)
-                nx = self._near_x(raw) if self.d_margin == "scaled" else None
+                nx = self._near_x(raw) if self.d_margin == "scaled" or self._near is None else None
+                near_b = self._batch_near(perm[b0:b0 + self.batch_shapes], idx)
                 xb = self._tensors(raw, inplace=True)  # raw is standardised in place
                 # ---- E-step (Eq. eqn:clustering). f is computed once with its graph: the
                 # parameters do not change before the first M-step, which reuses it
@@ -592,9 +610,8 @@ class PartAnalyzer:
                 # ---- pairs
                 excl = ~nr
                 s_pairs, near_rel = sample_s_pairs(
-                    tg[idx], None, self.n_pairs, self.delta, rng, exclude=excl,
-                    balance=self.s_balance, mix=self.s_mix,
-                    near=self._near.restrict(perm[b0:b0 + self.batch_shapes], idx))
+                    tg[idx], nx, self.n_pairs, self.delta, rng, exclude=excl, basis=self._basis,
+                    balance=self.s_balance, mix=self.s_mix, near=near_b)
                 if self.d_lineage:
                     near_rel = np.concatenate([near_rel, lineage_pairs(lpar)])
                 dp = d_pairs(shape_local[idx], tg[idx], near_rel, excl, self.max_d_pairs, rng,
@@ -704,9 +721,11 @@ class PartAnalyzer:
                 idx = np.concatenate([shape_nodes[s] for s in perm[b0:b0 + self.batch_shapes]])
                 nr = par[idx] >= 0
                 raw = self._rows(feats, idx)
+                near_b = self._batch_near(perm[b0:b0 + self.batch_shapes], idx)
                 sp, near = sample_s_pairs(
-                    tg[idx], None, self.n_pairs, self.delta, rng, ~nr, balance=self.s_balance,
-                    mix=self.s_mix, near=self._near.restrict(perm[b0:b0 + self.batch_shapes], idx))
+                    tg[idx], self._near_x(raw) if near_b is None else None, self.n_pairs,
+                    self.delta, rng, ~nr, basis=self._basis, balance=self.s_balance,
+                    mix=self.s_mix, near=near_b)
                 if self.d_lineage:
                     near = np.concatenate([near, lineage_pairs(_local_parent(par, idx, N))])
                 dp = d_pairs(shape_local[idx], tg[idx], near, ~nr, self.max_d_pairs, rng,

@@ -129,6 +129,30 @@ class NearRelation:
     def __len__(self):
         return len(self._i)
 
+    @staticmethod
+    def estimate_candidates(groups, delta, exclude, basis=None, tree_dims=16, sample=20000, seed=0):
+        """Expected number of k-d tree candidates of :class:`NearRelation` (the size of its
+        largest temporary, 16 bytes each), from a random sample of ``sample`` nodes: a pair
+        survives node sampling with probability (m / n)², so the sample's count times
+        (n / m)² is unbiased. Exact (the count itself) when the sample is every node.
+
+        Cross-shape near pairs grow with the square of the collection (2,000 cars: 12 M
+        candidates; 10,000 would be about 300 M), so a fit checks this before caching."""
+        groups = [np.asarray(g) for g in groups]
+        keep = np.flatnonzero(~np.asarray(exclude, bool))
+        n = len(keep)
+        if n < 2:
+            return 0.0
+        m = min(n, int(sample))
+        rows = keep if m == n else np.sort(np.random.default_rng(seed).choice(keep, m, replace=False))
+        x = np.concatenate([g[rows] for g in groups], 1).astype(np.float32)
+        proj = x if basis is None else x @ np.asarray(basis, np.float32)
+        from scipy.spatial import cKDTree
+
+        radius = np.sqrt(delta) * (1 + 1e-3) + 1e-4
+        c = len(cKDTree(proj[:, :tree_dims]).query_pairs(radius, output_type="ndarray"))
+        return float(c) * (n / m) ** 2
+
     def restrict(self, shapes, idx):
         """Near pairs among the nodes ``idx`` (all nodes of the shapes ``shapes``), in the
         batch's local numbering (positions in ``idx``): (m, 2) int64, ``i < j``, sorted by
