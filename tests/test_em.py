@@ -467,6 +467,7 @@ def test_near_relation_without_pairs():
     assert len(rel) == 0 and rel.restrict([0, 2], [0, 1, 4]).shape == (0, 2)
 
 
+@pytest.mark.filterwarnings("ignore::partminer.errors.ConvergenceWarning")
 def test_fit_with_and_without_the_near_pair_cache_is_the_same(monkeypatch):
     import partminer.analysis.em as em_mod
 
