@@ -71,6 +71,9 @@ logger = logging.getLogger(__name__)
 #: estimated k-d tree candidates are at most this many (16 bytes each while it is built; 2,000
 #: cars: 12 M); beyond, each batch finds its own (the same pairs, slower)
 NEAR_CACHE_MAX_CANDIDATES = 40_000_000
+#: nodes sampled for that estimate; a fit with no more non-root nodes than this skips it (the
+#: estimate would be the relation's own k-d tree search, done twice)
+NEAR_ESTIMATE_SAMPLE = 20_000
 
 FEATURE_GROUPS: tuple[str, ...] = tuple(PART_TOWERS)
 
@@ -517,8 +520,9 @@ class PartAnalyzer:
         # the δ-rule near pairs of all nodes, once (each batch takes its own from them)
         tn = time.perf_counter()
         near_groups = [feats[k] for k in self._near_group_names()]
-        est = NearRelation.estimate_candidates(near_groups, self.delta, par < 0, self._basis,
-                                               seed=seed_b)
+        est = 0.0 if int((par >= 0).sum()) <= NEAR_ESTIMATE_SAMPLE else \
+            NearRelation.estimate_candidates(near_groups, self.delta, par < 0, self._basis,
+                                             sample=NEAR_ESTIMATE_SAMPLE, seed=seed_b)
         if est <= NEAR_CACHE_MAX_CANDIDATES:
             self._near = NearRelation(near_groups, self.delta, par < 0, shape_local, self._basis)
             logger.info("near pairs (delta=%g): %d in %.1fs", self.delta, len(self._near),
@@ -833,7 +837,7 @@ class PartAnalyzer:
             excl = par[idx] < 0
             sp, near = sample_s_pairs(tg[idx], self._near_x(feats, idx), self.n_pairs, self.delta, rng, excl)
             dp = d_pairs(sl[idx], tg[idx], near, excl, self.max_d_pairs, rng,
-                             sampling=self.d_sampling)
+                         sampling=self.d_sampling)
             fb = fx[idx]
             if len(sp):
                 es += float((fb[sp[:, 0]] - fb[sp[:, 1]]).abs().sum())

@@ -8,6 +8,35 @@ import numpy as np
 import torch
 
 
+def _exactly_near(xa, xb, delta):
+    """The δ rule decided in float64 on float32 rows: the one expression both
+    :func:`near_pairs` and :class:`NearRelation` use, so that they agree pair for pair."""
+    return ((xa.astype(np.float64) - xb) ** 2).sum(1) <= delta
+
+
+def _cache_radius(delta):
+    """k-d tree radius of :class:`NearRelation` (wider than ``near_pairs``' margin, for the
+    float32 rounding of coordinates projected group by group)."""
+    return np.sqrt(delta) * (1 + 1e-3) + 1e-4
+
+
+def _project(groups, basis, rows=None, chunk=20000):
+    """Rows ``rows`` (all when None) of the concatenated ``groups`` projected on ``basis``, as
+    (n, r) float32, group by group in chunks, without the concatenated copy; ``basis`` None:
+    the concatenation itself."""
+    rows = np.arange(len(groups[0])) if rows is None else np.asarray(rows)
+    if basis is None:
+        return np.concatenate([g[rows] for g in groups], 1).astype(np.float32)
+    b = np.asarray(basis, np.float32)
+    dims = np.cumsum([0] + [g.shape[1] for g in groups])
+    proj = np.zeros((len(rows), b.shape[1]), np.float32)
+    for s in range(0, len(rows), chunk):
+        r = rows[s:s + chunk]
+        for k, g in enumerate(groups):
+            proj[s:s + chunk] += np.asarray(g[r], np.float32) @ b[dims[k]:dims[k + 1]]
+    return proj
+
+
 def near_pairs(x, delta, exclude=None, chunk=2048, basis=None, tree_dims=16):
     """All pairs ``i < j`` with ``||x_i − x_j||² ≤ δ`` (chunked: memory O(chunk · n)).
 
@@ -32,7 +61,7 @@ def near_pairs(x, delta, exclude=None, chunk=2048, basis=None, tree_dims=16):
         r, c = np.minimum(cand[:, 0], cand[:, 1]), np.maximum(cand[:, 0], cand[:, 1])
         m = keep[r] & keep[c]
         r, c = r[m], c[m]
-        exact = ((x[r].astype(np.float64) - x[c]) ** 2).sum(1) <= delta
+        exact = _exactly_near(x[r], x[c], delta)
         r, c = r[exact], c[exact]
         o = np.lexsort((c, r))
         return np.stack([r[o], c[o]], 1).astype(np.int64)
@@ -84,18 +113,9 @@ class NearRelation:
         n = len(groups[0])
         self.n = n
         keep = ~np.asarray(exclude, bool)
-        dims = np.cumsum([0] + [g.shape[1] for g in groups])
-        if basis is None:
-            proj = np.concatenate(groups, 1).astype(np.float32)
-        else:
-            b = np.asarray(basis, np.float32)
-            proj = np.zeros((n, b.shape[1]), np.float32)
-            for s in range(0, n, chunk):
-                for k, g in enumerate(groups):
-                    proj[s:s + chunk] += np.asarray(g[s:s + chunk], np.float32) @ b[dims[k]:dims[k + 1]]
+        proj = _project(groups, basis, chunk=chunk)
         rows = np.flatnonzero(keep)
-        # a wider margin than near_pairs' for the float32 rounding of the projected coordinates
-        radius = np.sqrt(delta) * (1 + 1e-3) + 1e-4
+        radius = _cache_radius(delta)
         cand = cKDTree(proj[rows, :tree_dims]).query_pairs(radius, output_type="ndarray")
         cand = rows[cand] if len(cand) else np.zeros((0, 2), np.int64)
         out = []
@@ -113,7 +133,7 @@ class NearRelation:
                     a, z = cc[edge, 0], cc[edge, 1]
                     xa = np.concatenate([g[a] for g in groups], 1).astype(np.float32)
                     xz = np.concatenate([g[z] for g in groups], 1).astype(np.float32)
-                    near[edge] = ((xa.astype(np.float64) - xz) ** 2).sum(1) <= delta
+                    near[edge] = _exactly_near(xa, xz, delta)
                 out.append(cc[near])
         del cand, proj
         pairs = np.concatenate(out) if out else np.zeros((0, 2), np.int64)
@@ -145,12 +165,10 @@ class NearRelation:
             return 0.0
         m = min(n, int(sample))
         rows = keep if m == n else np.sort(np.random.default_rng(seed).choice(keep, m, replace=False))
-        x = np.concatenate([g[rows] for g in groups], 1).astype(np.float32)
-        proj = x if basis is None else x @ np.asarray(basis, np.float32)
+        proj = _project(groups, basis, rows)
         from scipy.spatial import cKDTree
 
-        radius = np.sqrt(delta) * (1 + 1e-3) + 1e-4
-        c = len(cKDTree(proj[:, :tree_dims]).query_pairs(radius, output_type="ndarray"))
+        c = len(cKDTree(proj[:, :tree_dims]).query_pairs(_cache_radius(delta), output_type="ndarray"))
         return float(c) * (n / m) ** 2
 
     def restrict(self, shapes, idx):
