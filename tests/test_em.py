@@ -197,6 +197,44 @@ def test_d_lineage_keeps_ancestor_descendant_pairs_out_of_d():
     assert {tuple(p) for p in dp.tolist()} == {(1, 4), (2, 3), (2, 4), (3, 4)}
 
 
+def test_sibling_leaf_pairs_against_a_loop():
+    from partminer.analysis.pairs import sibling_leaf_pairs
+
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        n = int(rng.integers(2, 40))
+        parent = np.array([-1] + [int(rng.integers(0, i)) for i in range(1, n)])
+        parent[rng.random(n) < 0.1] = -1  # a forest: several roots
+        pairs = rng.integers(0, n, (60, 2))
+        kids = {i: [j for j in range(n) if parent[j] == i] for i in range(n)}
+        want = [parent[a] >= 0 and parent[a] == parent[b] and not kids[a] and not kids[b]
+                for a, b in pairs.tolist()]
+        assert sibling_leaf_pairs(pairs, parent).tolist() == want
+    # root 0 -> 1 -> {2, 3}, 0 -> 4; 1 is inner, so (1, 4) are siblings but not both leaves
+    got = sibling_leaf_pairs(np.array([[2, 3], [1, 4], [2, 4], [3, 2]]), np.array([-1, 0, 1, 1, 0]))
+    assert got.tolist() == [True, False, False, True]
+
+
+def test_d_sibling_leaves_false_keeps_sibling_leaves_out_of_d():
+    from partminer.analysis.pairs import sibling_leaf_pairs
+
+    _, si, _, tg, _ = toy_repository(3, tag_rate=0.0, seed=1)
+    # each shape: root r, body b <- r, then c and w1..w4 <- b, t1..t4 <- r (all leaves)
+    one = np.array([-1, 0, 1, 1, 0, 1, 0, 1, 0, 1, 0])
+    lpar = np.concatenate([np.where(one >= 0, one + 11 * s, -1) for s in range(3)])
+    nx = np.random.default_rng(0).normal(0, 10, (len(si), 5))  # no pair within δ
+    got = {}
+    for keep in (True, False):
+        a = PartAnalyzer(d_sibling_leaves=keep, max_d_pairs=0)
+        a._basis = None
+        got[keep] = a._batch_pairs(tg, nx, None, lpar, si, np.random.default_rng(0))[1]
+    every = {tuple(p) for p in got[True].tolist()}
+    assert len(every) == 3 * (10 * 9 // 2)  # all same-shape non-root pairs (no tags, no near pairs)
+    sib = sibling_leaf_pairs(got[True], lpar)
+    assert int(sib.sum()) == 3 * (5 * 4 // 2 + 4 * 3 // 2)
+    assert {tuple(p) for p in got[False].tolist()} == {tuple(p) for p in got[True][~sib].tolist()}
+
+
 def test_sampled_d_pairs_are_a_uniform_subset_of_the_enumerated_set():
     rng = np.random.default_rng(5)
     sizes = [30, 12, 1, 25]
@@ -550,6 +588,7 @@ def test_median_centers_by_hand_and_minimises_l1():
 @pytest.mark.parametrize("over", [{"tag_clamp": True}, {"d_weight": "all"}, {"d_sampling": "pairs"}, {"d_weight": "tagged"},
                                   {"center_update": "adam"}, {"center_update": "median_batch"},
                                   {"s_balance": "tag"}, {"s_mix": "tagged"}, {"d_lineage": True},
+                                  {"d_sibling_leaves": False},
                                   {"d_margin": "scaled"}, {"merge_tagged": False},
                                   {"embedding_norm": 50.0}])
 def test_switches_run_and_clamp_keeps_tags(over):

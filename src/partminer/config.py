@@ -340,6 +340,9 @@ class AnalysisConfig(StageConfig):
     s_mix: str = "union"
     #: beyond the paper: keep (ancestor, descendant) pairs, which share geometry, out of D
     d_lineage: bool = False
+    #: False (beyond the paper) keeps pairs of sibling leaves, mostly fragments of one part in
+    #: exploded exports, out of D (True = the paper)
+    d_sibling_leaves: bool = True
     #: beyond the paper (measured, docs/analysis.md): "nodes" subsamples D with shapes in
     #: proportion to their node count ("pairs" = every same-shape pair equally likely, the paper)
     d_sampling: str = "nodes"

@@ -62,7 +62,7 @@ from .inputs import column_mean_std as _column_mean_std  # noqa: F401
 from .inputs import subset_shapes as _subset
 from .pairs import (  # noqa: F401
     NearRelation, _unique_pairs, d_pairs, lineage_pairs, near_pairs, projection_basis,
-    sample_s_pairs,
+    sample_s_pairs, sibling_leaf_pairs,
 )
 
 logger = logging.getLogger(__name__)
@@ -180,6 +180,11 @@ class PartAnalyzer:
     d_lineage : bool
         Beyond the paper (default False): (ancestor, descendant) pairs, which share geometry,
         are kept out of D. Measured not better.
+    d_sibling_leaves : bool
+        Whether D keeps pairs of two leaves with the same parent (True = the paper). Beyond
+        the paper, False keeps them out: on synthetic repositories most sibling leaves are
+        fragments of one part (an exploded export: 60–99% of sibling-leaf pairs share their
+        ground-truth label in groups of 16 or more children), which Ed would push apart.
     d_sampling : "nodes" or "pairs"
         How D is subsampled to ``max_d_pairs`` (:func:`d_pairs`): every same-shape pair
         equally likely (``"pairs"``, the paper's sum over D, so a shape weighs with the square
@@ -255,6 +260,7 @@ class PartAnalyzer:
         s_balance: str = "pairs",
         s_mix: str = "union",
         d_lineage: bool = False,
+        d_sibling_leaves: bool = True,
         d_sampling: str = "nodes",
         d_margin: str = "fixed",
         merge_tagged: bool = True,
@@ -292,6 +298,7 @@ class PartAnalyzer:
         self.s_balance = s_balance
         self.s_mix = s_mix
         self.d_lineage = d_lineage
+        self.d_sibling_leaves = d_sibling_leaves
         self.d_sampling = d_sampling
         self.d_margin = d_margin
         self.merge_tagged = merge_tagged
@@ -306,7 +313,7 @@ class PartAnalyzer:
     _PARAMS = (
         "n_clusters", "lambda_c", "lambda_s", "lambda_d", "lambda_m", "delta", "margin",
         "n_sweeps", "eta", "eps", "batch_shapes", "n_pairs", "max_d_pairs", "n_epochs",
-        "learning_rate", "center_learning_rate", "m_steps", "warmup_steps", "init_centers", "near_groups", "tag_clamp", "d_weight", "center_update", "s_balance", "s_mix", "d_lineage", "d_sampling", "d_margin", "merge_tagged", "embedding_norm", "standardize", "root_weight", "tol", "n_threads", "random_state",
+        "learning_rate", "center_learning_rate", "m_steps", "warmup_steps", "init_centers", "near_groups", "tag_clamp", "d_weight", "center_update", "s_balance", "s_mix", "d_lineage", "d_sibling_leaves", "d_sampling", "d_margin", "merge_tagged", "embedding_norm", "standardize", "root_weight", "tol", "n_threads", "random_state",
     )
 
     def get_params(self, deep: bool = True) -> dict[str, Any]:
@@ -429,6 +436,23 @@ class PartAnalyzer:
     def _batch_near(self, shapes, idx):
         """The batch's near pairs from the fit's cache, or None (no cache: found per batch)."""
         return None if self._near is None else self._near.restrict(shapes, idx)
+
+    def _batch_pairs(self, tg, nx, near, lpar, shape, rng):
+        """S and D pairs of one mini-batch (batch-local node indices): ``n_pairs`` S pairs
+        (same tag, or the δ rule: ``near`` when the fit caches it, else found from the raw
+        δ-rule features ``nx``), and D, the same-shape pairs not in S (without the
+        (ancestor, descendant) pairs when ``d_lineage``, without pairs of sibling leaves
+        unless ``d_sibling_leaves``)."""
+        excl = lpar < 0
+        s_pairs, near_rel = sample_s_pairs(
+            tg, nx, self.n_pairs, self.delta, rng, exclude=excl, basis=self._basis,
+            balance=self.s_balance, mix=self.s_mix, near=near)
+        if self.d_lineage:
+            near_rel = np.concatenate([near_rel, lineage_pairs(lpar)])
+        dp = d_pairs(shape, tg, near_rel, excl, self.max_d_pairs, rng, sampling=self.d_sampling)
+        if not self.d_sibling_leaves and len(dp):
+            dp = dp[~sibling_leaf_pairs(dp, lpar)]
+        return s_pairs, dp
 
     def _dist(self, fx, centers):
         """(n, L) L1 distances, column 0 (root) = 0 (ignored by the E-step)."""
@@ -612,14 +636,7 @@ class PartAnalyzer:
                 q = pb[nr]
                 acc["H"] += -float(np.where(q > 0, q * np.log(np.where(q > 0, q, 1)), 0).sum())
                 # ---- pairs
-                excl = ~nr
-                s_pairs, near_rel = sample_s_pairs(
-                    tg[idx], nx, self.n_pairs, self.delta, rng, exclude=excl, basis=self._basis,
-                    balance=self.s_balance, mix=self.s_mix, near=near_b)
-                if self.d_lineage:
-                    near_rel = np.concatenate([near_rel, lineage_pairs(lpar)])
-                dp = d_pairs(shape_local[idx], tg[idx], near_rel, excl, self.max_d_pairs, rng,
-                             sampling=self.d_sampling)
+                s_pairs, dp = self._batch_pairs(tg[idx], nx, near_b, lpar, shape_local[idx], rng)
                 acc["n_s_pairs"] += len(s_pairs)
                 acc["n_d_pairs"] += len(dp)
                 # ---- M-step: Adam on θ and c (Eq. eqn:embedding), p and M fixed
@@ -723,17 +740,10 @@ class PartAnalyzer:
             perm = rng.permutation(len(shape_nodes))
             for b0 in range(0, len(perm), self.batch_shapes):
                 idx = np.concatenate([shape_nodes[s] for s in perm[b0:b0 + self.batch_shapes]])
-                nr = par[idx] >= 0
                 raw = self._rows(feats, idx)
                 near_b = self._batch_near(perm[b0:b0 + self.batch_shapes], idx)
-                sp, near = sample_s_pairs(
-                    tg[idx], self._near_x(raw) if near_b is None else None, self.n_pairs,
-                    self.delta, rng, ~nr, basis=self._basis, balance=self.s_balance,
-                    mix=self.s_mix, near=near_b)
-                if self.d_lineage:
-                    near = np.concatenate([near, lineage_pairs(_local_parent(par, idx, N))])
-                dp = d_pairs(shape_local[idx], tg[idx], near, ~nr, self.max_d_pairs, rng,
-                             sampling=self.d_sampling)
+                sp, dp = self._batch_pairs(tg[idx], self._near_x(raw) if near_b is None else None,
+                                           near_b, _local_parent(par, idx, N), shape_local[idx], rng)
                 xb = self._tensors(raw, inplace=True)
                 (sp, sw), dp = _unique_pairs(sp), torch.from_numpy(dp)
                 for _s in range(self.m_steps):

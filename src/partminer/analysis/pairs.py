@@ -294,6 +294,17 @@ def lineage_pairs(parent):
     return np.concatenate(out) if out else np.zeros((0, 2), np.int64)
 
 
+def sibling_leaf_pairs(pairs, parent):
+    """(m,) bool: which rows of ``pairs`` join two leaves with the same parent, in the forest
+    given by ``parent`` (-1: a root)."""
+    pairs = np.asarray(pairs, np.int64).reshape(-1, 2)
+    parent = np.asarray(parent, np.int64)
+    inner = np.zeros(len(parent), bool)
+    inner[parent[parent >= 0]] = True
+    a, b = pairs[:, 0], pairs[:, 1]
+    return (parent[a] == parent[b]) & (parent[a] >= 0) & ~inner[a] & ~inner[b]
+
+
 def d_pairs(shape_local, tags, near, exclude, max_pairs, rng, sampling="pairs"):
     """The set D of Eq. ``eq:Ed``: pairs of non-root nodes of the same shape not in S.
 

@@ -1,0 +1,155 @@
+"""Compare analysis configurations over several categories and seeds, one fit per cell.
+
+For every (configuration, category, seed) it takes the first N shapes of the category's
+featurised workspace, holds out 30% of the tagged parts by ``holdout_split(tags, seed)`` (the
+split of ``tag_accuracy_experiment``), fits on the remaining tags with that seed, and scores
+the one fit twice:
+
+* on the held-out tags: ``x`` (1-NN in x, the same for every configuration), ``f`` (1-NN, L1,
+  in the fitted f(x): the ``ours`` row of the paper's table) and ``label`` (the tag matched to
+  a part's argmax label: ``ours_label``);
+* against the synthetic ground truth (``ground_truth_evaluation``): ``node`` (one-to-one
+  node accuracy), ``purity``, ``parents`` (share of ground-truth labels with the right
+  learned parent) and ``never_named`` (share of never-named parts found as clusters).
+
+Workspaces are those of ``bench_analysis.py`` (``WORK/ws/<category>`` with the repository
+in ``WORK/synth/<category>``). Each finished cell is appended to ``OUT.jsonl`` at once, so an
+interrupted sweep resumes where it stopped; the summary (means per configuration over
+categories, then over seeds, with the spread over seeds) goes to ``OUT``:
+
+    python benchmarks/bench_analysis_sweep.py --work W1 W2 --n 500 --epochs 4 --seeds 0 1 2 \\
+        --configs '{"default": {}, "margin50": {"margin": 50}}' --jobs 2 --out sweep.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+import warnings
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+METRICS = ("x", "f", "label", "node", "purity", "parents", "never_named")
+
+
+def run_cell(ws_path: str, synth: str, n: int, epochs: int, seed: int, overrides: dict) -> dict:
+    import numpy as np
+
+    from partminer import __version__
+    from partminer.analysis import collect_part_data
+    from partminer.config import AnalysisConfig
+    from partminer.evaluation import protocols as P
+    from partminer.workspace import Workspace
+
+    ws = Workspace.open(ws_path, check_tables=False)
+    data = collect_part_data(ws, shape_ids=ws.shape_ids()[:n])
+    train, held = P.holdout_split(data.tags, seed)
+    tags = data.tags.copy()
+    tags[held] = -1
+    truth, names = data.tags[held], list(data.tag_names)
+    t0 = time.perf_counter()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        model = P._fit(data, tags, names, AnalysisConfig(n_epochs=epochs).replace(**overrides), seed)
+    fit_s = time.perf_counter() - t0
+    g = P.ground_truth_evaluation(ws, data, model, gt=P.ground_truth_labels(ws, data, synth))
+    return {
+        "n_shapes": len(data.shape_ids), "n_nodes": len(data), "n_heldout": int(len(held)),
+        "x": float(np.mean(P._nn_predict(P._x(data), train, held, data.tags[train]) == truth)),
+        "f": float(np.mean(P._f_nn(model, data, train, held) == truth)),
+        "label": float(np.mean(P._model_tags(model, names)[held] == truth)),
+        "node": g["node_accuracy"], "purity": g["node_purity"], "parents": g["parent_recovery"],
+        "never_named": g["never_named_found"], "fit_s": fit_s, "version": __version__,
+    }
+
+
+def categories(work_dirs) -> dict[str, tuple[str, str]]:
+    found = {}
+    for w in work_dirs:
+        for ws in sorted((Path(w) / "ws").iterdir()):
+            synth = Path(w) / "synth" / ws.name
+            if (ws / "manifest.json").is_file() and synth.is_dir():
+                found[ws.name] = (str(ws), str(synth))
+    return found
+
+
+def summarise(rows: list[dict]) -> dict:
+    import numpy as np
+
+    out = {}
+    for name in sorted({r["config"] for r in rows}):
+        mine = [r for r in rows if r["config"] == name]
+        seeds = sorted({r["seed"] for r in mine})
+        cats = sorted({r["category"] for r in mine})
+        entry = {"seeds": seeds, "categories": cats}
+        for k in METRICS:
+            per_seed = []
+            for s in seeds:
+                v = [r[k] for r in mine if r["seed"] == s and r[k] == r[k]]
+                if len(v) == len(cats):  # a seed counts only once every category has it
+                    per_seed.append(float(np.mean(v)))
+            if per_seed:
+                entry[k] = {"mean": float(np.mean(per_seed)), "min": min(per_seed),
+                            "max": max(per_seed), "per_seed": per_seed}
+        out[name] = entry
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--work", nargs="+", required=True, help="bench_analysis.py work directories")
+    ap.add_argument("--categories", nargs="*", default=None, help="default: every workspace found")
+    ap.add_argument("--n", type=int, default=500, help="first N shapes of each workspace")
+    ap.add_argument("--epochs", type=int, default=4)
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    ap.add_argument("--configs", default='{"default": {}}',
+                    help="JSON {name: AnalysisConfig overrides}")
+    ap.add_argument("--jobs", type=int, default=1)
+    ap.add_argument("--out", type=Path, required=True)
+    a = ap.parse_args(argv)
+    configs = json.loads(a.configs)
+    cats = categories(a.work)
+    if a.categories:
+        missing = sorted(set(a.categories) - set(cats))
+        if missing:
+            ap.error(f"no workspace with a synthetic repository for {missing} under {a.work}")
+        cats = {c: cats[c] for c in a.categories}
+    log = a.out.with_suffix(".jsonl")
+    rows = [json.loads(line) for line in log.read_text().splitlines() if line.strip()] if log.is_file() else []
+    done = {(r["config"], r["category"], r["seed"]) for r in rows}
+    todo = [(c, cat, s) for c in configs for s in a.seeds for cat in cats if (c, cat, s) not in done]
+    print(f"{len(todo)} cells to run, {len(done)} already in {log}", flush=True)
+    a.out.parent.mkdir(parents=True, exist_ok=True)
+    with ProcessPoolExecutor(max_workers=max(1, a.jobs)) as pool:
+        futs = {pool.submit(run_cell, *cats[cat], a.n, a.epochs, s, configs[c]): (c, cat, s)
+                for c, cat, s in todo}
+        for i, fut in enumerate(as_completed(futs), 1):
+            c, cat, s = futs[fut]
+            try:
+                res = fut.result()
+            except Exception as e:  # one failed cell must not lose the sweep
+                print(f"[{i}/{len(todo)}] {c} {cat} seed {s}: FAILED {type(e).__name__}: {e}", flush=True)
+                continue
+            row = {"config": c, "overrides": configs[c], "category": cat, "seed": s,
+                   "n": a.n, "epochs": a.epochs, **res}
+            rows.append(row)
+            with log.open("a") as fh:
+                fh.write(json.dumps(row) + "\n")
+            print(f"[{i}/{len(todo)}] {c} {cat} seed {s}: " + " ".join(
+                f"{k}={res[k]:.3f}" for k in METRICS) + f" ({res['fit_s']:.0f} s)", flush=True)
+    summary = {"command": " ".join(sys.argv), "configs": configs, "n": a.n, "epochs": a.epochs,
+               "summary": summarise(rows), "rows": rows}
+    tmp = a.out.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(summary, indent=2))
+    tmp.replace(a.out)
+    for name, e in summary["summary"].items():
+        print(name, " ".join(f"{k}={e[k]['mean']:.3f}[{e[k]['min']:.3f},{e[k]['max']:.3f}]"
+                             for k in METRICS if k in e))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
