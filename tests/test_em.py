@@ -507,12 +507,12 @@ def test_near_relation_without_pairs():
 
 @pytest.mark.filterwarnings("ignore::partminer.errors.ConvergenceWarning")
 def test_fit_with_and_without_the_near_pair_cache_is_the_same(monkeypatch):
-    import partminer.analysis.em as em_mod
+    import partminer.analysis.training as training_mod
 
     feats, si, par, tg, _ = toy_repository(6, seed=2)
     kw = dict(n_clusters=4, n_epochs=2, warmup_steps=30, n_threads=1, random_state=5)
     a = PartAnalyzer(**kw).fit(feats, si, par, tg, TOY_TAGS)
-    monkeypatch.setattr(em_mod, "NEAR_CACHE_MAX_CANDIDATES", -1)  # every batch finds its own
+    monkeypatch.setattr(training_mod, "NEAR_CACHE_MAX_CANDIDATES", -1)  # every batch finds its own
     b = PartAnalyzer(**kw).fit(feats, si, par, tg, TOY_TAGS)
     assert [h["n_s_pairs"] for h in a.history_] == [h["n_s_pairs"] for h in b.history_]
     assert a.history_[-1]["Es"] == b.history_[-1]["Es"]

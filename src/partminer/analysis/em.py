@@ -38,10 +38,8 @@ are all pairs of non-root nodes of one shape that are not in S. 30 epochs.
 
 from __future__ import annotations
 
-import json
 import logging
 import math
-import time
 import warnings
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -51,38 +49,25 @@ import numpy as np
 import torch
 
 from ..errors import ConfigError, ConvergenceWarning, NotFittedError, ValidationError
-from .embedding import PART_TOWERS, part_embedding
+from .embedding import PART_TOWERS
 from .estep import (  # noqa: F401  (re-exported: public kernels of this module)
     _depth_of, e_objective, e_step, e_step_naive, m_statistics, median_centers, normc, optimal_m,
     tree_levels,
 )
-from .hierarchy import ROOT, CanonicalHierarchy, build_hierarchy
+from .hierarchy import ROOT
 from .inputs import check_part_inputs  # noqa: F401  (re-exported)
 from .inputs import column_mean_std as _column_mean_std  # noqa: F401
 from .inputs import subset_shapes as _subset
-from .pairs import (  # noqa: F401
+from .pairs import (  # noqa: F401  (re-exported)
     NearRelation, _unique_pairs, d_pairs, lineage_pairs, near_pairs, projection_basis,
     sample_s_pairs, sibling_leaf_pairs,
 )
+from .persist import load_analyzer, save_analyzer
+from .training import fit_em, local_parent
 
 logger = logging.getLogger(__name__)
 
-#: the δ-rule near pairs are cached for the whole fit (:class:`~.pairs.NearRelation`) when its
-#: estimated k-d tree candidates are at most this many (16 bytes each while it is built; 2,000
-#: cars: 12 M); beyond, each batch finds its own (the same pairs, slower)
-NEAR_CACHE_MAX_CANDIDATES = 40_000_000
-#: nodes sampled for that estimate; a fit with no more non-root nodes than this skips it (the
-#: estimate would be the relation's own k-d tree search, done twice)
-NEAR_ESTIMATE_SAMPLE = 20_000
-
 FEATURE_GROUPS: tuple[str, ...] = tuple(PART_TOWERS)
-
-
-def _local_parent(parent, idx, n):
-    """Parents of the rows ``idx`` as positions within ``idx`` (-1: a root)."""
-    pos = np.full(n, -1, np.int64)
-    pos[idx] = np.arange(len(idx))
-    return np.where(parent[idx] >= 0, pos[np.maximum(parent[idx], 0)], -1)
 
 
 # ============================================================================ the estimator
@@ -445,7 +430,7 @@ class PartAnalyzer:
         unless ``d_sibling_leaves``)."""
         excl = lpar < 0
         s_pairs, near_rel = sample_s_pairs(
-            tg, nx, self.n_pairs, self.delta, rng, exclude=excl, basis=self._basis,
+            tg, nx, self.n_pairs, self.delta, rng, exclude=excl, basis=getattr(self, "_basis", None),
             balance=self.s_balance, mix=self.s_mix, near=near)
         if self.d_lineage:
             near_rel = np.concatenate([near_rel, lineage_pairs(lpar)])
@@ -513,257 +498,11 @@ class PartAnalyzer:
         blas = threadpool_limits(int(self.n_threads)) if self.n_threads else nullcontext()
         try:
             with blas:
-                self._fit(feats, si, par, tg, depth, tag_names, d, category)
+                fit_em(self, feats, si, par, tg, depth, tag_names, d, category)
         finally:
             if self.n_threads:
                 torch.set_num_threads(old_threads)
         return self
-
-    def _fit(self, feats, si, par, tg, depth, tag_names, D, category):
-        t0 = time.perf_counter()
-        seed = self.random_state
-        rng = np.random.default_rng(seed)
-        torch.manual_seed(int(rng.integers(2**31)) if seed is not None else torch.seed() % 2**31)
-        self.feature_groups_ = [k for k in PART_TOWERS if k in feats]
-        self.feature_dims_ = {k: int(feats[k].shape[1]) for k in self.feature_groups_}
-        self._fit_input_scaling(feats)
-        self.tag_names_ = list(tag_names)
-        self.category_ = category
-        self.n_clusters_ = D
-        N = len(si)
-        L = D + 1
-        seed_b = int(rng.integers(2**31))
-        rows = np.random.default_rng(seed_b).choice(N, min(5000, N), replace=False)
-        self._basis = projection_basis(self._near_x(feats, np.sort(rows)), seed=seed_b)
-
-        # shapes -> node lists (nodes of one shape stay together in every batch)
-        uniq_shapes, shape_local = np.unique(si, return_inverse=True)
-        order = np.argsort(shape_local, kind="stable")
-        starts = np.searchsorted(shape_local[order], np.arange(len(uniq_shapes) + 1))
-        shape_nodes = [order[starts[i]:starts[i + 1]] for i in range(len(uniq_shapes))]
-        # the δ-rule near pairs of all nodes, once (each batch takes its own from them)
-        tn = time.perf_counter()
-        near_groups = [feats[k] for k in self._near_group_names()]
-        est = 0.0 if int((par >= 0).sum()) <= NEAR_ESTIMATE_SAMPLE else \
-            NearRelation.estimate_candidates(near_groups, self.delta, par < 0, self._basis,
-                                             sample=NEAR_ESTIMATE_SAMPLE, seed=seed_b)
-        if est <= NEAR_CACHE_MAX_CANDIDATES:
-            self._near = NearRelation(near_groups, self.delta, par < 0, shape_local, self._basis)
-            logger.info("near pairs (delta=%g): %d in %.1fs", self.delta, len(self._near),
-                        time.perf_counter() - tn)
-        else:
-            self._near = None
-            logger.info("near pairs: about %.3g candidates, above NEAR_CACHE_MAX_CANDIDATES; "
-                        "found batch by batch", est)
-        del near_groups
-
-        # ---- initialisation (Sec. 4.2)
-        self.embedding_ = part_embedding(self.feature_dims_, self.embedding_norm)  # Glorot
-        if self.warmup_steps:
-            self._warmup(feats, tg, par, shape_local, shape_nodes, N, rng)
-        fx = self._embed(feats)
-        nonroot = par >= 0
-        centers = torch.empty((D, fx.shape[1]))
-        mu, sd = fx[nonroot].mean(0), fx[nonroot].std(0) + 1e-6
-        gen = torch.Generator().manual_seed(int(rng.integers(2**31)))
-        centers.copy_(mu + sd * torch.randn((D, fx.shape[1]), generator=gen))
-        n_tag_centres = min(len(tag_names), D)
-        have = []
-        for t in range(n_tag_centres):
-            m = tg == t
-            if m.any():
-                centers[t] = fx[m].mean(0)
-                have.append(t)
-        if self.init_centers == "kmeans++" and len(have) < D:
-            # beyond the paper: the untagged centres by k-means++ seeding on the parts'
-            # embeddings (farthest-point sampling weighted by the L1 distance to the nearest
-            # centre), instead of normal samples that may fall far from every part
-            pts = fx[nonroot]
-            chosen = centers[have] if have else pts[:1]
-            for k in [k for k in range(D) if k not in have]:
-                dmin = torch.cdist(pts, chosen, p=1).min(1).values.double().numpy()
-                pr = dmin / dmin.sum() if dmin.sum() > 0 else None
-                j = int(rng.choice(len(pts), p=pr))
-                centers[k] = pts[j]
-                chosen = torch.cat([chosen, pts[j:j + 1]])
-        dist = self._dist(fx, centers)
-        P = np.zeros((N, L))
-        P[~nonroot, 0] = 1.0
-        near = np.argmin(dist[nonroot][:, 1:], axis=1) + 1
-        P[np.flatnonzero(nonroot), near] = 1.0
-        fixed = self._fixed_labels(tg, par, D)
-        if fixed is not None:
-            rows = np.flatnonzero(fixed >= 1)
-            P[rows] = 0.0
-            P[rows, fixed[rows]] = 1.0
-        m_bar = m_statistics(P, par)
-        M = normc(m_bar, self.eps)
-        self.init_proba_ = P[:, 1:].copy()
-
-        self.centers_param_ = torch.nn.Parameter(centers.clone())
-        opt = torch.optim.Adam([
-            {"params": list(self.embedding_.parameters()), "lr": self.learning_rate},
-            {"params": [self.centers_param_], "lr": self.center_learning_rate},
-        ])
-        lam_c, lam_s, lam_d, lam_m = self.lambda_c, self.lambda_s, self.lambda_d, self.lambda_m
-        self.history_: list[dict] = []
-        converged = False
-        prev = None
-        for epoch in range(self.n_epochs):
-            te = time.perf_counter()
-            perm = rng.permutation(len(shape_nodes))
-            acc = dict(Ec=0.0, Es=0.0, Ed=0.0, Em=0.0, H=0.0, n_s_pairs=0, n_d_pairs=0)
-            for b0 in range(0, len(perm), self.batch_shapes):
-                idx = np.concatenate([shape_nodes[s] for s in perm[b0:b0 + self.batch_shapes]])
-                lpar = _local_parent(par, idx, N)
-                ldepth = depth[idx]
-                levels = tree_levels(lpar, ldepth)
-                raw = self._rows(feats, idx)
-                nx = self._near_x(raw) if self.d_margin == "scaled" or self._near is None else None
-                near_b = self._batch_near(perm[b0:b0 + self.batch_shapes], idx)
-                xb = self._tensors(raw, inplace=True)  # raw is standardised in place
-                # ---- E-step (Eq. eqn:clustering). f is computed once with its graph: the
-                # parameters do not change before the first M-step, which reuses it
-                f_first = self.embedding_(xb)
-                with torch.no_grad():
-                    distb = self._dist(f_first.detach(), self.centers_param_.detach())
-                log_m = np.log(M)
-                pb = e_step(distb, lpar, levels, log_m, lam_c, lam_m, P[idx], self.n_sweeps,
-                            None if fixed is None else fixed[idx])
-                P[idx] = pb
-                nr = lpar >= 0
-                acc["Em"] += -float(np.einsum("nu,uv,nv->", pb[lpar[nr]], log_m, pb[nr]))
-                q = pb[nr]
-                acc["H"] += -float(np.where(q > 0, q * np.log(np.where(q > 0, q, 1)), 0).sum())
-                # ---- pairs
-                s_pairs, dp = self._batch_pairs(tg[idx], nx, near_b, lpar, shape_local[idx], rng)
-                acc["n_s_pairs"] += len(s_pairs)
-                acc["n_d_pairs"] += len(dp)
-                # ---- M-step: Adam on θ and c (Eq. eqn:embedding), p and M fixed
-                pt = torch.from_numpy(pb[nr][:, 1:].astype(np.float32))
-                nr_idx = torch.from_numpy(np.flatnonzero(nr))
-                sp, sw = _unique_pairs(s_pairs)
-                dpt = torch.from_numpy(dp)
-                dw = None
-                margin = self.margin
-                if self.d_margin == "scaled" and len(dp):
-                    dx = np.sqrt(((nx[dp[:, 0]].astype(np.float64) - nx[dp[:, 1]]) ** 2).sum(1))
-                    tau = max(float(np.median(dx)), 1e-12)
-                    margin = torch.from_numpy((self.margin * np.minimum(1.0, dx / tau)).astype(np.float32))
-                if self.d_weight == "label" and len(dp):
-                    dw = torch.from_numpy((1.0 - (pb[dp[:, 0]] * pb[dp[:, 1]]).sum(1)).astype(np.float32))
-                elif self.d_weight == "tagged" and len(dp):
-                    tb = tg[idx]
-                    dw = torch.from_numpy(((tb[dp[:, 0]] >= 0) & (tb[dp[:, 1]] >= 0)).astype(np.float32))
-                for step in range(self.m_steps):
-                    opt.zero_grad()
-                    f = f_first if step == 0 else self.embedding_(xb)
-                    f_first = None
-                    ec = (pt * torch.cdist(f[nr_idx], self.centers_param_, p=1)).sum()
-                    es = ((f[sp[:, 0]] - f[sp[:, 1]]).abs().sum(1) * sw).sum() if len(sp) else f.sum() * 0
-                    if len(dpt):
-                        dd = (f[dpt[:, 0]] - f[dpt[:, 1]]).abs().sum(1)
-                        hinge = torch.relu(margin - dd)
-                        ed = (hinge * dw).sum() if dw is not None else hinge.sum()
-                    else:
-                        ed = f.sum() * 0
-                    loss = lam_c * ec + lam_s * es + lam_d * ed
-                    if step == 0:
-                        acc["Ec"] += float(ec.detach())
-                        acc["Es"] += float(es.detach())
-                        acc["Ed"] += float(ed.detach())
-                    if loss.requires_grad:
-                        loss.backward()
-                        opt.step()
-                if self.center_update == "median_batch":
-                    with torch.no_grad():
-                        fbn = self.embedding_(xb).numpy()
-                        lab = np.where(nr, pb[:, 1:].argmax(1), -1)
-                        self.centers_param_.copy_(torch.from_numpy(median_centers(
-                            fbn, lab, self.centers_param_.detach().numpy())))
-                # ---- M by stochastic EM (Eqs. eqn:updateM-minibatch, eqn:updatecm_minibatch)
-                m_bar = (1 - self.eta) * m_bar + self.eta * m_statistics(pb, lpar)
-                M = normc(m_bar, self.eps)
-            if self.center_update == "median":
-                lab = np.where(nonroot, P[:, 1:].argmax(1), -1)
-                with torch.no_grad():
-                    self.centers_param_.copy_(torch.from_numpy(median_centers(
-                        self._embed(feats).numpy(), lab, self.centers_param_.detach().numpy())))
-            total = (lam_c * acc["Ec"] + lam_s * acc["Es"] + lam_d * acc["Ed"] + lam_m * acc["Em"]
-                     - acc["H"])
-            rec = {"epoch": epoch + 1, **acc, "total": total, "seconds": time.perf_counter() - te}
-            self.history_.append(rec)
-            logger.info("epoch %d: E=%.4g Ec=%.4g Es=%.4g Ed=%.4g Em=%.4g H=%.4g (%.1fs)",
-                        epoch + 1, total, acc["Ec"], acc["Es"], acc["Ed"], acc["Em"], acc["H"],
-                        rec["seconds"])
-            if self.callback is not None:
-                self.callback(epoch + 1, rec)
-            if prev is not None and abs(total - prev) <= self.tol * max(abs(prev), 1e-12):
-                converged = True
-            else:
-                converged = False
-            prev = total
-
-        self._basis = self._near = None
-        self.cluster_centers_ = self.centers_param_.detach().clone().numpy()
-        del self.centers_param_
-        self.M_ = M
-        self.m_bar_ = m_bar
-        # final E-step over all shapes with the final parameters
-        self.proba_ = self._predict_proba_arrays(feats, si, par, depth, P, fixed)[:, 1:]
-        self.labels_cluster_ = np.where(par >= 0, self.proba_.argmax(1), -1)
-        self.hierarchy_, self.cluster_to_label_, self.tag_map_ = build_hierarchy(
-            self.M_, self.labels_cluster_, tg, self.tag_names_, root_weight=self.root_weight,
-            merge_tagged=self.merge_tagged, m_bar=m_bar)
-        self.labels_ = np.where(par >= 0, self.cluster_to_label_[np.maximum(self.labels_cluster_, 0)], 0)
-        self.converged_ = converged
-        self.fit_seconds_ = time.perf_counter() - t0
-        if not converged:
-            warnings.warn(
-                f"PartAnalyzer did not converge in {self.n_epochs} epochs (relative change of the "
-                f"objective above tol={self.tol}); increase n_epochs", ConvergenceWarning, stacklevel=3)
-
-    def _warmup(self, feats, tg, par, shape_local, shape_nodes, N, rng):
-        """Beyond the paper: ``warmup_steps`` Adam steps on ``λs Es + λd Ed`` alone (cycling
-        over shuffled mini-batches, ``m_steps`` steps per batch), before the initialisation.
-
-
-        The E-step's temperature is fixed by λc in the embedding's L1 units, while a Glorot
-        network's embeddings start a few units apart: the first E-steps would see all centres
-        at nearly the same distance, p would be almost uniform, and the centres would drift to
-        the weighted median of the largest clusters. Letting Ed first spread the embedding to
-        its margin σd makes the tag-mean centres of Sec. 4.2 separate by about σd.
-        """
-        opt = torch.optim.Adam(self.embedding_.parameters(), lr=self.learning_rate)
-        done = 0
-        while done < self.warmup_steps:
-            perm = rng.permutation(len(shape_nodes))
-            for b0 in range(0, len(perm), self.batch_shapes):
-                idx = np.concatenate([shape_nodes[s] for s in perm[b0:b0 + self.batch_shapes]])
-                raw = self._rows(feats, idx)
-                near_b = self._batch_near(perm[b0:b0 + self.batch_shapes], idx)
-                sp, dp = self._batch_pairs(tg[idx], self._near_x(raw) if near_b is None else None,
-                                           near_b, _local_parent(par, idx, N), shape_local[idx], rng)
-                xb = self._tensors(raw, inplace=True)
-                (sp, sw), dp = _unique_pairs(sp), torch.from_numpy(dp)
-                for _s in range(self.m_steps):
-                    if done >= self.warmup_steps:
-                        break
-                    done += 1
-                    opt.zero_grad()
-                    f = self.embedding_(xb)
-                    loss = f.sum() * 0
-                    if len(sp):
-                        loss = loss + self.lambda_s * ((f[sp[:, 0]] - f[sp[:, 1]]).abs().sum(1) * sw).sum()
-                    if len(dp):
-                        dd = (f[dp[:, 0]] - f[dp[:, 1]]).abs().sum(1)
-                        loss = loss + self.lambda_d * torch.relu(self.margin - dd).sum()
-                        active = float((dd < self.margin).float().mean())
-                        if active <= 0.05:  # the embedding has reached the margin's scale
-                            done = self.warmup_steps
-                            break
-                    loss.backward()
-                    opt.step()
 
     # ------------------------------------------------------------------ inference
     def _fixed_labels(self, tg, par, D):
@@ -844,10 +583,8 @@ class PartAnalyzer:
         es = ed = 0.0
         for b0 in range(0, len(us), self.batch_shapes):
             idx = np.flatnonzero((sl >= b0) & (sl < b0 + self.batch_shapes))
-            excl = par[idx] < 0
-            sp, near = sample_s_pairs(tg[idx], self._near_x(feats, idx), self.n_pairs, self.delta, rng, excl)
-            dp = d_pairs(sl[idx], tg[idx], near, excl, self.max_d_pairs, rng,
-                         sampling=self.d_sampling)
+            sp, dp = self._batch_pairs(tg[idx], self._near_x(feats, idx), None,
+                                       local_parent(par, idx, len(par)), sl[idx], rng)
             fb = fx[idx]
             if len(sp):
                 es += float((fb[sp[:, 0]] - fb[sp[:, 1]]).abs().sum())
@@ -904,80 +641,14 @@ class PartAnalyzer:
     # ------------------------------------------------------------------ persistence
     def save(self, folder: str | Path) -> Path:
         """Write ``model.json`` (config, version, category, hierarchy, tag map, history) and
-        ``weights.pt`` (state dicts) into ``folder``."""
+        ``weights.pt`` (state dicts) into ``folder`` (:func:`.persist.save_analyzer`)."""
         self._check_fitted()
-        from .. import __version__
-        from ..runinfo import atomic_torch_save, atomic_write_json
-
-        folder = Path(folder)
-        folder.mkdir(parents=True, exist_ok=True)
-        params = self.get_params()
-        meta = {
-            "model": "PartAnalyzer",
-            "version": __version__,
-            "config": params,
-            "category": self.category_,
-            "n_clusters": self.n_clusters_,
-            "feature_groups": self.feature_groups_,
-            "feature_dims": self.feature_dims_,
-            "tag_names": self.tag_names_,
-            "tag_map": {str(k): v for k, v in self.tag_map_.items()},
-            "cluster_to_label": self.cluster_to_label_.tolist(),
-            "hierarchy": self.hierarchy_.to_dict(),
-            "converged": bool(self.converged_),
-            "history": self.history_,
-        }
-        atomic_torch_save(folder / "weights.pt", {
-            "embedding": self.embedding_.state_dict(),
-            "cluster_centers": torch.from_numpy(np.asarray(self.cluster_centers_, np.float32)),
-            "M": torch.from_numpy(np.asarray(self.M_, np.float64)),
-            "m_bar": torch.from_numpy(np.asarray(self.m_bar_, np.float64)),
-            **{f"input_mean.{k}": torch.from_numpy(v) for k, v in self.input_mean_.items()},
-            **{f"input_scale.{k}": torch.from_numpy(v) for k, v in self.input_scale_.items()},
-        })
-        atomic_write_json(folder / "model.json", meta)
-        return folder
+        return save_analyzer(self, folder)
 
     @classmethod
     def load(cls, folder: str | Path) -> PartAnalyzer:
         """Load a model written by :meth:`save` (weights with ``weights_only=True``)."""
-        from ..errors import WorkspaceError
-
-        folder = Path(folder)
-        mj, wp = folder / "model.json", folder / "weights.pt"
-        for p in (mj, wp):
-            if not p.is_file():
-                raise WorkspaceError(f"{p}: missing (not a saved PartAnalyzer folder)")
-        try:
-            meta = json.loads(mj.read_text())
-        except json.JSONDecodeError as e:
-            raise WorkspaceError(f"{mj}: corrupt JSON ({e})") from None
-        if meta.get("model") != "PartAnalyzer":
-            raise WorkspaceError(f"{mj}: not a PartAnalyzer model (model={meta.get('model')!r})")
-        cfg = dict(meta["config"])
-        self = cls(**cfg)
-        w = torch.load(wp, map_location="cpu", weights_only=True)
-        self.feature_groups_ = list(meta["feature_groups"])
-        self.feature_dims_ = {k: int(v) for k, v in meta["feature_dims"].items()}
-        self.embedding_ = part_embedding(self.feature_dims_, self.embedding_norm)
-        self.embedding_.load_state_dict(w["embedding"])
-        self.embedding_.eval()
-        self.cluster_centers_ = w["cluster_centers"].numpy()
-        self.M_ = w["M"].numpy()
-        self.m_bar_ = w["m_bar"].numpy()
-        self.input_mean_ = {k: w[f"input_mean.{k}"].numpy() for k in self.feature_groups_
-                            if f"input_mean.{k}" in w}
-        self.input_scale_ = {k: w[f"input_scale.{k}"].numpy() for k in self.feature_groups_
-                             if f"input_scale.{k}" in w}
-        self.n_clusters_ = int(meta["n_clusters"])
-        self.category_ = meta.get("category")
-        self.tag_names_ = list(meta["tag_names"])
-        self.tag_map_ = {int(k): v for k, v in meta["tag_map"].items()}
-        self.cluster_to_label_ = np.asarray(meta["cluster_to_label"], np.int64)
-        self.hierarchy_ = CanonicalHierarchy.from_dict(meta["hierarchy"])
-        self.converged_ = bool(meta.get("converged", False))
-        self.history_ = list(meta.get("history", []))
-        return self
+        return load_analyzer(cls, folder)
 
 
 __all__ = ["PartAnalyzer", "e_step", "e_step_naive", "e_objective", "optimal_m", "normc",

@@ -1,0 +1,89 @@
+"""Saving and loading a fitted :class:`~partminer.analysis.em.PartAnalyzer`: ``model.json``
+(configuration, version, category, hierarchy, tag map, history) and ``weights.pt`` (the
+embedding's state dict, the centres, M, M̄ and the input scaling), both written atomically."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .. import __version__
+from ..errors import WorkspaceError
+from ..runinfo import atomic_torch_save, atomic_write_json
+from .embedding import part_embedding
+from .hierarchy import CanonicalHierarchy
+
+
+def save_analyzer(model, folder: str | Path) -> Path:
+    """Write ``model.json`` (config, version, category, hierarchy, tag map, history) and
+    ``weights.pt`` (state dicts) into ``folder``."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    params = model.get_params()
+    meta = {
+        "model": "PartAnalyzer",
+        "version": __version__,
+        "config": params,
+        "category": model.category_,
+        "n_clusters": model.n_clusters_,
+        "feature_groups": model.feature_groups_,
+        "feature_dims": model.feature_dims_,
+        "tag_names": model.tag_names_,
+        "tag_map": {str(k): v for k, v in model.tag_map_.items()},
+        "cluster_to_label": model.cluster_to_label_.tolist(),
+        "hierarchy": model.hierarchy_.to_dict(),
+        "converged": bool(model.converged_),
+        "history": model.history_,
+    }
+    atomic_torch_save(folder / "weights.pt", {
+        "embedding": model.embedding_.state_dict(),
+        "cluster_centers": torch.from_numpy(np.asarray(model.cluster_centers_, np.float32)),
+        "M": torch.from_numpy(np.asarray(model.M_, np.float64)),
+        "m_bar": torch.from_numpy(np.asarray(model.m_bar_, np.float64)),
+        **{f"input_mean.{k}": torch.from_numpy(v) for k, v in model.input_mean_.items()},
+        **{f"input_scale.{k}": torch.from_numpy(v) for k, v in model.input_scale_.items()},
+    })
+    atomic_write_json(folder / "model.json", meta)
+    return folder
+
+
+def load_analyzer(cls, folder: str | Path):
+    """A ``cls`` (PartAnalyzer) loaded from a folder written by :func:`save_analyzer` (weights
+    with ``weights_only=True``)."""
+    folder = Path(folder)
+    mj, wp = folder / "model.json", folder / "weights.pt"
+    for p in (mj, wp):
+        if not p.is_file():
+            raise WorkspaceError(f"{p}: missing (not a saved PartAnalyzer folder)")
+    try:
+        meta = json.loads(mj.read_text())
+    except json.JSONDecodeError as e:
+        raise WorkspaceError(f"{mj}: corrupt JSON ({e})") from None
+    if meta.get("model") != "PartAnalyzer":
+        raise WorkspaceError(f"{mj}: not a PartAnalyzer model (model={meta.get('model')!r})")
+    model = cls(**dict(meta["config"]))
+    w = torch.load(wp, map_location="cpu", weights_only=True)
+    model.feature_groups_ = list(meta["feature_groups"])
+    model.feature_dims_ = {k: int(v) for k, v in meta["feature_dims"].items()}
+    model.embedding_ = part_embedding(model.feature_dims_, model.embedding_norm)
+    model.embedding_.load_state_dict(w["embedding"])
+    model.embedding_.eval()
+    model.cluster_centers_ = w["cluster_centers"].numpy()
+    model.M_ = w["M"].numpy()
+    model.m_bar_ = w["m_bar"].numpy()
+    model.input_mean_ = {k: w[f"input_mean.{k}"].numpy() for k in model.feature_groups_
+                         if f"input_mean.{k}" in w}
+    model.input_scale_ = {k: w[f"input_scale.{k}"].numpy() for k in model.feature_groups_
+                          if f"input_scale.{k}" in w}
+    model.n_clusters_ = int(meta["n_clusters"])
+    model.category_ = meta.get("category")
+    model.tag_names_ = list(meta["tag_names"])
+    model.tag_map_ = {int(k): v for k, v in meta["tag_map"].items()}
+    model.cluster_to_label_ = np.asarray(meta["cluster_to_label"], np.int64)
+    model.hierarchy_ = CanonicalHierarchy.from_dict(meta["hierarchy"])
+    model.converged_ = bool(meta.get("converged", False))
+    model.history_ = list(meta.get("history", []))
+    return model

@@ -1,0 +1,297 @@
+"""The training loop of :class:`~partminer.analysis.em.PartAnalyzer` (Sec. 4.2, App. C).
+
+:func:`fit_em` runs the initialisation of Sec. 4.2 (after the optional warm-up,
+:func:`warmup`), then ``n_epochs`` passes over mini-batches of whole shapes. Each batch has
+an E-step (coordinate descent of App. C, :func:`~.estep.e_step`), its S and D pairs
+(``PartAnalyzer._batch_pairs``), ``m_steps`` Adam steps on θ and the centres (Eq.
+``eqn:embedding``) and the stochastic update of M (Eqs. ``eqn:updateM-minibatch``,
+``eqn:updatecm_minibatch``). The estimator keeps the hyperparameters, the input scaling and
+the inference; this module only fits.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+import warnings
+
+import numpy as np
+import torch
+
+from ..errors import ConvergenceWarning
+from .embedding import PART_TOWERS, part_embedding
+from .estep import e_step, m_statistics, median_centers, normc, tree_levels
+from .hierarchy import build_hierarchy
+from .pairs import NearRelation, _unique_pairs, projection_basis
+
+logger = logging.getLogger("partminer.analysis.em")
+
+#: the δ-rule near pairs are cached for the whole fit (:class:`~.pairs.NearRelation`) when its
+#: estimated k-d tree candidates are at most this many (16 bytes each while it is built; 2,000
+#: cars: 12 M); beyond, each batch finds its own (the same pairs, slower)
+NEAR_CACHE_MAX_CANDIDATES = 40_000_000
+#: nodes sampled for that estimate; a fit with no more non-root nodes than this skips it (the
+#: estimate would be the relation's own k-d tree search, done twice)
+NEAR_ESTIMATE_SAMPLE = 20_000
+
+
+def local_parent(parent, idx, n):
+    """Parents of the rows ``idx`` as positions within ``idx`` (-1: a root)."""
+    pos = np.full(n, -1, np.int64)
+    pos[idx] = np.arange(len(idx))
+    return np.where(parent[idx] >= 0, pos[np.maximum(parent[idx], 0)], -1)
+
+
+def initial_centers(fx, nonroot, tg, n_tags, D, how, rng):
+    """(D, F) centres of Sec. 4.2: the mean embedding of each tag's parts for the first
+    ``min(n_tags, D)`` clusters; the others (and tags without parts) normal samples with the
+    embeddings' mean and spread (``how="normal"``, the paper) or, beyond the paper, k-means++
+    seeding on the non-root embeddings (``"kmeans++"``: farthest-point sampling weighted by
+    the L1 distance to the nearest centre, so that no centre starts far from every part)."""
+    centers = torch.empty((D, fx.shape[1]))
+    mu, sd = fx[nonroot].mean(0), fx[nonroot].std(0) + 1e-6
+    gen = torch.Generator().manual_seed(int(rng.integers(2**31)))
+    centers.copy_(mu + sd * torch.randn((D, fx.shape[1]), generator=gen))
+    have = []
+    for t in range(min(n_tags, D)):
+        m = tg == t
+        if m.any():
+            centers[t] = fx[m].mean(0)
+            have.append(t)
+    if how == "kmeans++" and len(have) < D:
+        pts = fx[nonroot]
+        chosen = centers[have] if have else pts[:1]
+        for k in [k for k in range(D) if k not in have]:
+            dmin = torch.cdist(pts, chosen, p=1).min(1).values.double().numpy()
+            pr = dmin / dmin.sum() if dmin.sum() > 0 else None
+            j = int(rng.choice(len(pts), p=pr))
+            centers[k] = pts[j]
+            chosen = torch.cat([chosen, pts[j:j + 1]])
+    return centers
+
+
+def fit_em(model, feats, si, par, tg, depth, tag_names, D, category):
+    """The generalized EM of :meth:`PartAnalyzer.fit` on checked arrays (D clusters); sets
+    the fitted attributes of ``model``."""
+    t0 = time.perf_counter()
+    seed = model.random_state
+    rng = np.random.default_rng(seed)
+    torch.manual_seed(int(rng.integers(2**31)) if seed is not None else torch.seed() % 2**31)
+    model.feature_groups_ = [k for k in PART_TOWERS if k in feats]
+    model.feature_dims_ = {k: int(feats[k].shape[1]) for k in model.feature_groups_}
+    model._fit_input_scaling(feats)
+    model.tag_names_ = list(tag_names)
+    model.category_ = category
+    model.n_clusters_ = D
+    N = len(si)
+    L = D + 1
+    seed_b = int(rng.integers(2**31))
+    rows = np.random.default_rng(seed_b).choice(N, min(5000, N), replace=False)
+    model._basis = projection_basis(model._near_x(feats, np.sort(rows)), seed=seed_b)
+
+    # shapes -> node lists (nodes of one shape stay together in every batch)
+    uniq_shapes, shape_local = np.unique(si, return_inverse=True)
+    order = np.argsort(shape_local, kind="stable")
+    starts = np.searchsorted(shape_local[order], np.arange(len(uniq_shapes) + 1))
+    shape_nodes = [order[starts[i]:starts[i + 1]] for i in range(len(uniq_shapes))]
+    # the δ-rule near pairs of all nodes, once (each batch takes its own from them)
+    tn = time.perf_counter()
+    near_groups = [feats[k] for k in model._near_group_names()]
+    est = 0.0 if int((par >= 0).sum()) <= NEAR_ESTIMATE_SAMPLE else \
+        NearRelation.estimate_candidates(near_groups, model.delta, par < 0, model._basis,
+                                         sample=NEAR_ESTIMATE_SAMPLE, seed=seed_b)
+    if est <= NEAR_CACHE_MAX_CANDIDATES:
+        model._near = NearRelation(near_groups, model.delta, par < 0, shape_local, model._basis)
+        logger.info("near pairs (delta=%g): %d in %.1fs", model.delta, len(model._near),
+                    time.perf_counter() - tn)
+    else:
+        model._near = None
+        logger.info("near pairs: about %.3g candidates, above NEAR_CACHE_MAX_CANDIDATES; "
+                    "found batch by batch", est)
+    del near_groups
+
+    # ---- initialisation (Sec. 4.2)
+    model.embedding_ = part_embedding(model.feature_dims_, model.embedding_norm)  # Glorot
+    if model.warmup_steps:
+        warmup(model, feats, tg, par, shape_local, shape_nodes, N, rng)
+    fx = model._embed(feats)
+    nonroot = par >= 0
+    centers = initial_centers(fx, nonroot, tg, len(tag_names), D, model.init_centers, rng)
+    dist = model._dist(fx, centers)
+    P = np.zeros((N, L))
+    P[~nonroot, 0] = 1.0
+    near = np.argmin(dist[nonroot][:, 1:], axis=1) + 1
+    P[np.flatnonzero(nonroot), near] = 1.0
+    fixed = model._fixed_labels(tg, par, D)
+    if fixed is not None:
+        rows = np.flatnonzero(fixed >= 1)
+        P[rows] = 0.0
+        P[rows, fixed[rows]] = 1.0
+    m_bar = m_statistics(P, par)
+    M = normc(m_bar, model.eps)
+    model.init_proba_ = P[:, 1:].copy()
+
+    model.centers_param_ = torch.nn.Parameter(centers.clone())
+    opt = torch.optim.Adam([
+        {"params": list(model.embedding_.parameters()), "lr": model.learning_rate},
+        {"params": [model.centers_param_], "lr": model.center_learning_rate},
+    ])
+    lam_c, lam_s, lam_d, lam_m = model.lambda_c, model.lambda_s, model.lambda_d, model.lambda_m
+    model.history_: list[dict] = []
+    converged = False
+    prev = None
+    for epoch in range(model.n_epochs):
+        te = time.perf_counter()
+        perm = rng.permutation(len(shape_nodes))
+        acc = dict(Ec=0.0, Es=0.0, Ed=0.0, Em=0.0, H=0.0, n_s_pairs=0, n_d_pairs=0)
+        for b0 in range(0, len(perm), model.batch_shapes):
+            idx = np.concatenate([shape_nodes[s] for s in perm[b0:b0 + model.batch_shapes]])
+            lpar = local_parent(par, idx, N)
+            ldepth = depth[idx]
+            levels = tree_levels(lpar, ldepth)
+            raw = model._rows(feats, idx)
+            nx = model._near_x(raw) if model.d_margin == "scaled" or model._near is None else None
+            near_b = model._batch_near(perm[b0:b0 + model.batch_shapes], idx)
+            xb = model._tensors(raw, inplace=True)  # raw is standardised in place
+            # ---- E-step (Eq. eqn:clustering). f is computed once with its graph: the
+            # parameters do not change before the first M-step, which reuses it
+            f_first = model.embedding_(xb)
+            with torch.no_grad():
+                distb = model._dist(f_first.detach(), model.centers_param_.detach())
+            log_m = np.log(M)
+            pb = e_step(distb, lpar, levels, log_m, lam_c, lam_m, P[idx], model.n_sweeps,
+                        None if fixed is None else fixed[idx])
+            P[idx] = pb
+            nr = lpar >= 0
+            acc["Em"] += -float(np.einsum("nu,uv,nv->", pb[lpar[nr]], log_m, pb[nr]))
+            q = pb[nr]
+            acc["H"] += -float(np.where(q > 0, q * np.log(np.where(q > 0, q, 1)), 0).sum())
+            # ---- pairs
+            s_pairs, dp = model._batch_pairs(tg[idx], nx, near_b, lpar, shape_local[idx], rng)
+            acc["n_s_pairs"] += len(s_pairs)
+            acc["n_d_pairs"] += len(dp)
+            # ---- M-step: Adam on θ and c (Eq. eqn:embedding), p and M fixed
+            pt = torch.from_numpy(pb[nr][:, 1:].astype(np.float32))
+            nr_idx = torch.from_numpy(np.flatnonzero(nr))
+            sp, sw = _unique_pairs(s_pairs)
+            dpt = torch.from_numpy(dp)
+            dw = None
+            margin = model.margin
+            if model.d_margin == "scaled" and len(dp):
+                dx = np.sqrt(((nx[dp[:, 0]].astype(np.float64) - nx[dp[:, 1]]) ** 2).sum(1))
+                tau = max(float(np.median(dx)), 1e-12)
+                margin = torch.from_numpy((model.margin * np.minimum(1.0, dx / tau)).astype(np.float32))
+            if model.d_weight == "label" and len(dp):
+                dw = torch.from_numpy((1.0 - (pb[dp[:, 0]] * pb[dp[:, 1]]).sum(1)).astype(np.float32))
+            elif model.d_weight == "tagged" and len(dp):
+                tb = tg[idx]
+                dw = torch.from_numpy(((tb[dp[:, 0]] >= 0) & (tb[dp[:, 1]] >= 0)).astype(np.float32))
+            for step in range(model.m_steps):
+                opt.zero_grad()
+                f = f_first if step == 0 else model.embedding_(xb)
+                f_first = None
+                ec = (pt * torch.cdist(f[nr_idx], model.centers_param_, p=1)).sum()
+                es = ((f[sp[:, 0]] - f[sp[:, 1]]).abs().sum(1) * sw).sum() if len(sp) else f.sum() * 0
+                if len(dpt):
+                    dd = (f[dpt[:, 0]] - f[dpt[:, 1]]).abs().sum(1)
+                    hinge = torch.relu(margin - dd)
+                    ed = (hinge * dw).sum() if dw is not None else hinge.sum()
+                else:
+                    ed = f.sum() * 0
+                loss = lam_c * ec + lam_s * es + lam_d * ed
+                if step == 0:
+                    acc["Ec"] += float(ec.detach())
+                    acc["Es"] += float(es.detach())
+                    acc["Ed"] += float(ed.detach())
+                if loss.requires_grad:
+                    loss.backward()
+                    opt.step()
+            if model.center_update == "median_batch":
+                with torch.no_grad():
+                    fbn = model.embedding_(xb).numpy()
+                    lab = np.where(nr, pb[:, 1:].argmax(1), -1)
+                    model.centers_param_.copy_(torch.from_numpy(median_centers(
+                        fbn, lab, model.centers_param_.detach().numpy())))
+            # ---- M by stochastic EM (Eqs. eqn:updateM-minibatch, eqn:updatecm_minibatch)
+            m_bar = (1 - model.eta) * m_bar + model.eta * m_statistics(pb, lpar)
+            M = normc(m_bar, model.eps)
+        if model.center_update == "median":
+            lab = np.where(nonroot, P[:, 1:].argmax(1), -1)
+            with torch.no_grad():
+                model.centers_param_.copy_(torch.from_numpy(median_centers(
+                    model._embed(feats).numpy(), lab, model.centers_param_.detach().numpy())))
+        total = (lam_c * acc["Ec"] + lam_s * acc["Es"] + lam_d * acc["Ed"] + lam_m * acc["Em"]
+                 - acc["H"])
+        rec = {"epoch": epoch + 1, **acc, "total": total, "seconds": time.perf_counter() - te}
+        model.history_.append(rec)
+        logger.info("epoch %d: E=%.4g Ec=%.4g Es=%.4g Ed=%.4g Em=%.4g H=%.4g (%.1fs)",
+                    epoch + 1, total, acc["Ec"], acc["Es"], acc["Ed"], acc["Em"], acc["H"],
+                    rec["seconds"])
+        if model.callback is not None:
+            model.callback(epoch + 1, rec)
+        if prev is not None and abs(total - prev) <= model.tol * max(abs(prev), 1e-12):
+            converged = True
+        else:
+            converged = False
+        prev = total
+
+    model._basis = model._near = None
+    model.cluster_centers_ = model.centers_param_.detach().clone().numpy()
+    del model.centers_param_
+    model.M_ = M
+    model.m_bar_ = m_bar
+    # final E-step over all shapes with the final parameters
+    model.proba_ = model._predict_proba_arrays(feats, si, par, depth, P, fixed)[:, 1:]
+    model.labels_cluster_ = np.where(par >= 0, model.proba_.argmax(1), -1)
+    model.hierarchy_, model.cluster_to_label_, model.tag_map_ = build_hierarchy(
+        model.M_, model.labels_cluster_, tg, model.tag_names_, root_weight=model.root_weight,
+        merge_tagged=model.merge_tagged, m_bar=m_bar)
+    model.labels_ = np.where(par >= 0, model.cluster_to_label_[np.maximum(model.labels_cluster_, 0)], 0)
+    model.converged_ = converged
+    model.fit_seconds_ = time.perf_counter() - t0
+    if not converged:
+        warnings.warn(
+            f"PartAnalyzer did not converge in {model.n_epochs} epochs (relative change of the "
+            f"objective above tol={model.tol}); increase n_epochs", ConvergenceWarning, stacklevel=3)
+
+def warmup(model, feats, tg, par, shape_local, shape_nodes, N, rng):
+    """Beyond the paper: ``warmup_steps`` Adam steps on ``λs Es + λd Ed`` alone (cycling
+    over shuffled mini-batches, ``m_steps`` steps per batch), before the initialisation.
+
+
+    The E-step's temperature is fixed by λc in the embedding's L1 units, while a Glorot
+    network's embeddings start a few units apart: the first E-steps would see all centres
+    at nearly the same distance, p would be almost uniform, and the centres would drift to
+    the weighted median of the largest clusters. Letting Ed first spread the embedding to
+    its margin σd makes the tag-mean centres of Sec. 4.2 separate by about σd.
+    """
+    opt = torch.optim.Adam(model.embedding_.parameters(), lr=model.learning_rate)
+    done = 0
+    while done < model.warmup_steps:
+        perm = rng.permutation(len(shape_nodes))
+        for b0 in range(0, len(perm), model.batch_shapes):
+            idx = np.concatenate([shape_nodes[s] for s in perm[b0:b0 + model.batch_shapes]])
+            raw = model._rows(feats, idx)
+            near_b = model._batch_near(perm[b0:b0 + model.batch_shapes], idx)
+            sp, dp = model._batch_pairs(tg[idx], model._near_x(raw) if near_b is None else None,
+                                       near_b, local_parent(par, idx, N), shape_local[idx], rng)
+            xb = model._tensors(raw, inplace=True)
+            (sp, sw), dp = _unique_pairs(sp), torch.from_numpy(dp)
+            for _s in range(model.m_steps):
+                if done >= model.warmup_steps:
+                    break
+                done += 1
+                opt.zero_grad()
+                f = model.embedding_(xb)
+                loss = f.sum() * 0
+                if len(sp):
+                    loss = loss + model.lambda_s * ((f[sp[:, 0]] - f[sp[:, 1]]).abs().sum(1) * sw).sum()
+                if len(dp):
+                    dd = (f[dp[:, 0]] - f[dp[:, 1]]).abs().sum(1)
+                    loss = loss + model.lambda_d * torch.relu(model.margin - dd).sum()
+                    active = float((dd < model.margin).float().mean())
+                    if active <= 0.05:  # the embedding has reached the margin's scale
+                        done = model.warmup_steps
+                        break
+                loss.backward()
+                opt.step()
