@@ -10,7 +10,12 @@ the one fit twice:
   a part's argmax label: ``ours_label``);
 * against the synthetic ground truth (``ground_truth_evaluation``): ``node`` (one-to-one
   node accuracy), ``purity``, ``parents`` (share of ground-truth labels with the right
-  learned parent) and ``never_named`` (share of never-named parts found as clusters).
+  learned parent) and ``never_named`` (share of never-named parts found as clusters);
+* ``parents_full_m``, ``node_full_m``: the same, with the tree (and the naming) taken from M
+  of Eq. ``eqn:optm`` on every shape's final p instead of the fit's stochastic M;
+* with ``--nmi``, the NMI experiment of ``nmi_experiment`` for x and ours (three more fits,
+  one per fold of test tags): ``nmi_x``, ``nmi``, and the same k-means against the ground
+  truth, ``nmi_gt_x``, ``nmi_gt``.
 
 Workspaces are those of ``bench_analysis.py`` (``WORK/ws/<category>`` with the repository
 in ``WORK/synth/<category>``). Each finished cell is appended to ``OUT.jsonl`` at once, so an
@@ -32,14 +37,19 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-METRICS = ("x", "f", "label", "node", "purity", "parents", "never_named")
+METRICS = ("x", "f", "label", "node", "purity", "parents", "never_named", "parents_full_m",
+           "node_full_m", "nmi_x", "nmi",
+           "nmi_gt_x", "nmi_gt")
 
 
-def run_cell(ws_path: str, synth: str, n: int, epochs: int, seed: int, overrides: dict) -> dict:
+def run_cell(ws_path: str, synth: str, n: int, epochs: int, seed: int, overrides: dict,
+             nmi: bool = False) -> dict:
     import numpy as np
 
     from partminer import __version__
     from partminer.analysis import collect_part_data
+    from partminer.analysis.estep import m_statistics, normc
+    from partminer.analysis.hierarchy import build_hierarchy
     from partminer.config import AnalysisConfig
     from partminer.evaluation import protocols as P
     from partminer.workspace import Workspace
@@ -55,14 +65,33 @@ def run_cell(ws_path: str, synth: str, n: int, epochs: int, seed: int, overrides
         warnings.simplefilter("ignore")
         model = P._fit(data, tags, names, AnalysisConfig(n_epochs=epochs).replace(**overrides), seed)
     fit_s = time.perf_counter() - t0
-    g = P.ground_truth_evaluation(ws, data, model, gt=P.ground_truth_labels(ws, data, synth))
+    gt = P.ground_truth_labels(ws, data, synth)
+    g = P.ground_truth_evaluation(ws, data, model, gt=gt)
+    # the same fit's tree from M of Eq. eqn:optm on every shape's final p, instead of the
+    # stochastic M (which with η = 0.5 mostly reflects the last batches)
+    pf = np.concatenate([np.where(data.parent[:, None] < 0, 1.0, 0.0), model.proba_], 1)
+    mb = m_statistics(pf, data.parent)
+    model.hierarchy_, model.cluster_to_label_, model.tag_map_ = build_hierarchy(
+        normc(mb, model.eps), model.labels_cluster_, tags, model.tag_names_,
+        root_weight=model.root_weight, merge_tagged=model.merge_tagged, m_bar=mb)
+    model.labels_ = np.where(data.parent >= 0, model.cluster_to_label_[np.maximum(model.labels_cluster_, 0)], 0)
+    g_full = P.ground_truth_evaluation(ws, data, model, gt=gt)
+    extra = {}
+    if nmi:  # Table tab:embedeva for x and ours (three more fits: one per fold of test tags)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            r = P.nmi_experiment(data, AnalysisConfig(n_epochs=epochs).replace(**overrides), seed,
+                                 rows=("x", "ours"), gt_label=gt[0])
+        extra = {"nmi_x": r["x"], "nmi": r["ours"], "nmi_gt_x": r["ground_truth"]["x"],
+                 "nmi_gt": r["ground_truth"]["ours"]}
     return {
         "n_shapes": len(data.shape_ids), "n_nodes": len(data), "n_heldout": int(len(held)),
         "x": float(np.mean(P._nn_predict(P._x(data), train, held, data.tags[train]) == truth)),
         "f": float(np.mean(P._f_nn(model, data, train, held) == truth)),
         "label": float(np.mean(P._model_tags(model, names)[held] == truth)),
         "node": g["node_accuracy"], "purity": g["node_purity"], "parents": g["parent_recovery"],
-        "never_named": g["never_named_found"], "fit_s": fit_s, "version": __version__,
+        "never_named": g["never_named_found"], "parents_full_m": g_full["parent_recovery"],
+        "node_full_m": g_full["node_accuracy"], "fit_s": fit_s, "version": __version__, **extra,
     }
 
 
@@ -88,7 +117,7 @@ def summarise(rows: list[dict]) -> dict:
         for k in METRICS:
             per_seed = []
             for s in seeds:
-                v = [r[k] for r in mine if r["seed"] == s and r[k] == r[k]]
+                v = [r[k] for r in mine if r["seed"] == s and k in r and r[k] == r[k]]
                 if len(v) == len(cats):  # a seed counts only once every category has it
                     per_seed.append(float(np.mean(v)))
             if per_seed:
@@ -107,6 +136,8 @@ def main(argv=None) -> int:
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     ap.add_argument("--configs", default='{"default": {}}',
                     help="JSON {name: AnalysisConfig overrides}")
+    ap.add_argument("--nmi", action="store_true",
+                    help="also the NMI experiment (x and ours; three more fits per cell)")
     ap.add_argument("--jobs", type=int, default=1)
     ap.add_argument("--out", type=Path, required=True)
     a = ap.parse_args(argv)
@@ -124,7 +155,7 @@ def main(argv=None) -> int:
     print(f"{len(todo)} cells to run, {len(done)} already in {log}", flush=True)
     a.out.parent.mkdir(parents=True, exist_ok=True)
     with ProcessPoolExecutor(max_workers=max(1, a.jobs)) as pool:
-        futs = {pool.submit(run_cell, *cats[cat], a.n, a.epochs, s, configs[c]): (c, cat, s)
+        futs = {pool.submit(run_cell, *cats[cat], a.n, a.epochs, s, configs[c], a.nmi): (c, cat, s)
                 for c, cat, s in todo}
         for i, fut in enumerate(as_completed(futs), 1):
             c, cat, s = futs[fut]
@@ -139,7 +170,8 @@ def main(argv=None) -> int:
             with log.open("a") as fh:
                 fh.write(json.dumps(row) + "\n")
             print(f"[{i}/{len(todo)}] {c} {cat} seed {s}: " + " ".join(
-                f"{k}={res[k]:.3f}" for k in METRICS) + f" ({res['fit_s']:.0f} s)", flush=True)
+                f"{k}={res[k]:.3f}" for k in METRICS if k in res) + f" ({res['fit_s']:.0f} s)",
+                flush=True)
     summary = {"command": " ".join(sys.argv), "configs": configs, "n": a.n, "epochs": a.epochs,
                "summary": summarise(rows), "rows": rows}
     tmp = a.out.with_suffix(".json.tmp")
