@@ -91,7 +91,8 @@ def run_cell(ws_path: str, synth: str, n: int, epochs: int, seed: int, overrides
         "label": float(np.mean(P._model_tags(model, names)[held] == truth)),
         "node": g["node_accuracy"], "purity": g["node_purity"], "parents": g["parent_recovery"],
         "never_named": g["never_named_found"], "parents_full_m": g_full["parent_recovery"],
-        "node_full_m": g_full["node_accuracy"], "fit_s": fit_s, "version": __version__, **extra,
+        "node_full_m": g_full["node_accuracy"], "n_labels": g["n_learned_labels"],
+        "n_gt_labels": g["n_gt_labels"], "fit_s": fit_s, "version": __version__, **extra,
     }
 
 

@@ -343,6 +343,9 @@ class AnalysisConfig(StageConfig):
     #: False (beyond the paper) keeps pairs of sibling leaves, mostly fragments of one part in
     #: exploded exports, out of D (True = the paper)
     d_sibling_leaves: bool = True
+    #: "reseed" (beyond the paper) moves the centre of a cluster no node labels to a node drawn
+    #: by one k-means++ step after each epoch of the median update ("keep" = leave it)
+    empty_clusters: str = "keep"
     #: beyond the paper (measured, docs/analysis.md): "nodes" subsamples D with shapes in
     #: proportion to their node count ("pairs" = every same-shape pair equally likely, the paper)
     d_sampling: str = "nodes"

@@ -170,6 +170,11 @@ class PartAnalyzer:
         the paper, False keeps them out: on synthetic repositories most sibling leaves are
         fragments of one part (an exploded export: 60–99% of sibling-leaf pairs share their
         ground-truth label in groups of 16 or more children), which Ed would push apart.
+    empty_clusters : "keep" or "reseed"
+        With ``center_update="median"``: a cluster that no node labels keeps its centre
+        (``"keep"``, default) or, beyond the paper, is re-seeded after the epoch by one
+        k-means++ step on the current embedding (``"reseed"``,
+        :func:`~.estep.reseed_empty_centers`; not after the last epoch).
     d_sampling : "nodes" or "pairs"
         How D is subsampled to ``max_d_pairs`` (:func:`d_pairs`): every same-shape pair
         equally likely (``"pairs"``, the paper's sum over D, so a shape weighs with the square
@@ -246,6 +251,7 @@ class PartAnalyzer:
         s_mix: str = "union",
         d_lineage: bool = False,
         d_sibling_leaves: bool = True,
+        empty_clusters: str = "keep",
         d_sampling: str = "nodes",
         d_margin: str = "fixed",
         merge_tagged: bool = True,
@@ -284,6 +290,7 @@ class PartAnalyzer:
         self.s_mix = s_mix
         self.d_lineage = d_lineage
         self.d_sibling_leaves = d_sibling_leaves
+        self.empty_clusters = empty_clusters
         self.d_sampling = d_sampling
         self.d_margin = d_margin
         self.merge_tagged = merge_tagged
@@ -298,7 +305,7 @@ class PartAnalyzer:
     _PARAMS = (
         "n_clusters", "lambda_c", "lambda_s", "lambda_d", "lambda_m", "delta", "margin",
         "n_sweeps", "eta", "eps", "batch_shapes", "n_pairs", "max_d_pairs", "n_epochs",
-        "learning_rate", "center_learning_rate", "m_steps", "warmup_steps", "init_centers", "near_groups", "tag_clamp", "d_weight", "center_update", "s_balance", "s_mix", "d_lineage", "d_sibling_leaves", "d_sampling", "d_margin", "merge_tagged", "embedding_norm", "standardize", "root_weight", "tol", "n_threads", "random_state",
+        "learning_rate", "center_learning_rate", "m_steps", "warmup_steps", "init_centers", "near_groups", "tag_clamp", "d_weight", "center_update", "s_balance", "s_mix", "d_lineage", "d_sibling_leaves", "empty_clusters", "d_sampling", "d_margin", "merge_tagged", "embedding_norm", "standardize", "root_weight", "tol", "n_threads", "random_state",
     )
 
     def get_params(self, deep: bool = True) -> dict[str, Any]:
@@ -346,6 +353,8 @@ class PartAnalyzer:
             raise ConfigError(f"s_mix must be 'union' or 'tagged', got {self.s_mix!r}")
         if self.s_balance not in ("pairs", "tag"):
             raise ConfigError(f"s_balance must be 'pairs' or 'tag', got {self.s_balance!r}")
+        if self.empty_clusters not in ("keep", "reseed"):
+            raise ConfigError(f"empty_clusters must be 'keep' or 'reseed', got {self.empty_clusters!r}")
         if self.d_weight not in ("all", "label", "tagged"):
             raise ConfigError(f"d_weight must be 'all', 'label' or 'tagged', got {self.d_weight!r}")
         if not (isinstance(self.warmup_steps, (int, np.integer)) and self.warmup_steps >= 0):

@@ -179,3 +179,45 @@ def median_centers(fx, labels, centers):
     for k in np.unique(labels[labels >= 0]):
         out[k] = np.median(fx[labels == k], axis=0)
     return out
+
+
+def reseed_empty_centers(fx, labels, centers, rng):
+    """Re-seed the centres of clusters that no node labels (the standard k-means repair of
+    empty clusters, beyond the paper): each empty centre in turn moves to a node drawn with
+    probability proportional to its L1 distance to the nearest centre so far (one k-means++
+    step), so it starts where the current clusters fit worst.
+
+    Parameters
+    ----------
+    fx : (n, F) float
+    labels : (n,) int
+        Cluster index ``0..D−1`` of every node, ``-1`` ignored.
+    centers : (D, F) float
+    rng : numpy Generator (drawn from only when a cluster is empty)
+
+    Returns
+    -------
+    (D, F) float32 (a copy), and the re-seeded cluster indices.
+    """
+    fx = np.asarray(fx, np.float32)
+    labels = np.asarray(labels, np.int64)
+    out = np.array(centers, np.float32, copy=True)
+    pts = fx[labels >= 0]
+    empty = np.setdiff1d(np.arange(len(out)), labels[labels >= 0])
+    if not len(empty) or not len(pts):
+        return out, empty[:0]
+    full = np.setdiff1d(np.arange(len(out)), empty)
+    if len(full):
+        import torch
+
+        dmin = torch.cdist(torch.from_numpy(pts), torch.from_numpy(out[full]), p=1).min(1).values
+        dmin = dmin.double().numpy()
+    else:
+        dmin = np.ones(len(pts))
+    for k in empty.tolist():
+        tot = dmin.sum()
+        j = int(rng.choice(len(pts), p=dmin / tot)) if tot > 0 else int(rng.integers(len(pts)))
+        out[k] = pts[j]
+        dmin = np.minimum(dmin, np.abs(pts - pts[j]).sum(1))
+    return out, empty
+
