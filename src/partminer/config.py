@@ -340,9 +340,9 @@ class AnalysisConfig(StageConfig):
     s_mix: str = "union"
     #: beyond the paper: keep (ancestor, descendant) pairs, which share geometry, out of D
     d_lineage: bool = False
-    #: False (beyond the paper) keeps pairs of sibling leaves, mostly fragments of one part in
-    #: exploded exports, out of D (True = the paper)
-    d_sibling_leaves: bool = True
+    #: beyond the paper (measured, docs/analysis.md): False keeps pairs of sibling leaves,
+    #: mostly fragments of one part in exploded exports, out of D (True = the paper)
+    d_sibling_leaves: bool = False
     #: "reseed" (beyond the paper) moves the centre of a cluster no node labels to a node drawn
     #: by one k-means++ step after each epoch of the median update ("keep" = leave it)
     empty_clusters: str = "keep"

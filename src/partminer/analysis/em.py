@@ -167,9 +167,11 @@ class PartAnalyzer:
         are kept out of D. Measured not better.
     d_sibling_leaves : bool
         Whether D keeps pairs of two leaves with the same parent (True = the paper). Beyond
-        the paper, False keeps them out: on synthetic repositories most sibling leaves are
-        fragments of one part (an exploded export: 60–99% of sibling-leaf pairs share their
-        ground-truth label in groups of 16 or more children), which Ed would push apart.
+        the paper, False (default since session 6) keeps them out: most sibling leaves are
+        fragments of one part (an exploded export: on synthetic cars, chairs and tables,
+        62–99% of the sibling-leaf pairs in groups of 16 or more children share their
+        ground-truth label), which Ed would push apart. Measured better on all nine synthetic
+        categories at three seeds (docs/analysis.md).
     empty_clusters : "keep" or "reseed"
         With ``center_update="median"``: a cluster that no node labels keeps its centre
         (``"keep"``, default) or, beyond the paper, is re-seeded after the epoch by one
@@ -250,7 +252,7 @@ class PartAnalyzer:
         s_balance: str = "pairs",
         s_mix: str = "union",
         d_lineage: bool = False,
-        d_sibling_leaves: bool = True,
+        d_sibling_leaves: bool = False,
         empty_clusters: str = "keep",
         d_sampling: str = "nodes",
         d_margin: str = "fixed",
