@@ -144,3 +144,50 @@ def test_root_weight_discounts_flat_exports():
     assert hierarchy_parent_from_m(M, root_weight=0.3).tolist() == [-1, 0, 1, 0]
     with pytest.raises(ValueError, match="root_weight"):
         hierarchy_parent_from_m(M, root_weight=0.0)
+
+
+def test_contract_tree():
+    from partminer.analysis.hierarchy import contract_tree
+
+    # root 0; 1 <- 0, 2 <- 1, 3 <- 2, 4 <- 0; group 1 = {1, 3} (main 1), 2 = {2}, 3 = {4}
+    assert contract_tree([-1, 0, 1, 2, 0], [0, 1, 2, 1, 3], [0, 1, 2, 4]).tolist() == [-1, 0, 1, 0]
+    # a group's own members are skipped on the way up: 1 <- 2 <- 0, both in group 1
+    assert contract_tree([-1, 2, 0], [0, 1, 1], [0, 1]).tolist() == [-1, 0]
+    # a = 1 under b' = 4, b = 3 under a' = 2: groups {a, a'} and {b, b'} would be each
+    # other's parent
+    assert contract_tree([-1, 4, 0, 2, 0], [0, 1, 1, 2, 2], [0, 1, 3]) is None
+
+
+def test_merge_tree_clusters_contracts_the_cluster_tree():
+    from partminer.analysis.hierarchy import build_hierarchy, contract_tree, hierarchy_parent_from_m
+
+    rng = np.random.default_rng(0)
+    D = 5
+    M = rng.random((D + 1, D + 1)) + 0.01
+    M /= M.sum(0, keepdims=True)
+    # clusters 0, 1 tagged "a" (cluster 1 joins cluster 0's label), 2 tagged "b", 3, 4 untagged
+    node_cluster = np.array([-1, 0, 0, 1, 1, 2, 2, 3, 4])
+    node_tag = np.array([-1, 0, 0, 0, 0, 1, 1, -1, -1])
+    h_l, c2l, _ = build_hierarchy(M, node_cluster, node_tag, ["a", "b"], merge_tagged=True)
+    h_c, c2l_c, _ = build_hierarchy(M, node_cluster, node_tag, ["a", "b"], merge_tagged=True,
+                                    merge_tree="clusters")
+    assert c2l.tolist() == c2l_c.tolist() == [1, 1, 2, 3, 4] and h_c.labels == h_l.labels
+    cpar = hierarchy_parent_from_m(M, np.arange(D + 1))  # positions = M indices here
+    label_of = np.concatenate([[0], c2l])
+    want = contract_tree(cpar, label_of, np.array([0, 1, 3, 4, 5]))  # M index owning each label
+    assert h_c.parent.tolist() == (want.tolist() if want is not None else h_l.parent.tolist())
+    # a hand check of the contraction for this M
+    for lab, own in ((1, 1), (2, 3), (3, 4), (4, 5)):
+        p = cpar[own]
+        while p > 0 and label_of[p] == lab:
+            p = cpar[p]
+        if want is not None:
+            assert want[lab] == label_of[max(p, 0)]
+    # no merged cluster: both modes are the paper's tree
+    tags2 = np.array([-1, 0, 0, -1, -1, 1, 1, -1, -1])
+    a = build_hierarchy(M, node_cluster, tags2, ["a", "b"], merge_tagged=True)[0]
+    b = build_hierarchy(M, node_cluster, tags2, ["a", "b"], merge_tagged=True, merge_tree="clusters")[0]
+    assert a.parent.tolist() == b.parent.tolist()
+    with pytest.raises(ValueError, match="merge_tree"):
+        build_hierarchy(M, node_cluster, node_tag, ["a", "b"], merge_tree="other")
+

@@ -355,6 +355,9 @@ class AnalysisConfig(StageConfig):
     #: beyond the paper (measured, docs/analysis.md): an unmatched cluster whose input tags are
     #: mostly one matched tag joins that tag's label (False = the paper's one-to-one naming)
     merge_tagged: bool = True
+    #: with merge_tagged, the tree from the label-level statistics ("labels") or the paper's
+    #: cluster-level tree contracted into the labels ("clusters")
+    merge_tree: str = "labels"
     #: beyond the paper: f(x) scaled to this Euclidean norm (None = the paper's plain last layer)
     embedding_norm: Any = None
     #: beyond the paper: standardise the network's inputs per dimension (False = the paper's raw x)
