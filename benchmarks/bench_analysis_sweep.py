@@ -15,8 +15,6 @@ the one fit twice:
   of Eq. ``eqn:optm`` on every shape's final p instead of the fit's stochastic M;
 * ``parents_one_to_one``, ``node_one_to_one``: the same fit's tree and labels with the
   paper's one-to-one naming (``merge_tagged=False``);
-* ``parents_merge_tree_clusters``: the same merged labels, with the tree of the clusters
-  contracted into them (``merge_tree="clusters"``);
 * with ``--nmi``, the NMI experiment of ``nmi_experiment`` for x and ours (three more fits,
   one per fold of test tags): ``nmi_x``, ``nmi``, and the same k-means against the ground
   truth, ``nmi_gt_x``, ``nmi_gt``.
@@ -42,7 +40,7 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 METRICS = ("x", "f", "label", "node", "purity", "parents", "never_named", "parents_full_m",
-           "node_full_m", "parents_one_to_one", "node_one_to_one", "parents_merge_tree_clusters", "nmi_x", "nmi",
+           "node_full_m", "parents_one_to_one", "node_one_to_one", "nmi_x", "nmi",
            "nmi_gt_x", "nmi_gt")
 
 
@@ -73,19 +71,16 @@ def run_cell(ws_path: str, synth: str, n: int, epochs: int, seed: int, overrides
     g = P.ground_truth_evaluation(ws, data, model, gt=gt)
     # the same fit's tree from M of Eq. eqn:optm on every shape's final p, instead of the
     # stochastic M (which with η = 0.5 mostly reflects the last batches)
-    def retree(m_bar, merge, tree=model.merge_tree):
+    def retree(m_bar, merge):
         model.hierarchy_, model.cluster_to_label_, model.tag_map_ = build_hierarchy(
             normc(m_bar, model.eps), model.labels_cluster_, tags, model.tag_names_,
-            root_weight=model.root_weight, merge_tagged=merge, m_bar=m_bar, merge_tree=tree)
+            root_weight=model.root_weight, merge_tagged=merge, m_bar=m_bar)
         model.labels_ = np.where(data.parent >= 0,
                                  model.cluster_to_label_[np.maximum(model.labels_cluster_, 0)], 0)
         return P.ground_truth_evaluation(ws, data, model, gt=gt)
 
     # the same fit named one-to-one (merge_tagged=False, the paper's linear assignment)
     g_one = retree(model.m_bar_, False)
-    # merged naming, the tree of the clusters contracted into the labels (merge_tree)
-    other = "clusters" if model.merge_tree == "labels" else "labels"
-    g_tree = retree(model.m_bar_, model.merge_tagged, other)
     pf = np.concatenate([np.where(data.parent[:, None] < 0, 1.0, 0.0), model.proba_], 1)
     g_full = retree(m_statistics(pf, data.parent), model.merge_tagged)
     extra = {}
@@ -104,8 +99,7 @@ def run_cell(ws_path: str, synth: str, n: int, epochs: int, seed: int, overrides
         "node": g["node_accuracy"], "purity": g["node_purity"], "parents": g["parent_recovery"],
         "never_named": g["never_named_found"], "parents_full_m": g_full["parent_recovery"],
         "node_full_m": g_full["node_accuracy"], "parents_one_to_one": g_one["parent_recovery"],
-        "node_one_to_one": g_one["node_accuracy"], f"parents_merge_tree_{other}": g_tree["parent_recovery"],
-        "n_labels": g["n_learned_labels"],
+        "node_one_to_one": g_one["node_accuracy"], "n_labels": g["n_learned_labels"],
         "n_gt_labels": g["n_gt_labels"], "fit_s": fit_s, "version": __version__, **extra,
     }
 

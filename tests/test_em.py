@@ -197,41 +197,6 @@ def test_d_lineage_keeps_ancestor_descendant_pairs_out_of_d():
     assert {tuple(p) for p in dp.tolist()} == {(1, 4), (2, 3), (2, 4), (3, 4)}
 
 
-def test_reseed_empty_centers():
-    from partminer.analysis.estep import reseed_empty_centers
-
-    fx = np.array([[0, 0], [0, 0], [5, 5], [5, 5], [5, 9]], np.float32)
-    labels = np.array([0, 0, 1, 1, 1])
-    centers = np.array([[0, 0], [5, 5], [50, 50], [60, 60]], np.float32)
-    rng = np.random.default_rng(0)
-    got, moved = reseed_empty_centers(fx, labels, centers, rng)
-    # clusters 2 and 3 are empty; only node 4 lies off a centre (L1 distance 4), so the first
-    # re-seeded centre must be node 4; then every node sits on a centre and the second one
-    # is drawn uniformly among the nodes
-    assert moved.tolist() == [2, 3]
-    assert got[:2].tolist() == centers[:2].tolist() and got[2].tolist() == [5, 9]
-    assert any(got[3].tolist() == r for r in fx.tolist())
-    # a naive loop gives the same draws from the same generator
-    rng_a, rng_b = np.random.default_rng(7), np.random.default_rng(7)
-    fx = np.random.default_rng(1).normal(0, 1, (40, 3)).astype(np.float32)
-    labels = np.random.default_rng(2).integers(0, 3, 40)
-    centers = np.random.default_rng(3).normal(0, 1, (6, 3)).astype(np.float32)
-    got, moved = reseed_empty_centers(fx, labels, centers, rng_a)
-    want = centers.copy()
-    chosen = [want[k] for k in range(3)]
-    for k in (3, 4, 5):
-        d = np.array([min(np.abs(p - c).sum() for c in chosen) for p in fx], np.float64)
-        j = int(rng_b.choice(len(fx), p=d / d.sum()))
-        want[k] = fx[j]
-        chosen.append(fx[j])
-    assert moved.tolist() == [3, 4, 5] and np.allclose(got, want)
-    # nothing empty: unchanged, and the generator is not drawn from
-    state = rng_a.bit_generator.state
-    same, none = reseed_empty_centers(fx, np.arange(40) % 6, centers, rng_a)
-    assert len(none) == 0 and same.tolist() == centers.tolist()
-    assert rng_a.bit_generator.state == state
-
-
 def test_sibling_leaf_pairs_against_a_loop():
     from partminer.analysis.pairs import sibling_leaf_pairs
 
@@ -623,7 +588,7 @@ def test_median_centers_by_hand_and_minimises_l1():
 @pytest.mark.parametrize("over", [{"tag_clamp": True}, {"d_weight": "all"}, {"d_sampling": "pairs"}, {"d_weight": "tagged"},
                                   {"center_update": "adam"}, {"center_update": "median_batch"},
                                   {"s_balance": "tag"}, {"s_mix": "tagged"}, {"d_lineage": True},
-                                  {"d_sibling_leaves": True}, {"empty_clusters": "reseed"},
+                                  {"d_sibling_leaves": True},
                                   {"d_margin": "scaled"}, {"merge_tagged": False},
                                   {"embedding_norm": 50.0}])
 def test_switches_run_and_clamp_keeps_tags(over):
@@ -639,7 +604,7 @@ def test_switches_run_and_clamp_keeps_tags(over):
 
 def test_bad_switch_values():
     for k, v in (("d_weight", "some"), ("center_update", "sgd"), ("s_balance", "x"),
-                 ("s_mix", "all"), ("d_margin", "relative"), ("empty_clusters", "drop"),
+                 ("s_mix", "all"), ("d_margin", "relative"),
                  ("embedding_norm", -1.0)):
         with pytest.raises(Exception, match=k):
             PartAnalyzer(**{k: v}).fit(*toy_repository(2, seed=0)[:4], TOY_TAGS)

@@ -343,9 +343,6 @@ class AnalysisConfig(StageConfig):
     #: beyond the paper (measured, docs/analysis.md): False keeps pairs of sibling leaves,
     #: mostly fragments of one part in exploded exports, out of D (True = the paper)
     d_sibling_leaves: bool = False
-    #: "reseed" (beyond the paper) moves the centre of a cluster no node labels to a node drawn
-    #: by one k-means++ step after each epoch of the median update ("keep" = leave it)
-    empty_clusters: str = "keep"
     #: beyond the paper (measured, docs/analysis.md): "nodes" subsamples D with shapes in
     #: proportion to their node count ("pairs" = every same-shape pair equally likely, the paper)
     d_sampling: str = "nodes"
@@ -355,9 +352,6 @@ class AnalysisConfig(StageConfig):
     #: beyond the paper (measured, docs/analysis.md): an unmatched cluster whose input tags are
     #: mostly one matched tag joins that tag's label (False = the paper's one-to-one naming)
     merge_tagged: bool = True
-    #: with merge_tagged, the tree from the label-level statistics ("labels") or the paper's
-    #: cluster-level tree contracted into the labels ("clusters")
-    merge_tree: str = "labels"
     #: beyond the paper: f(x) scaled to this Euclidean norm (None = the paper's plain last layer)
     embedding_norm: Any = None
     #: beyond the paper: standardise the network's inputs per dimension (False = the paper's raw x)

@@ -172,11 +172,6 @@ class PartAnalyzer:
         62–99% of the sibling-leaf pairs in groups of 16 or more children share their
         ground-truth label), which Ed would push apart. Measured better on all nine synthetic
         categories at three seeds (docs/analysis.md).
-    empty_clusters : "keep" or "reseed"
-        With ``center_update="median"``: a cluster that no node labels keeps its centre
-        (``"keep"``, default) or, beyond the paper, is re-seeded after the epoch by one
-        k-means++ step on the current embedding (``"reseed"``,
-        :func:`~.estep.reseed_empty_centers`; not after the last epoch).
     d_sampling : "nodes" or "pairs"
         How D is subsampled to ``max_d_pairs`` (:func:`d_pairs`): every same-shape pair
         equally likely (``"pairs"``, the paper's sum over D, so a shape weighs with the square
@@ -194,11 +189,6 @@ class PartAnalyzer:
         (:func:`~partminer.analysis.hierarchy.build_hierarchy`). A part the clustering split
         in two (front and rear wheels) is then labeled as one. Node accuracy over the nine
         synthetic categories: 0.270 -> 0.324 (docs/analysis.md).
-    merge_tree : "labels" or "clusters"
-        With ``merge_tagged``, how the tree is taken: the MST over the labels of the
-        statistics summed over each label's clusters (``"labels"``, default), or the paper's
-        MST over the clusters, contracted into the labels (``"clusters"``,
-        :func:`~.hierarchy.contract_tree`).
     embedding_norm : float or None
         Beyond the paper (default None = the paper's plain last layer): every f(x) is scaled to
         this Euclidean norm, so Ed can no longer satisfy its margin by inflating the embedding.
@@ -258,11 +248,9 @@ class PartAnalyzer:
         s_mix: str = "union",
         d_lineage: bool = False,
         d_sibling_leaves: bool = False,
-        empty_clusters: str = "keep",
         d_sampling: str = "nodes",
         d_margin: str = "fixed",
         merge_tagged: bool = True,
-        merge_tree: str = "labels",
         embedding_norm: float | None = None,
         standardize: bool = True,
         root_weight: float = 1.0,
@@ -298,11 +286,9 @@ class PartAnalyzer:
         self.s_mix = s_mix
         self.d_lineage = d_lineage
         self.d_sibling_leaves = d_sibling_leaves
-        self.empty_clusters = empty_clusters
         self.d_sampling = d_sampling
         self.d_margin = d_margin
         self.merge_tagged = merge_tagged
-        self.merge_tree = merge_tree
         self.embedding_norm = embedding_norm
         self.standardize = standardize
         self.root_weight = root_weight
@@ -314,7 +300,7 @@ class PartAnalyzer:
     _PARAMS = (
         "n_clusters", "lambda_c", "lambda_s", "lambda_d", "lambda_m", "delta", "margin",
         "n_sweeps", "eta", "eps", "batch_shapes", "n_pairs", "max_d_pairs", "n_epochs",
-        "learning_rate", "center_learning_rate", "m_steps", "warmup_steps", "init_centers", "near_groups", "tag_clamp", "d_weight", "center_update", "s_balance", "s_mix", "d_lineage", "d_sibling_leaves", "empty_clusters", "d_sampling", "d_margin", "merge_tagged", "merge_tree", "embedding_norm", "standardize", "root_weight", "tol", "n_threads", "random_state",
+        "learning_rate", "center_learning_rate", "m_steps", "warmup_steps", "init_centers", "near_groups", "tag_clamp", "d_weight", "center_update", "s_balance", "s_mix", "d_lineage", "d_sibling_leaves", "d_sampling", "d_margin", "merge_tagged", "embedding_norm", "standardize", "root_weight", "tol", "n_threads", "random_state",
     )
 
     def get_params(self, deep: bool = True) -> dict[str, Any]:
@@ -362,10 +348,6 @@ class PartAnalyzer:
             raise ConfigError(f"s_mix must be 'union' or 'tagged', got {self.s_mix!r}")
         if self.s_balance not in ("pairs", "tag"):
             raise ConfigError(f"s_balance must be 'pairs' or 'tag', got {self.s_balance!r}")
-        if self.merge_tree not in ("labels", "clusters"):
-            raise ConfigError(f"merge_tree must be 'labels' or 'clusters', got {self.merge_tree!r}")
-        if self.empty_clusters not in ("keep", "reseed"):
-            raise ConfigError(f"empty_clusters must be 'keep' or 'reseed', got {self.empty_clusters!r}")
         if self.d_weight not in ("all", "label", "tagged"):
             raise ConfigError(f"d_weight must be 'all', 'label' or 'tagged', got {self.d_weight!r}")
         if not (isinstance(self.warmup_steps, (int, np.integer)) and self.warmup_steps >= 0):

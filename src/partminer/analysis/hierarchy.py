@@ -284,37 +284,8 @@ def assign_tags(counts) -> dict[int, int]:
     return {int(k): int(t) for t, k in zip(rows, cols) if c[t, k] > 0}
 
 
-def contract_tree(parent, group, main) -> np.ndarray | None:
-    """The tree of ``parent`` with its nodes contracted into groups, or None if that is no tree.
-
-    ``parent`` (n,) is a tree over positions (``parent[0] = -1``, the root); ``group`` (n,)
-    the group of every position (``group[0] = 0``, the root alone in group 0); ``main`` (G,)
-    one position per group (``main[0] = 0``). The parent of group g is the group of the
-    nearest ancestor of ``main[g]`` outside g. Returns (G,) group parents (-1 for the root),
-    or None when the result has a cycle.
-    """
-    parent = np.asarray(parent, np.int64)
-    group = np.asarray(group, np.int64)
-    G = len(main)
-    out = np.full(G, -1, np.int64)
-    for g in range(1, G):
-        p = parent[main[g]]
-        while p > 0 and group[p] == g:
-            p = parent[p]
-        out[g] = group[max(p, 0)]
-    for g in range(1, G):  # every group must reach the root
-        seen, cur = set(), g
-        while cur > 0:
-            if cur in seen:
-                return None
-            seen.add(cur)
-            cur = out[cur]
-    return out
-
-
 def build_hierarchy(M, node_cluster, node_tag, tag_names, min_parts: int = 1,
-                    root_weight: float = 1.0, merge_tagged: bool = False, m_bar=None,
-                    merge_tree: str = "labels"):
+                    root_weight: float = 1.0, merge_tagged: bool = False, m_bar=None):
     """The outputs of Sec. 4.3 from a fitted model.
 
     Parameters
@@ -339,12 +310,6 @@ def build_hierarchy(M, node_cluster, node_tag, tag_names, min_parts: int = 1,
     m_bar : (D+1, D+1) float, optional
         Sufficient statistics of M (Eq. ``eqn:updatecm_minibatch``); needed for merging (when
         absent, ``M`` scaled by the cluster sizes stands in).
-    merge_tree : "labels" or "clusters"
-        With merged clusters, the tree is the directed MST over the labels of the statistics
-        summed over each label's clusters (``"labels"``), or the paper's MST over the clusters
-        contracted into the labels (``"clusters"``, :func:`contract_tree`: a label's parent is
-        the label of the nearest ancestor of its matched cluster outside it; the label-level
-        tree when contracting leaves a cycle).
 
     Returns
     -------
@@ -384,17 +349,9 @@ def build_hierarchy(M, node_cluster, node_tag, tag_names, min_parts: int = 1,
     cluster_to_label[own] = np.arange(1, len(own) + 1)
     for k, target in merged.items():
         cluster_to_label[k] = cluster_to_label[target]
-    if merge_tree not in ("labels", "clusters"):
-        raise ValueError(f"merge_tree must be 'labels' or 'clusters', got {merge_tree!r}")
-    parent = None
     if not merged:
         parent = hierarchy_parent_from_m(M, np.concatenate([[0], own + 1]), root_weight)
-    elif merge_tree == "clusters":
-        cpar = hierarchy_parent_from_m(M, np.concatenate([[0], used + 1]), root_weight)
-        pos_group = np.concatenate([[0], cluster_to_label[used]])
-        pos_of = {int(k): i + 1 for i, k in enumerate(used.tolist())}
-        parent = contract_tree(cpar, pos_group, np.array([0] + [pos_of[int(k)] for k in own]))
-    if parent is None:
+    else:
         if m_bar is None:
             m_bar = M * np.concatenate([[1.0], sizes])[None, :]
         group = np.full(D + 1, -1, np.int64)  # M index -> label (-1: pruned)

@@ -20,7 +20,7 @@ import torch
 
 from ..errors import ConvergenceWarning
 from .embedding import PART_TOWERS, part_embedding
-from .estep import e_step, m_statistics, median_centers, normc, reseed_empty_centers, tree_levels
+from .estep import e_step, m_statistics, median_centers, normc, tree_levels
 from .hierarchy import build_hierarchy
 from .pairs import NearRelation, _unique_pairs, projection_basis
 
@@ -218,14 +218,8 @@ def fit_em(model, feats, si, par, tg, depth, tag_names, D, category):
         if model.center_update == "median":
             lab = np.where(nonroot, P[:, 1:].argmax(1), -1)
             with torch.no_grad():
-                fx_all = model._embed(feats).numpy()
-                c = median_centers(fx_all, lab, model.centers_param_.detach().numpy())
-                if model.empty_clusters == "reseed" and epoch + 1 < model.n_epochs:
-                    c, moved = reseed_empty_centers(fx_all, lab, c, rng)
-                    if len(moved):
-                        logger.info("epoch %d: %d empty clusters re-seeded", epoch + 1, len(moved))
-                model.centers_param_.copy_(torch.from_numpy(c))
-                del fx_all
+                model.centers_param_.copy_(torch.from_numpy(median_centers(
+                    model._embed(feats).numpy(), lab, model.centers_param_.detach().numpy())))
         total = (lam_c * acc["Ec"] + lam_s * acc["Es"] + lam_d * acc["Ed"] + lam_m * acc["Em"]
                  - acc["H"])
         rec = {"epoch": epoch + 1, **acc, "total": total, "seconds": time.perf_counter() - te}
@@ -251,7 +245,7 @@ def fit_em(model, feats, si, par, tg, depth, tag_names, D, category):
     model.labels_cluster_ = np.where(par >= 0, model.proba_.argmax(1), -1)
     model.hierarchy_, model.cluster_to_label_, model.tag_map_ = build_hierarchy(
         model.M_, model.labels_cluster_, tg, model.tag_names_, root_weight=model.root_weight,
-        merge_tagged=model.merge_tagged, m_bar=m_bar, merge_tree=model.merge_tree)
+        merge_tagged=model.merge_tagged, m_bar=m_bar)
     model.labels_ = np.where(par >= 0, model.cluster_to_label_[np.maximum(model.labels_cluster_, 0)], 0)
     model.converged_ = converged
     model.fit_seconds_ = time.perf_counter() - t0
