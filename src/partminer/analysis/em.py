@@ -168,10 +168,10 @@ class PartAnalyzer:
     d_sibling_leaves : bool
         Whether D keeps pairs of two leaves with the same parent (True = the paper). Beyond
         the paper, False (default since session 6) keeps them out: most sibling leaves are
-        fragments of one part (an exploded export: on synthetic cars, chairs and tables,
-        62–99% of the sibling-leaf pairs in groups of 16 or more children share their
-        ground-truth label), which Ed would push apart. Measured better on all nine synthetic
-        categories at three seeds (docs/analysis.md).
+        fragments of one part (an exploded export: on the nine synthetic categories 54–91% of
+        the sibling-leaf pairs share their ground-truth label, against 27–56% of all
+        same-shape pairs; ``benchmarks/bench_d_pairs.py``), which Ed would push apart.
+        Measured better on the nine categories at three seeds (docs/analysis.md).
     d_sampling : "nodes" or "pairs"
         How D is subsampled to ``max_d_pairs`` (:func:`d_pairs`): every same-shape pair
         equally likely (``"pairs"``, the paper's sum over D, so a shape weighs with the square
