@@ -588,7 +588,7 @@ def test_median_centers_by_hand_and_minimises_l1():
 @pytest.mark.parametrize("over", [{"tag_clamp": True}, {"d_weight": "all"}, {"d_sampling": "pairs"}, {"d_weight": "tagged"},
                                   {"center_update": "adam"}, {"center_update": "median_batch"},
                                   {"s_balance": "tag"}, {"s_mix": "tagged"}, {"d_lineage": True},
-                                  {"d_sibling_leaves": True}, {"ec_on_embedding": False},
+                                  {"d_sibling_leaves": True},
                                   {"d_margin": "scaled"}, {"merge_tagged": False},
                                   {"embedding_norm": 50.0}])
 def test_switches_run_and_clamp_keeps_tags(over):

@@ -343,8 +343,6 @@ class AnalysisConfig(StageConfig):
     #: beyond the paper (measured, docs/analysis.md): False keeps pairs of sibling leaves,
     #: mostly fragments of one part in exploded exports, out of D (True = the paper)
     d_sibling_leaves: bool = False
-    #: False (beyond the paper, experimental): Ec's gradient reaches the centres, not the network
-    ec_on_embedding: bool = True
     #: beyond the paper (measured, docs/analysis.md): "nodes" subsamples D with shapes in
     #: proportion to their node count ("pairs" = every same-shape pair equally likely, the paper)
     d_sampling: str = "nodes"

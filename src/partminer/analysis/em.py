@@ -172,10 +172,6 @@ class PartAnalyzer:
         the sibling-leaf pairs share their ground-truth label, against 27–56% of all
         same-shape pairs; ``benchmarks/bench_d_pairs.py``), which Ed would push apart.
         Measured better on the nine categories at three seeds (docs/analysis.md).
-    ec_on_embedding : bool
-        Whether the M-step's Ec term trains the network as well as the centres (True = the
-        paper). False (beyond the paper, experimental) lets Ec move only the centres, so that
-        it does not pull the parts of a cluster onto its centre.
     d_sampling : "nodes" or "pairs"
         How D is subsampled to ``max_d_pairs`` (:func:`d_pairs`): every same-shape pair
         equally likely (``"pairs"``, the paper's sum over D, so a shape weighs with the square
@@ -252,7 +248,6 @@ class PartAnalyzer:
         s_mix: str = "union",
         d_lineage: bool = False,
         d_sibling_leaves: bool = False,
-        ec_on_embedding: bool = True,
         d_sampling: str = "nodes",
         d_margin: str = "fixed",
         merge_tagged: bool = True,
@@ -291,7 +286,6 @@ class PartAnalyzer:
         self.s_mix = s_mix
         self.d_lineage = d_lineage
         self.d_sibling_leaves = d_sibling_leaves
-        self.ec_on_embedding = ec_on_embedding
         self.d_sampling = d_sampling
         self.d_margin = d_margin
         self.merge_tagged = merge_tagged
@@ -306,7 +300,7 @@ class PartAnalyzer:
     _PARAMS = (
         "n_clusters", "lambda_c", "lambda_s", "lambda_d", "lambda_m", "delta", "margin",
         "n_sweeps", "eta", "eps", "batch_shapes", "n_pairs", "max_d_pairs", "n_epochs",
-        "learning_rate", "center_learning_rate", "m_steps", "warmup_steps", "init_centers", "near_groups", "tag_clamp", "d_weight", "center_update", "s_balance", "s_mix", "d_lineage", "d_sibling_leaves", "ec_on_embedding", "d_sampling", "d_margin", "merge_tagged", "embedding_norm", "standardize", "root_weight", "tol", "n_threads", "random_state",
+        "learning_rate", "center_learning_rate", "m_steps", "warmup_steps", "init_centers", "near_groups", "tag_clamp", "d_weight", "center_update", "s_balance", "s_mix", "d_lineage", "d_sibling_leaves", "d_sampling", "d_margin", "merge_tagged", "embedding_norm", "standardize", "root_weight", "tol", "n_threads", "random_state",
     )
 
     def get_params(self, deep: bool = True) -> dict[str, Any]:

@@ -190,8 +190,7 @@ def fit_em(model, feats, si, par, tg, depth, tag_names, D, category):
                 opt.zero_grad()
                 f = f_first if step == 0 else model.embedding_(xb)
                 f_first = None
-                fe = f[nr_idx] if model.ec_on_embedding else f[nr_idx].detach()
-                ec = (pt * torch.cdist(fe, model.centers_param_, p=1)).sum()
+                ec = (pt * torch.cdist(f[nr_idx], model.centers_param_, p=1)).sum()
                 es = ((f[sp[:, 0]] - f[sp[:, 1]]).abs().sum(1) * sw).sum() if len(sp) else f.sum() * 0
                 if len(dpt):
                     dd = (f[dpt[:, 0]] - f[dpt[:, 1]]).abs().sum(1)
