@@ -68,6 +68,8 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", type=Path, default=RESULTS)
     a = ap.parse_args(argv)
+    from partminer.runinfo import atomic_write_json
+
     results = json.loads(a.out.read_text()) if a.out.is_file() else {}
     for item in a.sizes:
         n, ep = (int(v) for v in item.split(":"))
@@ -76,10 +78,7 @@ def main(argv=None) -> int:
         results[str(n)] = res
         print(json.dumps({k: (round(v, 3) if isinstance(v, float) else v) for k, v in res.items()
                           if k != "command"}), flush=True)
-        a.out.parent.mkdir(parents=True, exist_ok=True)
-        tmp = a.out.with_suffix(".json.tmp")
-        tmp.write_text(json.dumps(results, indent=2))
-        tmp.replace(a.out)
+        atomic_write_json(a.out, results)
     return 0
 
 

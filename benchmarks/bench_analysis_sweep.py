@@ -157,12 +157,14 @@ def main(argv=None) -> int:
         if missing:
             ap.error(f"no workspace with a synthetic repository for {missing} under {a.work}")
         cats = {c: cats[c] for c in a.categories}
+    from partminer.runinfo import atomic_write_json
+
+    a.out.parent.mkdir(parents=True, exist_ok=True)
     log = a.out.with_suffix(".jsonl")
     rows = [json.loads(line) for line in log.read_text().splitlines() if line.strip()] if log.is_file() else []
     done = {(r["config"], r["category"], r["seed"]) for r in rows}
     todo = [(c, cat, s) for c in configs for s in a.seeds for cat in cats if (c, cat, s) not in done]
     print(f"{len(todo)} cells to run, {len(done)} already in {log}", flush=True)
-    a.out.parent.mkdir(parents=True, exist_ok=True)
     with ProcessPoolExecutor(max_workers=max(1, a.jobs)) as pool:
         futs = {pool.submit(run_cell, *cats[cat], a.n, a.epochs, s, configs[c], a.nmi): (c, cat, s)
                 for c, cat, s in todo}
@@ -183,9 +185,7 @@ def main(argv=None) -> int:
                 flush=True)
     summary = {"command": " ".join(sys.argv), "configs": configs, "n": a.n, "epochs": a.epochs,
                "summary": summarise(rows), "rows": rows}
-    tmp = a.out.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(summary, indent=2))
-    tmp.replace(a.out)
+    atomic_write_json(a.out, summary)
     for name, e in summary["summary"].items():
         print(name, " ".join(f"{k}={e[k]['mean']:.3f}[{e[k]['min']:.3f},{e[k]['max']:.3f}]"
                              for k in METRICS if k in e))

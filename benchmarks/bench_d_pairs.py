@@ -13,7 +13,6 @@ ground-truth label:
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import warnings
 from pathlib import Path
@@ -64,24 +63,20 @@ def main(argv=None) -> int:
     ap.add_argument("--n", type=int, default=500)
     ap.add_argument("--out", type=Path, required=True)
     a = ap.parse_args(argv)
+    from bench_analysis_sweep import categories
+
     from partminer import __version__
+    from partminer.runinfo import atomic_write_json
 
     res = {"command": " ".join(sys.argv), "version": __version__, "categories": {}}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        for w in a.work:
-            for ws in sorted((Path(w) / "ws").iterdir()):
-                synth = Path(w) / "synth" / ws.name
-                if not synth.is_dir():
-                    continue
-                r = count(ws, synth, a.n)
-                res["categories"][ws.name] = r
-                print(ws.name, {k: (round(v, 3) if isinstance(v, float) else v) for k, v in r.items()},
-                      flush=True)
-    a.out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = a.out.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(res, indent=2))
-    tmp.replace(a.out)
+        for name, (ws, synth) in categories(a.work).items():
+            r = count(ws, synth, a.n)
+            res["categories"][name] = r
+            print(name, {k: (round(v, 3) if isinstance(v, float) else v) for k, v in r.items()},
+                  flush=True)
+    atomic_write_json(a.out, res)
     return 0
 
 

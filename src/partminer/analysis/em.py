@@ -297,6 +297,11 @@ class PartAnalyzer:
         self.random_state = random_state
         self.callback = callback
 
+    #: fit-time state of the δ rule (the projection basis, the cached near pairs), set by
+    #: :func:`~.training.fit_em` and cleared when it ends; None outside a fit
+    _basis = None
+    _near = None
+
     _PARAMS = (
         "n_clusters", "lambda_c", "lambda_s", "lambda_d", "lambda_m", "delta", "margin",
         "n_sweeps", "eta", "eps", "batch_shapes", "n_pairs", "max_d_pairs", "n_epochs",
@@ -432,7 +437,7 @@ class PartAnalyzer:
         unless ``d_sibling_leaves``)."""
         excl = lpar < 0
         s_pairs, near_rel = sample_s_pairs(
-            tg, nx, self.n_pairs, self.delta, rng, exclude=excl, basis=getattr(self, "_basis", None),
+            tg, nx, self.n_pairs, self.delta, rng, exclude=excl, basis=self._basis,
             balance=self.s_balance, mix=self.s_mix, near=near)
         if self.d_lineage:
             near_rel = np.concatenate([near_rel, lineage_pairs(lpar)])
