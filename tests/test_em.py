@@ -382,6 +382,82 @@ def test_embedding_norm_puts_f_on_a_sphere_and_survives_save_load(tmp_path):
     np.testing.assert_allclose(b2.transform(feats), fx, atol=1e-4)
 
 
+def test_linear_skip_network_against_a_loop():
+    import torch
+
+    from partminer.analysis.embedding import part_embedding
+
+    dims = {"lfd": 6, "pca": 9}
+    torch.manual_seed(0)
+    plain = part_embedding(dims)
+    torch.manual_seed(0)
+    skip = part_embedding(dims, linear_skip=True)
+    assert "skip_proj" not in plain.state_dict() and "skip_proj" in skip.state_dict()
+    x = {k: torch.randn(5, d) for k, d in dims.items()}
+    with torch.no_grad():
+        base = plain(x).numpy()
+        np.testing.assert_array_equal(skip(x).numpy(), base)  # empty skip: the plain network
+        rng = np.random.default_rng(3)
+        proj = rng.normal(size=(15, 64)).astype(np.float32)
+        skip.set_linear_skip(torch.from_numpy(proj), 2.5)
+        out = skip(x).numpy()
+    xc = np.concatenate([x["lfd"].numpy(), x["pca"].numpy()], 1)
+    want = base.copy()
+    for i in range(5):
+        for j in range(64):
+            want[i, j] += 2.5 * sum(float(xc[i, q]) * float(proj[q, j]) for q in range(15))
+    np.testing.assert_allclose(out, want, rtol=1e-5, atol=1e-4)
+    assert not any(p is skip.skip_proj for p in skip.parameters())  # fixed: a buffer
+    trained = part_embedding(dims, linear_skip=True, skip_trainable=True)
+    assert any(p is trained.skip_proj for p in trained.parameters())
+    assert set(trained.state_dict()) == set(skip.state_dict())
+    with pytest.raises(ValueError, match="shape"):
+        skip.set_linear_skip(torch.zeros(3, 64), 1.0)
+    with pytest.raises(ValueError, match="without linear_skip"):
+        plain.set_linear_skip(torch.zeros(15, 64), 1.0)
+
+
+def test_linear_skip_calibration_and_save_load(tmp_path):
+    import torch
+
+    from partminer.analysis import training
+
+    feats, si, par, tg, _ = toy_repository(6, seed=1)
+    with _nowarn():
+        m = PartAnalyzer(n_epochs=2, warmup_steps=50, linear_skip=1.5, random_state=0).fit(
+            feats, si, par, tg, TOY_TAGS)
+    net = m.embedding_
+    keys = net.keys
+    scale, proj = float(net.skip_scale), net.skip_proj.detach().numpy().astype(np.float64)
+    assert scale > 0
+    # the skip of a standardised row is a projection G of the raw x (proj = diag(scale) G):
+    # differences agree
+    raw = np.concatenate([np.asarray(feats[k], np.float64) for k in keys], 1)
+    g = proj / np.concatenate([m.input_scale_[k] for k in keys])[:, None]
+    with torch.no_grad():
+        z = net.skip(m._tensors(feats)).numpy().astype(np.float64)
+    np.testing.assert_allclose(z[3] - z[5], (raw[3] - raw[5]) @ g, rtol=1e-4, atol=1e-4)
+    # the calibration: the median L1 distance of random non-root pairs is linear_skip * margin
+    rng = np.random.default_rng(11)
+    nonroot = np.flatnonzero(par >= 0)
+    scale2 = training.init_linear_skip(m, feats, nonroot, rng)
+    rng = np.random.default_rng(11)
+    rng.integers(2**31)  # the draw that seeded the projection
+    a = rng.choice(nonroot, training.SKIP_CALIBRATION_PAIRS)
+    b = rng.choice(nonroot, training.SKIP_CALIBRATION_PAIRS)
+    with torch.no_grad():
+        z = net.skip(m._tensors(feats)).numpy().astype(np.float64) * scale2
+    d = np.sort(np.abs(z[a] - z[b]).sum(1))
+    assert d[(len(d) - 1) // 2] == pytest.approx(1.5 * m.margin, rel=1e-4)  # torch's (lower) median
+    # a fresh calibration draws a new projection; put the fitted one back, then save / load
+    net.set_linear_skip(torch.from_numpy(proj.astype(np.float32)), scale)
+    fx = m.transform(feats)
+    m.save(tmp_path / "m")
+    b2 = PartAnalyzer.load(tmp_path / "m")
+    assert b2.linear_skip == 1.5
+    np.testing.assert_allclose(b2.transform(feats), fx, atol=1e-4)
+
+
 def test_standardised_inputs_by_hand(toy_fit):
     a, (feats, si, par, tg, typ) = toy_fit
     assert a.standardize
@@ -590,7 +666,8 @@ def test_median_centers_by_hand_and_minimises_l1():
                                   {"s_balance": "tag"}, {"s_mix": "tagged"}, {"d_lineage": True},
                                   {"d_sibling_leaves": True},
                                   {"d_margin": "scaled"}, {"merge_tagged": False},
-                                  {"embedding_norm": 50.0}])
+                                  {"embedding_norm": 50.0}, {"linear_skip": 1.0},
+                                  {"linear_skip": 1.0, "skip_trainable": True}])
 def test_switches_run_and_clamp_keeps_tags(over):
     feats, si, par, tg, _ = toy_repository(8, seed=2)
     with _nowarn():
@@ -605,6 +682,6 @@ def test_switches_run_and_clamp_keeps_tags(over):
 def test_bad_switch_values():
     for k, v in (("d_weight", "some"), ("center_update", "sgd"), ("s_balance", "x"),
                  ("s_mix", "all"), ("d_margin", "relative"),
-                 ("embedding_norm", -1.0)):
+                 ("embedding_norm", -1.0), ("linear_skip", 0), ("linear_skip", True)):
         with pytest.raises(Exception, match=k):
             PartAnalyzer(**{k: v}).fit(*toy_repository(2, seed=0)[:4], TOY_TAGS)

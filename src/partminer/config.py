@@ -354,6 +354,11 @@ class AnalysisConfig(StageConfig):
     merge_tagged: bool = True
     #: beyond the paper: f(x) scaled to this Euclidean norm (None = the paper's plain last layer)
     embedding_norm: Any = None
+    #: beyond the paper: f(x) plus a linear map of x that starts as a random projection with a
+    #: median random-pair L1 distance of this many σd (None = the paper's network; session 7)
+    linear_skip: Any = 1.0
+    #: with linear_skip: train that map with the network (False = keep the projection fixed)
+    skip_trainable: bool = True
     #: beyond the paper: standardise the network's inputs per dimension (False = the paper's raw x)
     standardize: bool = True
     #: weight of "parent = whole object" evidence in the hierarchy (1 = the paper; 0.1 measured

@@ -194,6 +194,18 @@ class PartAnalyzer:
         this Euclidean norm, so Ed can no longer satisfy its margin by inflating the embedding.
         On synthetic cars 50 lifts the labeling; over the nine categories the NN tag accuracy
         gains a little and the node accuracy does not (docs/analysis.md), so it stays off.
+    linear_skip : float or None
+        Beyond the paper (default 1.0 since session 7; None = the paper's network): f(x) is
+        the network's output plus a linear map of x that starts as a random projection of the
+        raw x, scaled so that the median L1 distance between random nodes is
+        ``linear_skip``·σd (:func:`~partminer.analysis.training.init_linear_skip`). The
+        towers then learn a correction of x's own metric instead of a metric from scratch,
+        which Ed otherwise spreads evenly at the margin. Nine categories, three seeds: f(x)
+        1-NN 0.798 -> 0.823, labeling 0.712 -> 0.753, right parents 0.240 -> 0.287
+        (docs/analysis.md, "A linear skip").
+    skip_trainable : bool
+        With ``linear_skip``: the projection is trained with the network from that start
+        (True, the default) or stays fixed (False; measured worse on the parents).
     standardize : bool
         Beyond the paper (default True): the network sees every input feature standardised
         (per dimension, by the mean and standard deviation of the training nodes, stored with
@@ -252,6 +264,8 @@ class PartAnalyzer:
         d_margin: str = "fixed",
         merge_tagged: bool = True,
         embedding_norm: float | None = None,
+        linear_skip: float | None = 1.0,
+        skip_trainable: bool = True,
         standardize: bool = True,
         root_weight: float = 1.0,
         tol: float = 1e-2,
@@ -290,6 +304,8 @@ class PartAnalyzer:
         self.d_margin = d_margin
         self.merge_tagged = merge_tagged
         self.embedding_norm = embedding_norm
+        self.linear_skip = linear_skip
+        self.skip_trainable = skip_trainable
         self.standardize = standardize
         self.root_weight = root_weight
         self.tol = tol
@@ -305,7 +321,7 @@ class PartAnalyzer:
     _PARAMS = (
         "n_clusters", "lambda_c", "lambda_s", "lambda_d", "lambda_m", "delta", "margin",
         "n_sweeps", "eta", "eps", "batch_shapes", "n_pairs", "max_d_pairs", "n_epochs",
-        "learning_rate", "center_learning_rate", "m_steps", "warmup_steps", "init_centers", "near_groups", "tag_clamp", "d_weight", "center_update", "s_balance", "s_mix", "d_lineage", "d_sibling_leaves", "d_sampling", "d_margin", "merge_tagged", "embedding_norm", "standardize", "root_weight", "tol", "n_threads", "random_state",
+        "learning_rate", "center_learning_rate", "m_steps", "warmup_steps", "init_centers", "near_groups", "tag_clamp", "d_weight", "center_update", "s_balance", "s_mix", "d_lineage", "d_sibling_leaves", "d_sampling", "d_margin", "merge_tagged", "embedding_norm", "linear_skip", "skip_trainable", "standardize", "root_weight", "tol", "n_threads", "random_state",
     )
 
     def get_params(self, deep: bool = True) -> dict[str, Any]:
@@ -345,6 +361,10 @@ class PartAnalyzer:
         if self.embedding_norm is not None and not (isinstance(self.embedding_norm, (int, float))
                                                     and self.embedding_norm > 0):
             raise ConfigError(f"embedding_norm must be None or > 0, got {self.embedding_norm!r}")
+        if self.linear_skip is not None and not (isinstance(self.linear_skip, (int, float))
+                                                 and not isinstance(self.linear_skip, bool)
+                                                 and self.linear_skip > 0):
+            raise ConfigError(f"linear_skip must be None or > 0, got {self.linear_skip!r}")
         if self.d_margin not in ("fixed", "scaled"):
             raise ConfigError(f"d_margin must be 'fixed' or 'scaled', got {self.d_margin!r}")
         if self.d_sampling not in ("pairs", "nodes"):

@@ -69,6 +69,14 @@ class TowerNet(nn.Module):
     output_norm : float, optional
         Beyond the paper: scale every output row to this Euclidean norm (the embedding lives on
         a sphere of that radius). None: the plain last layer.
+    linear_skip : bool
+        Beyond the paper: add a linear map of the concatenated inputs to the output,
+        ``forward(x) = head(towers(x)) + skip_scale · concat(x) @ skip_proj``. Both start at
+        zero, so the network is the plain one until :meth:`set_linear_skip` fills them.
+        ``skip_scale`` is a buffer (saved, never trained).
+    skip_trainable : bool
+        ``skip_proj`` is a trained parameter (True) or a fixed buffer (False); saved in the
+        state dict either way.
     """
 
     def __init__(
@@ -78,6 +86,8 @@ class TowerNet(nn.Module):
         head: Sequence[int],
         final_activation: bool = False,
         output_norm: float | None = None,
+        linear_skip: bool = False,
+        skip_trainable: bool = False,
     ):
         super().__init__()
         if output_norm is not None and not output_norm > 0:
@@ -95,19 +105,51 @@ class TowerNet(nn.Module):
         self.concat_dim = concat
         self.head = _mlp([concat, *head], last_activation=final_activation)
         self.out_dim = int(head[-1])
+        self.linear_skip = bool(linear_skip)
+        if self.linear_skip:
+            n_in = sum(self.input_dims.values())
+            proj = torch.zeros(n_in, self.out_dim)
+            if skip_trainable:
+                self.skip_proj = nn.Parameter(proj)
+            else:
+                self.register_buffer("skip_proj", proj)
+            self.register_buffer("skip_scale", torch.zeros(()))
+
+    def set_linear_skip(self, proj: torch.Tensor, scale: float) -> None:
+        """Set the skip map: ``proj`` (sum of input dims, out_dim), in the order of
+        :attr:`keys`, and the scalar ``scale``."""
+        if not self.linear_skip:
+            raise ValueError("this network was built without linear_skip")
+        proj = torch.as_tensor(proj, dtype=torch.float32)
+        if tuple(proj.shape) != tuple(self.skip_proj.shape):
+            raise ValueError(f"skip projection must have shape {tuple(self.skip_proj.shape)}, "
+                             f"got {tuple(proj.shape)}")
+        with torch.no_grad():
+            self.skip_proj.copy_(proj)
+            self.skip_scale.fill_(float(scale))
+
+    def skip(self, x: Mapping[str, torch.Tensor]) -> torch.Tensor:
+        """The linear part alone, ``concat(x) @ skip_proj`` (before ``skip_scale``)."""
+        return torch.cat([x[k] for k in self.keys], dim=1) @ self.skip_proj
 
     def forward(self, x: Mapping[str, torch.Tensor]) -> torch.Tensor:
         z = torch.cat([self.towers[k](x[k]) for k in self.keys], dim=1)
         out = self.head(z)
+        if self.linear_skip:
+            out = out + self.skip_scale * self.skip(x)
         if self.output_norm is not None:
             out = self.output_norm * nn.functional.normalize(out, p=2.0, dim=1)
         return out
 
 
-def part_embedding(input_dims: Mapping[str, int], output_norm: float | None = None) -> TowerNet:
+def part_embedding(input_dims: Mapping[str, int], output_norm: float | None = None,
+                   linear_skip: bool = False, skip_trainable: bool = False) -> TowerNet:
     """The embedding network f of App. A with the paper's widths (concat 512, output 64);
-    ``output_norm`` (beyond the paper) puts the embedding on a sphere of that radius."""
-    return TowerNet(input_dims, PART_TOWERS, PART_HEAD, output_norm=output_norm)
+    ``output_norm`` (beyond the paper) puts the embedding on a sphere of that radius, and
+    ``linear_skip`` (beyond the paper) adds a linear map of x to it (``skip_trainable``:
+    trained with the network, else fixed)."""
+    return TowerNet(input_dims, PART_TOWERS, PART_HEAD, output_norm=output_norm,
+                    linear_skip=linear_skip, skip_trainable=skip_trainable)
 
 
 def face_network(input_dims: Mapping[str, int]) -> TowerNet:

@@ -33,6 +33,8 @@ NEAR_CACHE_MAX_CANDIDATES = 40_000_000
 #: nodes sampled for that estimate; a fit with no more non-root nodes than this skips it (the
 #: estimate would be the relation's own k-d tree search, done twice)
 NEAR_ESTIMATE_SAMPLE = 20_000
+#: random node pairs whose median L1 distance calibrates ``linear_skip`` (:func:`init_linear_skip`)
+SKIP_CALIBRATION_PAIRS = 4000
 
 
 def local_parent(parent, idx, n):
@@ -68,6 +70,38 @@ def initial_centers(fx, nonroot, tg, n_tags, D, how, rng):
             centers[k] = pts[j]
             chosen = torch.cat([chosen, pts[j:j + 1]])
     return centers
+
+
+def init_linear_skip(model, feats, nonroot_rows, rng):
+    """Set the start of the skip map of ``model.embedding_`` (``linear_skip``, beyond the
+    paper; trained from there with the network when ``skip_trainable``).
+
+    The map is a Gaussian random projection of the *raw* x (the network sees standardised x,
+    so the projection of a standardised row is taken through ``diag(input_scale) G``), the
+    metric of the paper's x row, to f's 64 dimensions. Its scale makes the median L1 distance
+    between ``SKIP_CALIBRATION_PAIRS`` random pairs of non-root nodes equal to
+    ``linear_skip · σd``; so at the start f(x) is, up to the towers' small Glorot output, a
+    distance-keeping projection of x at the margin's scale. Returns that scale (0 when every
+    sampled pair projects to one point, leaving the plain network)."""
+    net = model.embedding_
+    gen = torch.Generator().manual_seed(int(rng.integers(2**31)))
+    n_in = sum(model.feature_dims_[k] for k in net.keys)
+    g = torch.randn((n_in, net.out_dim), generator=gen)
+    if model.input_scale_:
+        sc = torch.from_numpy(np.concatenate([model.input_scale_[k] for k in net.keys]))
+        g = sc[:, None] * g
+    net.set_linear_skip(g, 1.0)
+    a = rng.choice(nonroot_rows, SKIP_CALIBRATION_PAIRS)
+    b = rng.choice(nonroot_rows, SKIP_CALIBRATION_PAIRS)
+    rows, inv = np.unique(np.concatenate([a, b]), return_inverse=True)
+    with torch.no_grad():
+        z = net.skip(model._tensors(feats, rows))
+    ia, ib = torch.from_numpy(inv[:len(a)]), torch.from_numpy(inv[len(a):])
+    med = float((z[ia] - z[ib]).abs().sum(1).median())
+    scale = model.linear_skip * model.margin / med if med > 0 else 0.0
+    net.set_linear_skip(g, scale)
+    logger.info("linear skip: median random-pair L1 %.4g -> scale %.4g", med, scale)
+    return scale
 
 
 def fit_em(model, feats, si, par, tg, depth, tag_names, D, category):
@@ -111,7 +145,11 @@ def fit_em(model, feats, si, par, tg, depth, tag_names, D, category):
     del near_groups
 
     # ---- initialisation (Sec. 4.2)
-    model.embedding_ = part_embedding(model.feature_dims_, model.embedding_norm)  # Glorot
+    model.embedding_ = part_embedding(model.feature_dims_, model.embedding_norm,  # Glorot
+                                      linear_skip=model.linear_skip is not None,
+                                      skip_trainable=model.skip_trainable)
+    if model.linear_skip is not None and (par >= 0).any():
+        init_linear_skip(model, feats, np.flatnonzero(par >= 0), rng)
     if model.warmup_steps:
         warmup(model, feats, tg, par, shape_local, shape_nodes, N, rng)
     fx = model._embed(feats)
