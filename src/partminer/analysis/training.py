@@ -119,6 +119,7 @@ def fit_em(model, feats, si, par, tg, depth, tag_names, D, category):
     model.n_clusters_ = D
     N = len(si)
     L = D + 1
+    nonroot = par >= 0
     seed_b = int(rng.integers(2**31))
     rows = np.random.default_rng(seed_b).choice(N, min(5000, N), replace=False)
     model._basis = projection_basis(model._near_x(feats, np.sort(rows)), seed=seed_b)
@@ -131,11 +132,11 @@ def fit_em(model, feats, si, par, tg, depth, tag_names, D, category):
     # the δ-rule near pairs of all nodes, once (each batch takes its own from them)
     tn = time.perf_counter()
     near_groups = [feats[k] for k in model._near_group_names()]
-    est = 0.0 if int((par >= 0).sum()) <= NEAR_ESTIMATE_SAMPLE else \
-        NearRelation.estimate_candidates(near_groups, model.delta, par < 0, model._basis,
+    est = 0.0 if int(nonroot.sum()) <= NEAR_ESTIMATE_SAMPLE else \
+        NearRelation.estimate_candidates(near_groups, model.delta, ~nonroot, model._basis,
                                          sample=NEAR_ESTIMATE_SAMPLE, seed=seed_b)
     if est <= NEAR_CACHE_MAX_CANDIDATES:
-        model._near = NearRelation(near_groups, model.delta, par < 0, shape_local, model._basis)
+        model._near = NearRelation(near_groups, model.delta, ~nonroot, shape_local, model._basis)
         logger.info("near pairs (delta=%g): %d in %.1fs", model.delta, len(model._near),
                     time.perf_counter() - tn)
     else:
@@ -148,12 +149,11 @@ def fit_em(model, feats, si, par, tg, depth, tag_names, D, category):
     model.embedding_ = part_embedding(model.feature_dims_, model.embedding_norm,  # Glorot
                                       linear_skip=model.linear_skip is not None,
                                       skip_trainable=model.skip_trainable)
-    if model.linear_skip is not None and (par >= 0).any():
-        init_linear_skip(model, feats, np.flatnonzero(par >= 0), rng)
+    if model.linear_skip is not None and nonroot.any():
+        init_linear_skip(model, feats, np.flatnonzero(nonroot), rng)
     if model.warmup_steps:
         warmup(model, feats, tg, par, shape_local, shape_nodes, N, rng)
     fx = model._embed(feats)
-    nonroot = par >= 0
     centers = initial_centers(fx, nonroot, tg, len(tag_names), D, model.init_centers, rng)
     dist = model._dist(fx, centers)
     P = np.zeros((N, L))
@@ -280,11 +280,11 @@ def fit_em(model, feats, si, par, tg, depth, tag_names, D, category):
     model.m_bar_ = m_bar
     # final E-step over all shapes with the final parameters
     model.proba_ = model._predict_proba_arrays(feats, si, par, depth, P, fixed)[:, 1:]
-    model.labels_cluster_ = np.where(par >= 0, model.proba_.argmax(1), -1)
+    model.labels_cluster_ = np.where(nonroot, model.proba_.argmax(1), -1)
     model.hierarchy_, model.cluster_to_label_, model.tag_map_ = build_hierarchy(
         model.M_, model.labels_cluster_, tg, model.tag_names_, root_weight=model.root_weight,
         merge_tagged=model.merge_tagged, m_bar=m_bar)
-    model.labels_ = np.where(par >= 0, model.cluster_to_label_[np.maximum(model.labels_cluster_, 0)], 0)
+    model.labels_ = np.where(nonroot, model.cluster_to_label_[np.maximum(model.labels_cluster_, 0)], 0)
     model.converged_ = converged
     model.fit_seconds_ = time.perf_counter() - t0
     if not converged:
