@@ -417,15 +417,16 @@ def test_linear_skip_network_against_a_loop():
         plain.set_linear_skip(torch.zeros(15, 64), 1.0)
 
 
-def test_linear_skip_calibration_and_save_load(tmp_path):
+@pytest.mark.parametrize("init", ["pca", "gaussian"])
+def test_linear_skip_calibration_and_save_load(tmp_path, init):
     import torch
 
     from partminer.analysis import training
 
     feats, si, par, tg, _ = toy_repository(6, seed=1)
     with _nowarn():
-        m = PartAnalyzer(n_epochs=2, warmup_steps=50, linear_skip=1.5, random_state=0).fit(
-            feats, si, par, tg, TOY_TAGS)
+        m = PartAnalyzer(n_epochs=2, warmup_steps=50, linear_skip=1.5, skip_init=init,
+                         random_state=0).fit(feats, si, par, tg, TOY_TAGS)
     net = m.embedding_
     keys = net.keys
     scale, proj = float(net.skip_scale), net.skip_proj.detach().numpy().astype(np.float64)
@@ -454,7 +455,7 @@ def test_linear_skip_calibration_and_save_load(tmp_path):
     fx = m.transform(feats)
     m.save(tmp_path / "m")
     b2 = PartAnalyzer.load(tmp_path / "m")
-    assert b2.linear_skip == 1.5
+    assert b2.linear_skip == 1.5 and b2.skip_init == init
     np.testing.assert_allclose(b2.transform(feats), fx, atol=1e-4)
 
 
@@ -661,13 +662,50 @@ def test_median_centers_by_hand_and_minimises_l1():
     assert all(cost(c[0]) <= cost(c[0] + rng.normal(0, 1, 2)) for _ in range(200))
 
 
+def test_linear_skip_starts_at_the_principal_directions_of_x():
+    """skip_init="pca": W is x's top 64 principal directions (the subspace of a naive SVD of
+    the centred non-root rows, all of them in the sample here); with at most 64 inputs it is
+    the identity padded with zero columns."""
+    import torch
+
+    from partminer.analysis import training
+
+    def start(feats, si, par, tg):
+        with _nowarn():
+            m = PartAnalyzer(n_epochs=1, warmup_steps=0, skip_init="pca", random_state=0).fit(
+                feats, si, par, tg, TOY_TAGS)
+        nonroot = np.flatnonzero(par >= 0)
+        scale = training.init_linear_skip(m, feats, nonroot, np.random.default_rng(3))
+        sc = np.concatenate([m.input_scale_[k] for k in m.embedding_.keys])
+        w = m.embedding_.skip_proj.detach().numpy().astype(np.float64) / sc[:, None]
+        raw = np.concatenate([np.asarray(feats[k], np.float64) for k in m.embedding_.keys], 1)
+        return w, raw[nonroot], scale
+
+    feats, si, par, tg, _ = toy_repository(40, seed=4)
+    w, _, scale = start(feats, si, par, tg)
+    assert scale > 0
+    np.testing.assert_allclose(w, np.eye(26, 64), atol=1e-6)   # 26 toy inputs <= 64
+
+    rng = np.random.default_rng(5)   # widen the LFD to 120 dims of distinct variances
+    n = len(si)
+    feats = dict(feats, lfd=np.concatenate(
+        [feats["lfd"], rng.normal(0, 1, (n, 108)) * np.linspace(3, 0.1, 108)], 1).astype(np.float32))
+    w, x, _ = start(feats, si, par, tg)
+    assert w.shape == (134, 64)
+    np.testing.assert_allclose(w.T @ w, np.eye(64), atol=1e-5)   # orthonormal columns
+    v = np.linalg.svd(x - x.mean(0), full_matrices=False)[2][:64].T
+    np.testing.assert_allclose(w @ w.T, v @ v.T, atol=1e-4)      # the same subspace
+
+
 @pytest.mark.parametrize("over", [{"tag_clamp": True}, {"d_weight": "all"}, {"d_sampling": "pairs"}, {"d_weight": "tagged"},
                                   {"center_update": "adam"}, {"center_update": "median_batch"},
                                   {"s_balance": "tag"}, {"s_mix": "tagged"}, {"d_lineage": True},
                                   {"d_sibling_leaves": True},
                                   {"d_margin": "scaled"}, {"merge_tagged": False},
                                   {"embedding_norm": 50.0}, {"linear_skip": 1.0},
-                                  {"linear_skip": 1.0, "skip_trainable": True}])
+                                  {"linear_skip": 1.0, "skip_trainable": True},
+                                  {"skip_init": "pca"}, {"skip_init": "gaussian"},
+                                  {"linear_skip": None}])
 def test_switches_run_and_clamp_keeps_tags(over):
     feats, si, par, tg, _ = toy_repository(8, seed=2)
     with _nowarn():
@@ -682,6 +720,7 @@ def test_switches_run_and_clamp_keeps_tags(over):
 def test_bad_switch_values():
     for k, v in (("d_weight", "some"), ("center_update", "sgd"), ("s_balance", "x"),
                  ("s_mix", "all"), ("d_margin", "relative"),
-                 ("embedding_norm", -1.0), ("linear_skip", 0), ("linear_skip", True)):
+                 ("embedding_norm", -1.0), ("linear_skip", 0), ("linear_skip", True),
+                 ("skip_init", "random")):
         with pytest.raises(Exception, match=k):
             PartAnalyzer(**{k: v}).fit(*toy_repository(2, seed=0)[:4], TOY_TAGS)

@@ -359,6 +359,8 @@ class AnalysisConfig(StageConfig):
     linear_skip: Any = 1.0
     #: with linear_skip: train that map with the network (False = keep the projection fixed)
     skip_trainable: bool = True
+    #: with linear_skip: its start, "pca" (x's top principal directions) or "gaussian"
+    skip_init: str = "gaussian"
     #: beyond the paper: standardise the network's inputs per dimension (False = the paper's raw x)
     standardize: bool = True
     #: weight of "parent = whole object" evidence in the hierarchy (1 = the paper; 0.1 measured

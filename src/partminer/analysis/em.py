@@ -206,6 +206,10 @@ class PartAnalyzer:
     skip_trainable : bool
         With ``linear_skip``: the projection is trained with the network from that start
         (True, the default) or stays fixed (False; measured worse on the parents).
+    skip_init : str
+        With ``linear_skip``: the start of that map, ``"pca"`` (x's 64 top principal
+        directions, the linear map that keeps the most of x's distances) or ``"gaussian"``
+        (a random projection, session 7) (docs/analysis.md, "A linear skip").
     standardize : bool
         Beyond the paper (default True): the network sees every input feature standardised
         (per dimension, by the mean and standard deviation of the training nodes, stored with
@@ -266,6 +270,7 @@ class PartAnalyzer:
         embedding_norm: float | None = None,
         linear_skip: float | None = 1.0,
         skip_trainable: bool = True,
+        skip_init: str = "gaussian",
         standardize: bool = True,
         root_weight: float = 1.0,
         tol: float = 1e-2,
@@ -306,6 +311,7 @@ class PartAnalyzer:
         self.embedding_norm = embedding_norm
         self.linear_skip = linear_skip
         self.skip_trainable = skip_trainable
+        self.skip_init = skip_init
         self.standardize = standardize
         self.root_weight = root_weight
         self.tol = tol
@@ -321,7 +327,7 @@ class PartAnalyzer:
     _PARAMS = (
         "n_clusters", "lambda_c", "lambda_s", "lambda_d", "lambda_m", "delta", "margin",
         "n_sweeps", "eta", "eps", "batch_shapes", "n_pairs", "max_d_pairs", "n_epochs",
-        "learning_rate", "center_learning_rate", "m_steps", "warmup_steps", "init_centers", "near_groups", "tag_clamp", "d_weight", "center_update", "s_balance", "s_mix", "d_lineage", "d_sibling_leaves", "d_sampling", "d_margin", "merge_tagged", "embedding_norm", "linear_skip", "skip_trainable", "standardize", "root_weight", "tol", "n_threads", "random_state",
+        "learning_rate", "center_learning_rate", "m_steps", "warmup_steps", "init_centers", "near_groups", "tag_clamp", "d_weight", "center_update", "s_balance", "s_mix", "d_lineage", "d_sibling_leaves", "d_sampling", "d_margin", "merge_tagged", "embedding_norm", "linear_skip", "skip_trainable", "skip_init", "standardize", "root_weight", "tol", "n_threads", "random_state",
     )
 
     def get_params(self, deep: bool = True) -> dict[str, Any]:
@@ -365,6 +371,8 @@ class PartAnalyzer:
                                                  and not isinstance(self.linear_skip, bool)
                                                  and self.linear_skip > 0):
             raise ConfigError(f"linear_skip must be None or > 0, got {self.linear_skip!r}")
+        if self.skip_init not in ("pca", "gaussian"):
+            raise ConfigError(f"skip_init must be 'pca' or 'gaussian', got {self.skip_init!r}")
         if self.d_margin not in ("fixed", "scaled"):
             raise ConfigError(f"d_margin must be 'fixed' or 'scaled', got {self.d_margin!r}")
         if self.d_sampling not in ("pairs", "nodes"):

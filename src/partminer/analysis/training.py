@@ -35,6 +35,8 @@ NEAR_CACHE_MAX_CANDIDATES = 40_000_000
 NEAR_ESTIMATE_SAMPLE = 20_000
 #: random node pairs whose median L1 distance calibrates ``linear_skip`` (:func:`init_linear_skip`)
 SKIP_CALIBRATION_PAIRS = 4000
+#: non-root nodes whose principal directions start the skip map (``skip_init="pca"``)
+SKIP_PCA_SAMPLE = 20_000
 
 
 def local_parent(parent, idx, n):
@@ -76,17 +78,28 @@ def init_linear_skip(model, feats, nonroot_rows, rng):
     """Set the start of the skip map of ``model.embedding_`` (``linear_skip``, beyond the
     paper; trained from there with the network when ``skip_trainable``).
 
-    The map is a Gaussian random projection of the *raw* x (the network sees standardised x,
-    so the projection of a standardised row is taken through ``diag(input_scale) G``), the
-    metric of the paper's x row, to f's 64 dimensions. Its scale makes the median L1 distance
-    between ``SKIP_CALIBRATION_PAIRS`` random pairs of non-root nodes equal to
+    The map starts as a linear map W of the *raw* x, the metric of the paper's x row, to f's
+    64 dimensions: by ``skip_init``, x's top principal directions on ``SKIP_PCA_SAMPLE``
+    non-root nodes (``"pca"``, the linear map to 64 dimensions that keeps the most of x's
+    Euclidean distances) or a Gaussian random projection (``"gaussian"``). The network sees
+    standardised x, so the map of a standardised row is stored as ``diag(input_scale) W``. Its scale makes the median L1
+    distance between ``SKIP_CALIBRATION_PAIRS`` random pairs of non-root nodes equal to
     ``linear_skip · σd``; so at the start f(x) is, up to the towers' small Glorot output, a
     distance-keeping projection of x at the margin's scale. Returns that scale (0 when every
     sampled pair projects to one point, leaving the plain network)."""
     net = model.embedding_
-    gen = torch.Generator().manual_seed(int(rng.integers(2**31)))
+    seed = int(rng.integers(2**31))
     n_in = sum(model.feature_dims_[k] for k in net.keys)
-    g = torch.randn((n_in, net.out_dim), generator=gen)
+    if model.skip_init == "pca":  # x's top principal directions (orthonormal columns)
+        pick = np.sort(np.random.default_rng(seed).choice(
+            nonroot_rows, min(SKIP_PCA_SAMPLE, len(nonroot_rows)), replace=False))
+        sample = np.concatenate([np.asarray(feats[k][pick], np.float32) for k in net.keys], 1)
+        basis = projection_basis(sample, rank=net.out_dim, sample=len(pick), seed=seed)
+        # S <= 64 inputs: the identity, padded with zero columns, keeps every distance
+        g = torch.eye(n_in, net.out_dim) if basis is None else \
+            torch.from_numpy(basis.astype(np.float32))
+    else:  # "gaussian": a random projection
+        g = torch.randn((n_in, net.out_dim), generator=torch.Generator().manual_seed(seed))
     if model.input_scale_:
         sc = torch.from_numpy(np.concatenate([model.input_scale_[k] for k in net.keys]))
         g = sc[:, None] * g
@@ -100,7 +113,8 @@ def init_linear_skip(model, feats, nonroot_rows, rng):
     med = float((z[ia] - z[ib]).abs().sum(1).median())
     scale = model.linear_skip * model.margin / med if med > 0 else 0.0
     net.set_linear_skip(g, scale)
-    logger.info("linear skip: median random-pair L1 %.4g -> scale %.4g", med, scale)
+    logger.info("linear skip (%s): median random-pair L1 %.4g -> scale %.4g",
+                model.skip_init, med, scale)
     return scale
 
 
