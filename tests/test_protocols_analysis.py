@@ -57,7 +57,8 @@ def test_tag_frequency_exact():
 
 def test_tag_folds():
     assert tag_folds(1) == []
-    assert tag_folds(3) == [[0, 1, 2]]
+    assert tag_folds(2) == [[0, 1]]
+    assert tag_folds(3) == [[1, 2], [0, 2], [0, 1]]
     f = tag_folds(7, seed=0)
     assert len(f) == 3 and sorted(sum(f, [])) == list(range(7)) and min(map(len, f)) >= 2
     for n in range(4, 12):  # a partition of the tags into folds of >= 2 tags
@@ -101,7 +102,8 @@ def test_tag_accuracy_experiment_on_toy():
 def test_nmi_experiment_and_frequency_on_toy():
     data, typ = _toy_data()
     res = nmi_experiment(data, CFG, seed=0, rows=("chance", "lfd", "ours"))
-    assert res["folds"] == [TOY_TAGS]
+    # 3 tags: every pair of them is tested once, with the third as the only training tag
+    assert res["folds"] == [["wheel", "hub"], ["body", "hub"], ["body", "wheel"]]
     assert res["lfd"] == pytest.approx(1.0) and res["ours"] == pytest.approx(1.0)
     assert res["chance"] < 0.2
     from partminer.analysis.em import PartAnalyzer

@@ -32,7 +32,8 @@ Row definitions where the paper is not explicit (documented in ``docs/analysis.m
   parts: a reference for how far x separates the tags at all, not a row of the table.
 * NMI folds: the tag vocabulary, in a seeded random order, is split into 3 folds; a fold with
   fewer than 2 tags is merged with the next one (k-means with k = 1 has no information). With
-  fewer than 4 tags there is a single fold holding every tag (the analysis then sees no tags).
+  3 tags, each fold tests 2 and the analysis trains on the third (3 folds); with 2 tags the
+  single fold tests both (the analysis then sees no tags).
 """
 
 from __future__ import annotations
@@ -192,8 +193,10 @@ def tag_folds(n_tags: int, n_folds: int = 3, seed: int = 0) -> list[list[int]]:
     """Test-tag folds of the NMI experiment (see the module docstring)."""
     if n_tags < 2:
         return []
-    if n_tags < 4:
-        return [list(range(n_tags))]
+    if n_tags == 2:
+        return [[0, 1]]
+    if n_tags == 3:  # every pair of test tags, the third one trains
+        return [[1, 2], [0, 2], [0, 1]]
     order = np.random.default_rng(seed).permutation(n_tags).tolist()
     folds = [order[i::n_folds] for i in range(n_folds)]
     merged: list[list[int]] = []
