@@ -663,9 +663,9 @@ def test_median_centers_by_hand_and_minimises_l1():
 
 
 def test_linear_skip_starts_at_the_principal_directions_of_x():
-    """skip_init="pca": W is x's top 64 principal directions (the subspace of a naive SVD of
-    the centred non-root rows, all of them in the sample here); with at most 64 inputs it is
-    the identity padded with zero columns."""
+    """skip_init="pca": W is sqrt(S) times x's top 64 principal directions (the subspace of a
+    naive SVD of the centred non-root rows, all of them in the sample here); with S <= 64
+    inputs it is the identity padded with zero columns."""
     import torch
 
     from partminer.analysis import training
@@ -692,6 +692,7 @@ def test_linear_skip_starts_at_the_principal_directions_of_x():
         [feats["lfd"], rng.normal(0, 1, (n, 108)) * np.linspace(3, 0.1, 108)], 1).astype(np.float32))
     w, x, _ = start(feats, si, par, tg)
     assert w.shape == (134, 64)
+    w = w / np.sqrt(134)   # stored with entries of a standard normal's size
     np.testing.assert_allclose(w.T @ w, np.eye(64), atol=1e-5)   # orthonormal columns
     v = np.linalg.svd(x - x.mean(0), full_matrices=False)[2][:64].T
     np.testing.assert_allclose(w @ w.T, v @ v.T, atol=1e-4)      # the same subspace

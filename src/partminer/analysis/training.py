@@ -81,7 +81,9 @@ def init_linear_skip(model, feats, nonroot_rows, rng):
     The map starts as a linear map W of the *raw* x, the metric of the paper's x row, to f's
     64 dimensions: by ``skip_init``, x's top principal directions on ``SKIP_PCA_SAMPLE``
     non-root nodes (``"pca"``, the linear map to 64 dimensions that keeps the most of x's
-    Euclidean distances) or a Gaussian random projection (``"gaussian"``). The network sees
+    Euclidean distances, times sqrt(S) so that its entries have a standard normal's size, as
+    the Gaussian start's do: Adam's steps are of a fixed size per entry) or a Gaussian random
+    projection (``"gaussian"``). The network sees
     standardised x, so the map of a standardised row is stored as ``diag(input_scale) W``. Its scale makes the median L1
     distance between ``SKIP_CALIBRATION_PAIRS`` random pairs of non-root nodes equal to
     ``linear_skip · σd``; so at the start f(x) is, up to the towers' small Glorot output, a
@@ -96,8 +98,9 @@ def init_linear_skip(model, feats, nonroot_rows, rng):
         sample = np.concatenate([np.asarray(feats[k][pick], np.float32) for k in net.keys], 1)
         basis = projection_basis(sample, rank=net.out_dim, sample=len(pick), seed=seed)
         # S <= 64 inputs: the identity, padded with zero columns, keeps every distance
+        # (times sqrt(S): entries of the Gaussian start's size, for Adam's fixed step size)
         g = torch.eye(n_in, net.out_dim) if basis is None else \
-            torch.from_numpy(basis.astype(np.float32))
+            torch.from_numpy(basis.astype(np.float32)) * float(np.sqrt(n_in))
     else:  # "gaussian": a random projection
         g = torch.randn((n_in, net.out_dim), generator=torch.Generator().manual_seed(seed))
     if model.input_scale_:
