@@ -321,10 +321,12 @@ def warmup(model, feats, tg, par, shape_local, shape_nodes, N, rng):
     its margin σd makes the tag-mean centres of Sec. 4.2 separate by about σd.
     """
     opt = torch.optim.Adam(model.embedding_.parameters(), lr=model.learning_rate)
-    done = 0
-    while done < model.warmup_steps:
+    done, reached = 0, None  # Adam steps taken; the share of D within σd that stopped it
+    while done < model.warmup_steps and reached is None:
         perm = rng.permutation(len(shape_nodes))
         for b0 in range(0, len(perm), model.batch_shapes):
+            if done >= model.warmup_steps or reached is not None:
+                break
             idx = np.concatenate([shape_nodes[s] for s in perm[b0:b0 + model.batch_shapes]])
             raw = model._rows(feats, idx)
             near_b = model._batch_near(perm[b0:b0 + model.batch_shapes], idx)
@@ -335,7 +337,6 @@ def warmup(model, feats, tg, par, shape_local, shape_nodes, N, rng):
             for _s in range(model.m_steps):
                 if done >= model.warmup_steps:
                     break
-                done += 1
                 opt.zero_grad()
                 f = model.embedding_(xb)
                 loss = f.sum() * 0
@@ -346,7 +347,10 @@ def warmup(model, feats, tg, par, shape_local, shape_nodes, N, rng):
                     loss = loss + model.lambda_d * torch.relu(model.margin - dd).sum()
                     active = float((dd < model.margin).float().mean())
                     if active <= 0.05:  # the embedding has reached the margin's scale
-                        done = model.warmup_steps
+                        reached = active
                         break
                 loss.backward()
                 opt.step()
+                done += 1
+    logger.info("warm-up: %d Adam steps%s", done, "" if reached is None else
+                f" (stopped: {100 * reached:.1f}% of a batch's D pairs within σd)")
