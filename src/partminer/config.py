@@ -318,8 +318,9 @@ class AnalysisConfig(StageConfig):
     center_learning_rate: float = 0.2
     m_steps: int = 3
     #: at most this many Adam steps on Es + Ed alone before the initialisation of Sec. 4.2,
-    #: stopping once <= 5% of a batch's D pairs are within the margin (0 = the paper's init)
-    warmup_steps: int = 1500
+    #: stopping once <= 5% of a batch's D pairs are within the margin (0 = the paper's init;
+    #: 100 since session 8, measured in docs/analysis.md)
+    warmup_steps: int = 100
     #: untagged centres: "kmeans++" (beyond the paper; see docs/analysis.md) or "normal" (Sec. 4.2)
     init_centers: str = "kmeans++"
     #: feature groups compared by the ||x - x'||^2 <= delta rule (None = all)

@@ -126,7 +126,10 @@ class PartAnalyzer:
     warmup_steps : int
         Beyond the paper: at most this many Adam steps on ``λs Es + λd Ed`` alone before the
         initialisation of Sec. 4.2, stopping early once at most 5% of a batch's D pairs are
-        closer than σd, so that the tag-mean centres start about σd apart (0 = the paper's init).
+        closer than σd, so that the tag-mean centres start about σd apart (0 = the paper's
+        init). 100 since session 8 (1500 before): with ``linear_skip`` f starts at σd's scale
+        and the warm-up stops within 100 steps in 8 of 9 synthetic categories; in motorbike,
+        where it ran on, it collapsed the tagged parts (docs/analysis.md, "The warm-up").
     init_centers : "kmeans++" or "normal"
         Untagged centres: k-means++ seeding on the parts' embeddings (default, beyond the
         paper), or normal samples with the embeddings' mean and spread (Sec. 4.2). Once the
@@ -254,7 +257,7 @@ class PartAnalyzer:
         learning_rate: float = 1e-3,
         center_learning_rate: float = 0.2,
         m_steps: int = 3,
-        warmup_steps: int = 1500,
+        warmup_steps: int = 100,
         init_centers: str = "kmeans++",
         near_groups: Sequence[str] | None = ("lfd", "pca", "diameter", "area"),
         tag_clamp: bool = False,
