@@ -129,7 +129,8 @@ class PartAnalyzer:
         closer than σd, so that the tag-mean centres start about σd apart (0 = the paper's
         init). 100 since session 8 (1500 before): with ``linear_skip`` f starts at σd's scale
         and the warm-up stops within 100 steps in 8 of 9 synthetic categories; in motorbike,
-        where it ran on, it collapsed the tagged parts (docs/analysis.md, "The warm-up").
+        where it ran on, it collapsed the tagged parts (docs/analysis.md, "The warm-up with the
+        skip").
     init_centers : "kmeans++" or "normal"
         Untagged centres: k-means++ seeding on the parts' embeddings (default, beyond the
         paper), or normal samples with the embeddings' mean and spread (Sec. 4.2). Once the
@@ -210,9 +211,10 @@ class PartAnalyzer:
         With ``linear_skip``: the projection is trained with the network from that start
         (True, the default) or stays fixed (False; measured worse on the parents).
     skip_init : str
-        With ``linear_skip``: the start of that map, ``"pca"`` (x's 64 top principal
-        directions, the linear map that keeps the most of x's distances) or ``"gaussian"``
-        (a random projection, session 7) (docs/analysis.md, "A linear skip").
+        With ``linear_skip``: the start of that map, ``"gaussian"`` (a random projection,
+        the default) or ``"pca"`` (x's 64 top principal directions, the linear map that keeps
+        the most of x's distances, stored times sqrt(S)); measured not better over nine
+        categories (docs/analysis.md, "The start of the skip").
     standardize : bool
         Beyond the paper (default True): the network sees every input feature standardised
         (per dimension, by the mean and standard deviation of the training nodes, stored with
