@@ -83,8 +83,8 @@ def init_linear_skip(model, feats, nonroot_rows, rng):
     non-root nodes (``"pca"``, the linear map to 64 dimensions that keeps the most of x's
     Euclidean distances, times sqrt(S) so that its entries have a standard normal's size, as
     the Gaussian start's do: Adam's steps are of a fixed size per entry) or a Gaussian random
-    projection (``"gaussian"``). The network sees
-    standardised x, so the map of a standardised row is stored as ``diag(input_scale) W``. Its scale makes the median L1
+    projection (``"gaussian"``). The network sees standardised x, so the map of a
+    standardised row is stored as ``diag(input_scale) W``. Its scale makes the median L1
     distance between ``SKIP_CALIBRATION_PAIRS`` random pairs of non-root nodes equal to
     ``linear_skip · σd``; so at the start f(x) is, up to the towers' small Glorot output, a
     distance-keeping projection of x at the margin's scale. Returns that scale (0 when every
