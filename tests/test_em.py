@@ -666,8 +666,6 @@ def test_linear_skip_starts_at_the_principal_directions_of_x():
     """skip_init="pca": W is sqrt(S) times x's top 64 principal directions (the subspace of a
     naive SVD of the centred non-root rows, all of them in the sample here); with S <= 64
     inputs it is the identity padded with zero columns."""
-    import torch
-
     from partminer.analysis import training
 
     def start(feats, si, par, tg):

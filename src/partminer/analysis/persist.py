@@ -13,8 +13,8 @@ import torch
 from .. import __version__
 from ..errors import WorkspaceError
 from ..runinfo import atomic_torch_save, atomic_write_json
-from .embedding import part_embedding
 from .hierarchy import CanonicalHierarchy
+from .training import new_embedding
 
 
 def save_analyzer(model, folder: str | Path) -> Path:
@@ -68,9 +68,7 @@ def load_analyzer(cls, folder: str | Path):
     w = torch.load(wp, map_location="cpu", weights_only=True)
     model.feature_groups_ = list(meta["feature_groups"])
     model.feature_dims_ = {k: int(v) for k, v in meta["feature_dims"].items()}
-    model.embedding_ = part_embedding(model.feature_dims_, model.embedding_norm,
-                                      linear_skip=model.linear_skip is not None,
-                                      skip_trainable=model.skip_trainable)
+    model.embedding_ = new_embedding(model)
     model.embedding_.load_state_dict(w["embedding"])
     model.embedding_.eval()
     model.cluster_centers_ = w["cluster_centers"].numpy()

@@ -74,6 +74,15 @@ def initial_centers(fx, nonroot, tg, n_tags, D, how, rng):
     return centers
 
 
+def new_embedding(model):
+    """The (Glorot-initialised) network f of ``model``'s configuration on its fitted
+    ``feature_dims_``: the one place that maps the settings to :func:`part_embedding`, for a
+    fit and for loading a saved model."""
+    return part_embedding(model.feature_dims_, model.embedding_norm,
+                          linear_skip=model.linear_skip is not None,
+                          skip_trainable=model.skip_trainable)
+
+
 def init_linear_skip(model, feats, nonroot_rows, rng):
     """Set the start of the skip map of ``model.embedding_`` (``linear_skip``, beyond the
     paper; trained from there with the network when ``skip_trainable``).
@@ -163,9 +172,7 @@ def fit_em(model, feats, si, par, tg, depth, tag_names, D, category):
     del near_groups
 
     # ---- initialisation (Sec. 4.2)
-    model.embedding_ = part_embedding(model.feature_dims_, model.embedding_norm,  # Glorot
-                                      linear_skip=model.linear_skip is not None,
-                                      skip_trainable=model.skip_trainable)
+    model.embedding_ = new_embedding(model)  # Glorot
     if model.linear_skip is not None and nonroot.any():
         init_linear_skip(model, feats, np.flatnonzero(nonroot), rng)
     if model.warmup_steps:
