@@ -57,7 +57,10 @@ def run_cell(ws_path: str, synth: str, n: int, epochs: int, seed: int, overrides
     from partminer.workspace import Workspace
 
     ws = Workspace.open(ws_path, check_tables=False)
-    data = collect_part_data(ws, shape_ids=ws.shape_ids()[:n])
+    # keys starting with "_" are options of collect_part_data, not of AnalysisConfig
+    data_opts = {k[1:]: v for k, v in overrides.items() if k.startswith("_")}
+    overrides = {k: v for k, v in overrides.items() if not k.startswith("_")}
+    data = collect_part_data(ws, shape_ids=ws.shape_ids()[:n], **data_opts)
     train, held = P.holdout_split(data.tags, seed)
     tags = data.tags.copy()
     tags[held] = -1
@@ -144,7 +147,8 @@ def main(argv=None) -> int:
     ap.add_argument("--epochs", type=int, default=4)
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     ap.add_argument("--configs", default='{"default": {}}',
-                    help="JSON {name: AnalysisConfig overrides}")
+                    help="JSON {name: AnalysisConfig overrides}; a key with a leading '_' "
+                         "is an option of collect_part_data, e.g. {\"_whole_as_root\": true}")
     ap.add_argument("--nmi", action="store_true",
                     help="also the NMI experiment (x and ours; three more fits per cell)")
     ap.add_argument("--jobs", type=int, default=1)

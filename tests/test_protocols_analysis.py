@@ -185,6 +185,7 @@ def test_run_analysis_writes_outputs(toy_workspace):
     assert par == {"body": "root", "wheel": "root", next(iter(spoiler)): "body"}
     rec = json.loads((out / "run_analysis.json").read_text())
     assert rec["seed"] == 0 and rec["config"]["n_clusters"] == 3
+    assert rec["whole_as_root"] is True and rec["n_whole_nodes"] == 0  # no wrappers in the toy
     m2, lab2 = load_analysis(toy_workspace)
     assert m2.hierarchy_ == model.hierarchy_ and lab2.equals(labels)
 
@@ -323,7 +324,7 @@ def test_whole_object_nodes_take_the_root_label(tmp_path):
     nodes = ws.nodes_table()
     ids = ws.shape_ids()
     ia = [i for i, s in enumerate(ids) if nodes[nodes.shape_id == s].shape[0] == 5][0]
-    full = collect_part_data(ws)
+    full = collect_part_data(ws, whole_as_root=False)
     data = collect_part_data(ws, whole_as_root=True)
     assert len(full) == 8 and len(data) == 6
     assert data.whole_nodes.tolist() == [[ia, 1], [ia, 2]]
@@ -345,6 +346,14 @@ def test_whole_object_nodes_take_the_root_label(tmp_path):
     assert fa.node.tolist() == [0, 1, 2, 3, 4]
     assert fa.label_name.tolist()[:3] == ["root", "root", "root"]
     assert fa.confidence.tolist()[:3] == [1.0, 1.0, 1.0]
+    # the default leaves the wrappers out; a model fitted so cannot be scored on all nodes
+    default = collect_part_data(ws)
+    assert len(default) == 6 and default.whole_nodes.tolist() == [[ia, 1], [ia, 2]]
+    from partminer.evaluation.protocols import tag_frequency_table
+
+    assert set(tag_frequency_table(default, m)) == {"body", "wheel"}
+    with pytest.raises(ValueError, match="labels 6 nodes but the data has 8"):
+        tag_frequency_table(full, m)
 
 
 def test_cli_eval_analysis_prints_ground_truth_rows(monkeypatch, tmp_path):

@@ -253,6 +253,10 @@ def analyze_cmd(
     clusters: Optional[str] = typer.Option(
         None, "--clusters", help="Number of clusters D, or 'auto' (default: 2 x tags + 5)."),
     threads: Optional[int] = typer.Option(None, "--threads", help="torch threads."),
+    keep_whole: bool = typer.Option(
+        False, "--keep-whole-nodes",
+        help="Keep nodes that hold every face of their shape (wrappers) as parts, as the paper "
+             "does; by default they are taken as the whole object."),
 ):
     """Part-based analysis (Sec. 4): learn clusters, canonical hierarchy and a label per node.
 
@@ -277,7 +281,7 @@ def analyze_cmd(
             clusters_v = clusters
         cfg = AnalysisConfig() if threads is None else AnalysisConfig(n_threads=threads)
         model = run_analysis(workspace, cfg, seed=seed, epochs=epochs, clusters=clusters_v,
-                             callback=show)
+                             callback=show, whole_as_root=not keep_whole)
     except PartminerError as e:
         _fail(e)
     h = model.hierarchy_

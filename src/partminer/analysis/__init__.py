@@ -72,7 +72,7 @@ class PartData:
 
 
 def collect_part_data(workspace, shape_ids=None, tag_names=None,
-                      whole_as_root: bool = False) -> PartData:
+                      whole_as_root: bool = True) -> PartData:
     """Read the nodes table (``tag`` column) and the cached ``part_features`` of a workspace.
 
     Parameters
@@ -84,14 +84,15 @@ def collect_part_data(workspace, shape_ids=None, tag_names=None,
         Tag vocabulary (default: the workspace's TagDictionary order, else the sorted tags that
         occur).
     whole_as_root : bool
-        Beyond the paper (default False: every node is kept, as the paper does): a non-root
-        node whose subtree holds every face of its shape (a wrapper such as ``RootNode`` or
-        ``Sketchfab_model > root``, or the object's own node under a file root; 41% of
-        synthetic cars and 79% of tables have one) is taken as the whole object, as the root
-        is: left out of the arrays, its children hung from the root, the root label in the
-        outputs (``PartData.whole_nodes``). Measured worse on 500 synthetic cars and 500
-        tables (node accuracy 0.348 -> 0.305 and 0.431 -> 0.339, right parents 0.375 -> 0.167
-        and 0.143 -> 0; docs/analysis.md), so it is off.
+        Beyond the paper (default True since session 9; False keeps every node, as the paper
+        does): a non-root node whose subtree holds every face of its shape (a wrapper such as
+        ``RootNode`` or ``Sketchfab_model > root``, or the object's own node under a file
+        root; 41% of synthetic cars and 79% of tables have one) is taken as the whole object,
+        as the root is: left out of the arrays, its children hung from the root, the root
+        label in the outputs (``PartData.whole_nodes``). Kept, such nodes form a cluster of
+        their own that the canonical tree makes the parent of every part. Nine synthetic
+        categories, 500 shapes, three seeds: right parents 0.245 -> 0.387, node accuracy
+        0.419 -> 0.420 (docs/analysis.md, "Whole-object nodes").
 
     Raises
     ------
@@ -196,7 +197,7 @@ def labels_frame(model, data: PartData):
 
 def run_analysis(workspace, config=None, seed: int | None = 0, epochs: int | None = None,
                  clusters=None, callback: Callable[[int, dict], None] | None = None,
-                 shape_ids=None):
+                 shape_ids=None, whole_as_root: bool = True):
     """Fit the part-based analysis on a workspace and store its outputs.
 
     Parameters
@@ -211,6 +212,9 @@ def run_analysis(workspace, config=None, seed: int | None = 0, epochs: int | Non
         Overrides ``config.n_clusters``.
     callback : callable(epoch, record), optional
         Called after every epoch (the CLI prints the losses with it).
+    whole_as_root : bool
+        See :func:`collect_part_data` (recorded in the run record; evaluate a stored model on
+        data collected the same way).
 
     Returns
     -------
@@ -231,7 +235,7 @@ def run_analysis(workspace, config=None, seed: int | None = 0, epochs: int | Non
     if clusters is not None:
         cfg = cfg.replace(n_clusters=clusters if clusters == "auto" else int(clusters))
     t0 = time.perf_counter()
-    data = collect_part_data(ws, shape_ids)
+    data = collect_part_data(ws, shape_ids, whole_as_root=whole_as_root)
     logger.info("analysis of %s: %d shapes, %d nodes, %d tags, %d tagged nodes", ws.path,
                 len(data.shape_ids), len(data), len(data.tag_names), int((data.tags >= 0).sum()))
     model = PartAnalyzer(**cfg.to_dict(), random_state=seed, callback=callback)
@@ -248,7 +252,8 @@ def run_analysis(workspace, config=None, seed: int | None = 0, epochs: int | Non
     write_run_record(out, "analysis", cfg.to_dict(), seed, n_shapes=len(data.shape_ids),
                      n_nodes=len(data), n_clusters=model.n_clusters_,
                      n_labels=model.hierarchy_.n_labels, converged=bool(model.converged_),
-                     seconds=time.perf_counter() - t0, tag_names=data.tag_names)
+                     seconds=time.perf_counter() - t0, tag_names=data.tag_names,
+                     whole_as_root=bool(whole_as_root), n_whole_nodes=int(len(data.whole_nodes)))
     return model
 
 

@@ -278,9 +278,20 @@ def nmi_experiment(data, config=None, seed: int = 0, n_folds: int = 3, rows=ROWS
 
 
 # ============================================================================ Table tab:labelfrequency
+def _check_aligned(data, model) -> None:
+    """A model's labels must be those of ``data``'s nodes (the same shapes, and the same
+    ``whole_as_root`` choice of :func:`~partminer.analysis.collect_part_data`)."""
+    n = len(model.labels_)
+    if n != len(data):
+        raise ValueError(
+            f"the model labels {n} nodes but the data has {len(data)}: collect the data as the "
+            "model was fitted (same shapes, same whole_as_root)")
+
+
 def tag_frequency_table(data, model) -> dict:
     """``{tag: {"init": %, "final": %}}``: shapes with the tag in the input, and after the analysis
     (a node whose label is the tag's matched label)."""
+    _check_aligned(data, model)
     names = list(data.tag_names)
     n_shapes = len(data.shape_ids)
     init = metrics.tag_frequency(data.shape_index, data.tags, len(names), n_shapes)
@@ -346,6 +357,7 @@ def ground_truth_evaluation(workspace, data, model, synth_root=None, gt=None) ->
     tag is not true of them, :func:`tag_truth`). ``synth_root`` is passed to ``ground_truth``;
     ``gt``, the output of :func:`ground_truth_labels`, skips reading the sidecars again.
     """
+    _check_aligned(data, model)
     gt_label, gt_h = gt if gt is not None else ground_truth_labels(workspace, data, synth_root)
     m = (gt_label > 0) & (data.parent >= 0)
     learned = model.labels_
