@@ -723,3 +723,11 @@ def test_bad_switch_values():
                  ("skip_init", "random")):
         with pytest.raises(Exception, match=k):
             PartAnalyzer(**{k: v}).fit(*toy_repository(2, seed=0)[:4], TOY_TAGS)
+
+
+def test_default_n_clusters_rule():
+    from partminer.analysis.em import MIN_DEFAULT_CLUSTERS, default_n_clusters
+
+    assert MIN_DEFAULT_CLUSTERS == 16
+    # 2·|T| + 5, at least 16: guitar (2 tags) 16, chair (5) 16, motorbike (6) 17, car (15) 35
+    assert [default_n_clusters(t) for t in (0, 2, 5, 6, 15)] == [16, 16, 16, 17, 35]

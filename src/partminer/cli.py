@@ -251,7 +251,7 @@ def analyze_cmd(
     seed: int = typer.Option(0, "--seed", help="Random seed of the fit."),
     epochs: Optional[int] = typer.Option(None, "--epochs", help="Passes over the data (default 30)."),
     clusters: Optional[str] = typer.Option(
-        None, "--clusters", help="Number of clusters D, or 'auto' (default: 2 x tags + 5)."),
+        None, "--clusters", help="Number of clusters D, or 'auto' (default: 2 x tags + 5, at least 16)."),
     threads: Optional[int] = typer.Option(None, "--threads", help="torch threads."),
     keep_whole: bool = typer.Option(
         False, "--keep-whole-nodes",

@@ -291,7 +291,7 @@ class AnalysisConfig(StageConfig):
     Adam steps per batch, warm-up, D) are ours and documented in ``docs/analysis.md``.
     """
 
-    #: D: an integer, "auto" (held-out criterion, beyond the paper) or None (2·|T| + 5)
+    #: D: an integer, "auto" (held-out criterion, beyond the paper) or None (max(2·|T| + 5, 16))
     n_clusters: Any = None
     #: weights of Ec, Es, Ed, Em in Eq. eq:EMobj
     lambda_c: float = 0.1

@@ -71,14 +71,21 @@ FEATURE_GROUPS: tuple[str, ...] = tuple(PART_TOWERS)
 
 
 # ============================================================================ the estimator
+#: the least D of :func:`default_n_clusters` (session 9)
+MIN_DEFAULT_CLUSTERS = 16
+
+
 def default_n_clusters(n_tags: int) -> int:
-    """Default D: ``2·|T| + 5``.
+    """Default D: ``max(2·|T| + 5, 16)``.
 
     Every tag needs a cluster; the rest are for parts artists never name and for parts that
     several tags share in part (the paper's "null clusters for outliers", Sec. 6). Empty clusters
-    are pruned from the canonical hierarchy, so a generous D costs little.
+    are pruned from the canonical hierarchy, so a generous D costs little. The floor is for
+    categories with few tags but many parts: 2 tags give 9 clusters, fewer than the 13 parts of
+    a synthetic guitar. Nine synthetic categories, three seeds: right parents 0.387 -> 0.479,
+    node accuracy 0.420 -> 0.405, purity 0.555 -> 0.583 (docs/analysis.md).
     """
-    return 2 * int(n_tags) + 5
+    return max(2 * int(n_tags) + 5, MIN_DEFAULT_CLUSTERS)
 
 
 class PartAnalyzer:
@@ -87,7 +94,7 @@ class PartAnalyzer:
     Parameters
     ----------
     n_clusters : int, "auto" or None
-        D. ``None``: :func:`default_n_clusters` (``2·|T| + 5``). ``"auto"``: chosen by the
+        D. ``None``: :func:`default_n_clusters` (``max(2·|T| + 5, 16)``). ``"auto"``: chosen by the
         held-out-objective criterion of :meth:`select_n_clusters` (beyond the paper, Sec. 7).
     lambda_c, lambda_s, lambda_d, lambda_m : float
         Weights of Ec, Es, Ed, Em (Eq. ``eq:EMobj``): 0.1, 1, 1, 0.05.
