@@ -203,6 +203,12 @@ def test_cli_analyze_hierarchy(toy_workspace):
     lines = r.output.splitlines()
     assert lines[0] == "root  (12 parts)"
     assert "  body  (12 parts)" in lines and "  wheel  (48 parts)" in lines
+    rec = toy_workspace / "models" / "analysis" / "run_analysis.json"
+    assert json.loads(rec.read_text())["whole_as_root"] is True
+    r = CliRunner().invoke(app, ["analyze", str(toy_workspace), "--epochs", "1", "--clusters", "3",
+                                 "--keep-whole-nodes"])
+    assert r.exit_code == 0, r.output
+    assert json.loads(rec.read_text())["whole_as_root"] is False
     r = CliRunner().invoke(app, ["analyze", str(toy_workspace / "nope")])
     assert r.exit_code == 2 and "error" in r.output
 

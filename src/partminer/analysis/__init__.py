@@ -92,7 +92,7 @@ def collect_part_data(workspace, shape_ids=None, tag_names=None,
         label in the outputs (``PartData.whole_nodes``). Kept, such nodes form a cluster of
         their own that the canonical tree makes the parent of every part. Nine synthetic
         categories, 500 shapes, three seeds: right parents 0.245 -> 0.387, node accuracy
-        0.419 -> 0.420 (docs/analysis.md, "Whole-object nodes").
+        0.419 -> 0.420 (docs/analysis.md, "Whole-object nodes as the root, and a floor on D").
 
     Raises
     ------
