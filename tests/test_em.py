@@ -11,7 +11,8 @@ import pytest
 from scipy.optimize import minimize
 
 from partminer.analysis.em import (
-    PartAnalyzer, check_part_inputs, d_pairs, e_objective, e_step, e_step_naive, m_statistics,
+    PartAnalyzer, check_part_inputs, d_pairs, e_objective, e_step, e_step_naive, edge_weights,
+    m_statistics,
     median_centers, normc, optimal_m, sample_s_pairs, tree_levels,
 )
 from partminer.analysis.estep import _depth_of
@@ -53,6 +54,71 @@ def test_vectorised_e_step_equals_sequential_loop(lam_c, lam_m):
         np.testing.assert_allclose(fast, slow, rtol=0, atol=1e-12)
     np.testing.assert_allclose(fast.sum(1), 1.0, atol=1e-12)
     assert (fast[PARENT < 0, 0] == 1).all() and (fast[PARENT >= 0, 0] == 0).all()
+
+
+def test_edge_weights_exact():
+    # children counts: 0 -> 2, 1 -> 2, 2 -> 1, 4 -> 1, 7 -> 2
+    np.testing.assert_array_equal(edge_weights(PARENT, "one"), [0, 1, 1, 1, 1, 1, 1, 0, 1, 1])
+    np.testing.assert_array_equal(edge_weights(PARENT, "inverse_children"),
+                                  [0, .5, .5, .5, .5, 1, 1, 0, .5, .5])
+    with pytest.raises(ValueError, match="edge weight mode"):
+        edge_weights(PARENT, "per_shape")
+
+
+@pytest.mark.parametrize("lam_c,lam_m", [(0.1, 0.05), (0.1, 3.0)])
+def test_weighted_e_step_equals_sequential_loop(lam_c, lam_m):
+    dist, log_m, p0, levels = _problem(seed=2)
+    w = edge_weights(PARENT, "inverse_children")
+    fast = e_step(dist, PARENT, levels, log_m, lam_c, lam_m, p0, 3, weight=w)
+    slow = e_step_naive(dist, PARENT, log_m, lam_c, lam_m, p0, 3, weight=w)
+    np.testing.assert_allclose(fast, slow, rtol=0, atol=1e-12)
+    # weights of one are the paper's update, and other weights change it
+    ones = e_step(dist, PARENT, levels, log_m, lam_c, lam_m, p0, 3, weight=edge_weights(PARENT))
+    np.testing.assert_array_equal(ones, e_step(dist, PARENT, levels, log_m, lam_c, lam_m, p0, 3))
+    assert np.abs(ones - fast).max() > 1e-3
+
+
+@pytest.mark.parametrize("node", [1, 4, 8])
+def test_weighted_update_is_the_exact_coordinate_minimiser(node):
+    """With edge weights w the update minimises λc Ec + λm Σ_e w_e (−ln M) − H over the row."""
+    lam_c, lam_m = 0.1, 2.0
+    dist, log_m, p0, _ = _problem(seed=4)
+    w = edge_weights(PARENT, "inverse_children")
+    L = p0.shape[1]
+    upd = p0.copy()
+    children = np.flatnonzero(PARENT == node)
+    logit = -lam_c * dist[node] + lam_m * w[node] * (p0[PARENT[node]] @ log_m)
+    logit = logit + lam_m * ((w[children, None] * p0[children]).sum(0) @ log_m.T)
+    logit[0] = -np.inf
+    upd[node] = np.exp(logit - logit.max()) / np.exp(logit - logit.max()).sum()
+
+    def obj(z):
+        q = p0.copy()
+        e = np.exp(z - z.max())
+        q[node] = np.concatenate([[0], e / e.sum()])
+        return e_objective(q, dist, PARENT, log_m, lam_c, lam_m, w)
+
+    best = min((minimize(obj, z0, method="BFGS", options={"gtol": 1e-10})
+                for z0 in np.random.default_rng(1).normal(0, 2, (5, L - 1))), key=lambda r: r.fun)
+    e = np.exp(best.x - best.x.max())
+    np.testing.assert_allclose(upd[node, 1:], e / e.sum(), atol=1e-5)
+    # and a whole weighted sweep never increases the weighted objective
+    full = e_step_naive(dist, PARENT, log_m, lam_c, lam_m, p0, 1, weight=w)
+    assert e_objective(full, dist, PARENT, log_m, lam_c, lam_m, w) <= \
+        e_objective(p0, dist, PARENT, log_m, lam_c, lam_m, w) + 1e-10
+
+
+def test_weighted_m_statistics_by_hand():
+    lab = np.array([0, 1, 1, 2, 2, 3, 3, 0, 1, 2])
+    p = np.eye(4)[lab]
+    w = edge_weights(PARENT, "inverse_children")
+    expect = np.zeros((4, 4))
+    for c, b in enumerate(PARENT):
+        if b >= 0:
+            expect[lab[b], lab[c]] += w[c]
+    np.testing.assert_allclose(m_statistics(p, PARENT, w), expect, atol=1e-12)
+    # root -> label 1 twice (weight 1/2 each, shape 0) and once (1/2, shape 1): 1.5
+    assert expect[0, 1] == 1.5 and expect[0, 2] == 0.5 and expect[1, 2] == 1.0
 
 
 def _node_objective(p, i, dist, log_m, lam_c, lam_m):

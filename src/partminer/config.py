@@ -367,6 +367,16 @@ class AnalysisConfig(StageConfig):
     #: weight of "parent = whole object" evidence in the hierarchy (1 = the paper; 0.1 measured
     #: worse with learned labels in session 4, docs/analysis.md)
     root_weight: float = 1.0
+    #: beyond the paper: the weight of a parent-child edge in Em and in M's statistics, "one"
+    #: (the paper) or "inverse_children" (1 / the parent's number of children, so an exploded
+    #: part counts as one inner node, not as hundreds of edges)
+    edge_weight: str = "one"
+    #: beyond the paper (default since session 10, measured in docs/analysis.md): "inherit"
+    #: fits the EM without the leaf children of exploded parts (a non-root node with >=
+    #: fragment_min_children children, all leaves) and labels each from its container
+    #: afterwards ("fit" = every node in the EM, the paper)
+    fragments: str = "inherit"
+    fragment_min_children: int = 8
     #: relative change of the per-epoch objective below which the fit counts as converged
     tol: float = 1e-2
     #: torch threads during the fit (None = torch's default; 1 is fastest on a shared 2-core box)

@@ -51,9 +51,10 @@ import torch
 from ..errors import ConfigError, ConvergenceWarning, NotFittedError, ValidationError
 from .embedding import PART_TOWERS
 from .estep import (  # noqa: F401  (re-exported: public kernels of this module)
-    _depth_of, e_objective, e_step, e_step_naive, m_statistics, median_centers, normc, optimal_m,
+    _depth_of, e_objective, e_step, edge_weights, e_step_naive, m_statistics, median_centers, normc, optimal_m,
     tree_levels,
 )
+from .fragments import FRAGMENT_MIN_CHILDREN, fragment_nodes, fragment_proba
 from .hierarchy import ROOT
 from .inputs import check_part_inputs  # noqa: F401  (re-exported)
 from .inputs import column_mean_std as _column_mean_std  # noqa: F401
@@ -238,6 +239,24 @@ class PartAnalyzer:
         root's place: on 500 cars / chairs / tables / airplanes (session 4) right parents at
         1.0 vs 0.1 are 0.417 / 0.182 / 0.143 / 0.100 vs 0.375 / 0.000 / 0.143 / 0.100, so the
         default went back to the paper's 1 (docs/analysis.md).
+    edge_weight : str
+        Beyond the paper: the weight of a parent-child edge in Em and in M's statistics
+        (:func:`~partminer.analysis.estep.edge_weights`). ``"one"`` (default) is the paper;
+        ``"inverse_children"`` counts an edge ``1 / (children of the parent)``, so that an
+        exploded part is one inner node's evidence, not hundreds of edges. Nine categories,
+        three seeds (session 10, before ``fragments``): right parents 0.479 -> 0.478, node
+        accuracy 0.405 -> 0.402, so the paper's weights stay (docs/analysis.md).
+    fragments : str
+        Beyond the paper (default ``"inherit"`` since session 10): the leaf children of an
+        exploded part (a non-root node with ``fragment_min_children`` or more children, all
+        leaves; :mod:`~partminer.analysis.fragments`) are left out of the EM and each takes,
+        after the fit, its container's label or, when that label has children in the canonical
+        hierarchy, the nearest centre among the label and its children. These fragments are
+        45-76% of the nodes of the synthetic repositories. Nine categories, three seeds: right
+        parents 0.479 -> 0.628, node accuracy 0.405 -> 0.576, labeling 0.780 -> 0.822
+        (docs/analysis.md, "Exploded parts"). ``"fit"`` puts every node in the EM (the paper).
+    fragment_min_children : int
+        The smallest number of leaf children that makes a node an exploded part (default 8).
     n_threads : int or None
         ``torch.set_num_threads`` and numpy's BLAS threads (threadpoolctl) during fit (default 1: fastest on a shared 2-core machine;
         None: leave torch's setting).
@@ -285,6 +304,9 @@ class PartAnalyzer:
         skip_init: str = "gaussian",
         standardize: bool = True,
         root_weight: float = 1.0,
+        edge_weight: str = "one",
+        fragments: str = "inherit",
+        fragment_min_children: int = FRAGMENT_MIN_CHILDREN,
         tol: float = 1e-2,
         n_threads: int | None = 1,
         random_state: int | None = 0,
@@ -326,6 +348,9 @@ class PartAnalyzer:
         self.skip_init = skip_init
         self.standardize = standardize
         self.root_weight = root_weight
+        self.edge_weight = edge_weight
+        self.fragments = fragments
+        self.fragment_min_children = fragment_min_children
         self.tol = tol
         self.n_threads = n_threads
         self.random_state = random_state
@@ -339,7 +364,7 @@ class PartAnalyzer:
     _PARAMS = (
         "n_clusters", "lambda_c", "lambda_s", "lambda_d", "lambda_m", "delta", "margin",
         "n_sweeps", "eta", "eps", "batch_shapes", "n_pairs", "max_d_pairs", "n_epochs",
-        "learning_rate", "center_learning_rate", "m_steps", "warmup_steps", "init_centers", "near_groups", "tag_clamp", "d_weight", "center_update", "s_balance", "s_mix", "d_lineage", "d_sibling_leaves", "d_sampling", "d_margin", "merge_tagged", "embedding_norm", "linear_skip", "skip_trainable", "skip_init", "standardize", "root_weight", "tol", "n_threads", "random_state",
+        "learning_rate", "center_learning_rate", "m_steps", "warmup_steps", "init_centers", "near_groups", "tag_clamp", "d_weight", "center_update", "s_balance", "s_mix", "d_lineage", "d_sibling_leaves", "d_sampling", "d_margin", "merge_tagged", "embedding_norm", "linear_skip", "skip_trainable", "skip_init", "standardize", "root_weight", "edge_weight", "fragments", "fragment_min_children", "tol", "n_threads", "random_state",
     )
 
     def get_params(self, deep: bool = True) -> dict[str, Any]:
@@ -385,6 +410,15 @@ class PartAnalyzer:
             raise ConfigError(f"linear_skip must be None or > 0, got {self.linear_skip!r}")
         if self.skip_init not in ("pca", "gaussian"):
             raise ConfigError(f"skip_init must be 'pca' or 'gaussian', got {self.skip_init!r}")
+        if self.fragments not in ("fit", "inherit"):
+            raise ConfigError(f"fragments must be 'fit' or 'inherit', got {self.fragments!r}")
+        if not (isinstance(self.fragment_min_children, (int, np.integer))
+                and self.fragment_min_children >= 2):
+            raise ConfigError(f"fragment_min_children must be an integer >= 2, "
+                              f"got {self.fragment_min_children!r}")
+        if self.edge_weight not in ("one", "inverse_children"):
+            raise ConfigError(f"edge_weight must be 'one' or 'inverse_children', "
+                              f"got {self.edge_weight!r}")
         if self.d_margin not in ("fixed", "scaled"):
             raise ConfigError(f"d_margin must be 'fixed' or 'scaled', got {self.d_margin!r}")
         if self.d_sampling not in ("pairs", "nodes"):
@@ -526,13 +560,16 @@ class PartAnalyzer:
         tag_names = [str(t) for t in tag_names]
         if len(tag_names) < n_tags:
             raise ValidationError("part data", [f"tag index {n_tags - 1} but only {len(tag_names)} tag names"])
+        frag = self._fragments(par)
+        keep = np.flatnonzero(~frag)
+        fit_arrays = (feats, si, par, tg) if not frag.any() else _subset(feats, si, par, tg, keep)
         if self.n_clusters == "auto":
-            d = self.select_n_clusters(feats, si, par, tg, tag_names)["n_clusters"]
+            d = self.select_n_clusters(*fit_arrays, tag_names)["n_clusters"]
         elif self.n_clusters is None:
             d = default_n_clusters(len(tag_names))
         else:
             d = int(self.n_clusters)
-        d = max(1, min(d, int((par >= 0).sum())))
+        d = max(1, min(d, int((fit_arrays[2] >= 0).sum())))
         from contextlib import nullcontext
 
         from threadpoolctl import threadpool_limits
@@ -545,13 +582,45 @@ class PartAnalyzer:
         blas = threadpool_limits(int(self.n_threads)) if self.n_threads else nullcontext()
         try:
             with blas:
-                fit_em(self, feats, si, par, tg, depth, tag_names, d, category)
+                fit_em(self, *fit_arrays, depth[keep], tag_names, d, category)
+                if frag.any():
+                    self._label_fragments(feats, par, keep, frag)
+                self.n_fragments_ = int(frag.sum())
         finally:
             if self.n_threads:
                 torch.set_num_threads(old_threads)
         return self
 
     # ------------------------------------------------------------------ inference
+    def _fragments(self, par) -> np.ndarray:
+        """(N,) bool: the nodes left out of the EM (``fragments="inherit"``), else all False."""
+        if self.fragments != "inherit":
+            return np.zeros(len(par), bool)
+        return fragment_nodes(par, self.fragment_min_children)
+
+    def _label_fragments(self, feats, par, keep, frag):
+        """Extend ``proba_``, ``labels_cluster_`` and ``labels_`` of a fit on the rows ``keep``
+        to all N nodes: each fragment from its container (:func:`~.fragments.fragment_proba`)."""
+        P = np.zeros((len(par), self.n_clusters_))
+        P[keep] = self.proba_
+        P[frag] = self._fragment_rows(feats, par, frag, P)
+        self.proba_ = P
+        init = np.zeros_like(P)
+        init[keep] = self.init_proba_
+        init[frag] = P[frag]
+        self.init_proba_ = init
+        self.labels_cluster_ = np.where(par >= 0, P.argmax(1), -1)
+        self.labels_ = np.where(par >= 0, self.cluster_to_label_[np.maximum(self.labels_cluster_, 0)], 0)
+
+    def _fragment_rows(self, feats, par, frag, P):
+        """(m, D) probabilities of the fragments ``frag`` given the rows ``P`` (N, D) of their
+        containers."""
+        rows = np.flatnonzero(frag)
+        fx = self._embed({k: v[rows] for k, v in feats.items()})
+        dist = self._dist(fx, torch.from_numpy(np.asarray(self.cluster_centers_, np.float32)))[:, 1:]
+        return fragment_proba(dist, P[par[rows]].argmax(1), self.cluster_to_label_,
+                              self.hierarchy_, self.lambda_c)
+
     def _fixed_labels(self, tg, par, D):
         """(N,) label fixed by ``tag_clamp`` (tag t -> label t + 1), -1 free; None when off."""
         if not self.tag_clamp:
@@ -570,16 +639,26 @@ class PartAnalyzer:
             p0[np.flatnonzero(nr), np.argmin(dist[nr][:, 1:], 1) + 1] = 1
         levels = tree_levels(par, depth)
         return e_step(dist, par, levels, np.log(self.M_), self.lambda_c, self.lambda_m, p0,
-                      self.n_sweeps, fixed)
+                      self.n_sweeps, fixed, edge_weights(par, self.edge_weight))
 
     def predict_proba(self, features, shape_index, parent):
-        """(N, D) cluster probabilities of new nodes (E-step with the learned f, c, M).
+        """(N, D) cluster probabilities of new nodes (E-step with the learned f, c, M; with
+        ``fragments="inherit"`` the E-step runs without the fragments, which then take their
+        containers' labels as in :meth:`fit`).
 
         Root rows are all zero (the root label is fixed)."""
         self._check_fitted()
         feats, si, par, _, depth = check_part_inputs(features, shape_index, parent)
         self._check_groups(feats)
-        return self._predict_proba_arrays(feats, si, par, depth)[:, 1:]
+        frag = self._fragments(par)
+        if not frag.any():
+            return self._predict_proba_arrays(feats, si, par, depth)[:, 1:]
+        keep = np.flatnonzero(~frag)
+        f2, s2, p2, _ = _subset(feats, si, par, np.full(len(par), -1), keep)
+        P = np.zeros((len(par), self.n_clusters_))
+        P[keep] = self._predict_proba_arrays(f2, s2, p2, depth[keep])[:, 1:]
+        P[frag] = self._fragment_rows(feats, par, frag, P)
+        return P
 
     def predict(self, features, shape_index, parent):
         """(N,) hierarchy label index of every node (0 for roots), by argmax p (Sec. 4.3)."""
@@ -622,7 +701,8 @@ class PartAnalyzer:
         nr = par >= 0
         ec = float((torch.from_numpy(P[nr][:, 1:]).float() * torch.cdist(fx[nr], c, p=1)).sum())
         log_m = np.log(self.M_)
-        em = -float(np.einsum("nu,uv,nv->", P[par[nr]], log_m, P[nr]))
+        w = edge_weights(par, self.edge_weight)
+        em = -float(np.einsum("nu,uv,nv->", P[par[nr]], log_m, w[nr, None] * P[nr]))
         q = P[nr]
         h = -float(np.where(q > 0, q * np.log(np.where(q > 0, q, 1)), 0).sum())
         rng = np.random.default_rng(seed)
@@ -676,7 +756,8 @@ class PartAnalyzer:
             fx = sub._embed(fe)
             dist = sub._dist(fx, torch.from_numpy(sub.cluster_centers_))
             n = int((pe >= 0).sum())
-            free = e_objective(P, dist, pe, np.log(sub.M_), self.lambda_c, self.lambda_m) / max(n, 1)
+            free = e_objective(P, dist, pe, np.log(sub.M_), self.lambda_c, self.lambda_m,
+                               edge_weights(pe, self.edge_weight)) / max(n, 1)
             F = sub.cluster_centers_.shape[1]
             pen = self.lambda_c * (F * d + d * d) * math.log(max(n, 2)) / (2 * max(n, 1))
             scores[int(d)] = float(free + pen)

@@ -23,7 +23,27 @@ def tree_levels(parent: np.ndarray, depth: np.ndarray) -> list[np.ndarray]:
 
 
 # ============================================================================ E-step kernels
-def e_step(dist, parent, levels, log_m, lam_c, lam_m, p0, n_sweeps=5, fixed=None):
+def edge_weights(parent, mode: str = "one") -> np.ndarray:
+    """(n,) weight of every node's edge to its parent in Em and in M's statistics (0 for roots).
+
+    ``"one"`` (the paper): every parent-child edge counts once. ``"inverse_children"`` (beyond
+    the paper): an edge counts ``1 / (number of children of the parent)``, so each inner node
+    carries one unit of evidence about its children whether the artist exported the part as one
+    mesh or exploded it into hundreds of fragments.
+    """
+    parent = np.asarray(parent, np.int64)
+    nr = parent >= 0
+    if mode == "one":
+        return nr.astype(np.float64)
+    if mode != "inverse_children":
+        raise ValueError(f"edge weight mode must be 'one' or 'inverse_children', got {mode!r}")
+    nch = np.bincount(parent[nr], minlength=len(parent)).astype(np.float64)
+    w = np.zeros(len(parent))
+    w[nr] = 1.0 / nch[parent[nr]]
+    return w
+
+
+def e_step(dist, parent, levels, log_m, lam_c, lam_m, p0, n_sweeps=5, fixed=None, weight=None):
     """Coordinate descent on ``λc Ec + λm Em − H`` over p (Eq. ``eqn:clustering``, App. C).
 
     Parameters
@@ -44,6 +64,9 @@ def e_step(dist, parent, levels, log_m, lam_c, lam_m, p0, n_sweeps=5, fixed=None
     fixed : (n,) int, optional
         Beyond the paper (``tag_clamp``): a label ``>= 1`` fixes that node's row to one-hot at
         it (the node is not updated, its neighbours read the fixed row); ``-1`` = free.
+    weight : (n,) float, optional
+        Weight of every node's edge to its parent in Em (:func:`edge_weights`); None = 1 (the
+        paper).
 
     Returns
     -------
@@ -55,6 +78,7 @@ def e_step(dist, parent, levels, log_m, lam_c, lam_m, p0, n_sweeps=5, fixed=None
     dist = np.asarray(dist, dtype=np.float64)
     log_m = np.asarray(log_m, dtype=np.float64)
     n, L = p.shape
+    w = np.ones(n) if weight is None else np.asarray(weight, np.float64)
     fix_rows = None
     if fixed is not None:
         fixed = np.asarray(fixed, np.int64)
@@ -69,13 +93,13 @@ def e_step(dist, parent, levels, log_m, lam_c, lam_m, p0, n_sweeps=5, fixed=None
                 continue
             logit = -lam_c * dist[nodes]
             # parent term: λm Σ_l p_bl ln M_lk
-            logit += lam_m * (p[parent[nodes]] @ log_m)
-            # children term: λm Σ_{a∈C} Σ_l p_al ln M_kl; the children are exactly level d+1's
+            logit += lam_m * w[nodes, None] * (p[parent[nodes]] @ log_m)
+            # children term: λm Σ_{a∈C} w_a Σ_l p_al ln M_kl; the children are exactly level d+1's
             if d + 1 < len(levels) and len(levels[d + 1]):
                 ch = levels[d + 1]
                 pos = np.full(n, -1, np.int64)
                 pos[nodes] = np.arange(len(nodes))
-                csum = scatter_add(pos[parent[ch]], p[ch], len(nodes))
+                csum = scatter_add(pos[parent[ch]], w[ch, None] * p[ch], len(nodes))
                 logit += lam_m * (csum @ log_m.T)
             logit[:, 0] = -np.inf  # a non-root node never takes the root label
             logit -= logit.max(axis=1, keepdims=True)
@@ -89,10 +113,11 @@ def e_step(dist, parent, levels, log_m, lam_c, lam_m, p0, n_sweeps=5, fixed=None
     return p
 
 
-def e_step_naive(dist, parent, log_m, lam_c, lam_m, p0, n_sweeps=5):
+def e_step_naive(dist, parent, log_m, lam_c, lam_m, p0, n_sweeps=5, weight=None):
     """Reference for :func:`e_step`: one node at a time, in index (topological) order."""
     p = np.array(p0, dtype=np.float64, copy=True)
     n, L = p.shape
+    w = [1.0] * n if weight is None else [float(v) for v in weight]
     children = [[] for _ in range(n)]
     for i, b in enumerate(parent):
         if b >= 0:
@@ -106,8 +131,8 @@ def e_step_naive(dist, parent, log_m, lam_c, lam_m, p0, n_sweeps=5):
             for k in range(L):
                 s = -lam_c * dist[i, k]
                 for a in children[i]:
-                    s += lam_m * sum(p[a, l] * log_m[k, l] for l in range(L))
-                s += lam_m * sum(p[parent[i], l] * log_m[l, k] for l in range(L))
+                    s += lam_m * w[a] * sum(p[a, l] * log_m[k, l] for l in range(L))
+                s += lam_m * w[i] * sum(p[parent[i], l] * log_m[l, k] for l in range(L))
                 logit[k] = s
             logit[0] = -np.inf
             e = np.exp(logit - logit.max())
@@ -123,24 +148,29 @@ def _depth_of(parent, i):
     return d
 
 
-def e_objective(p, dist, parent, log_m, lam_c, lam_m):
-    """``λc Ec + λm Em − H`` of Eq. ``eqn:clustering`` (non-root nodes; the root is fixed)."""
+def e_objective(p, dist, parent, log_m, lam_c, lam_m, weight=None):
+    """``λc Ec + λm Em − H`` of Eq. ``eqn:clustering`` (non-root nodes; the root is fixed).
+    ``weight``: the edge weights of Em (:func:`edge_weights`), None = 1."""
     nr = parent >= 0
     q = p[nr]
     ec = float((q[:, 1:] * dist[nr][:, 1:]).sum())
-    em = -float(np.einsum("nu,uv,nv->", p[parent[nr]], log_m, q))
+    wq = q if weight is None else np.asarray(weight, np.float64)[nr, None] * q
+    em = -float(np.einsum("nu,uv,nv->", p[parent[nr]], log_m, wq))
     with np.errstate(divide="ignore", invalid="ignore"):
         h = -float(np.where(q > 0, q * np.log(q), 0.0).sum())
     return lam_c * ec + lam_m * em - h
 
 
-def m_statistics(p, parent):
+def m_statistics(p, parent, weight=None):
     """Sufficient statistics ``Σ_edges p_parent p_childᵀ`` (Eq. ``eqn:updateM-minibatch``).
 
-    Returns (L, L): entry ``[u, v]`` sums, over parent-child edges, P(parent = u) P(child = v).
+    Returns (L, L): entry ``[u, v]`` sums, over parent-child edges, P(parent = u) P(child = v),
+    each edge times its ``weight`` (:func:`edge_weights`; None = 1, the paper).
     """
     nr = np.flatnonzero(parent >= 0)
-    return p[parent[nr]].T @ p[nr]
+    if weight is None:
+        return p[parent[nr]].T @ p[nr]
+    return p[parent[nr]].T @ (np.asarray(weight, np.float64)[nr, None] * p[nr])
 
 
 def normc(m_bar, eps=1e-6):

@@ -1,0 +1,93 @@
+"""Exploded parts (beyond the paper; ``PartAnalyzer(fragments="inherit")``).
+
+Artists' exports often split one part into many pieces, one node per patch: a rim node with
+200 leaf children. In the synthetic repositories of ``noise="paper"`` these fragments are about
+half of all nodes (45-76% over the nine categories), so they dominate the clusters, the
+statistics of M and the centres' seeding, while they carry little geometry of the part
+they belong to. With ``fragments="inherit"`` the EM is fitted without them, and each fragment
+is then labeled from its container: the container's own label, or, when that label has
+children in the learned canonical hierarchy (a wheel exploded into tire and rim patches),
+the nearest centre among that label and its children.
+
+* :func:`fragment_nodes`: which nodes are fragments;
+* :func:`fragment_proba`: their label probabilities from their containers' clusters.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+#: an inner, non-root node with at least this many children, all of them leaves, is an
+#: exploded part and its children are its fragments
+FRAGMENT_MIN_CHILDREN = 8
+
+
+def fragment_nodes(parent, min_children: int = FRAGMENT_MIN_CHILDREN) -> np.ndarray:
+    """(n,) bool: the leaf children of every non-root node that has ``min_children`` or more
+    children, all of them leaves. A root's children are never fragments (a flat export puts
+    every part under the root)."""
+    parent = np.asarray(parent, np.int64)
+    n = len(parent)
+    nr = parent >= 0
+    n_children = np.bincount(parent[nr], minlength=n)
+    leaf = n_children == 0
+    n_inner_children = np.bincount(parent[nr & ~leaf], minlength=n)
+    container = nr & (n_children >= min_children) & (n_inner_children == 0)
+    return nr & container[np.maximum(parent, 0)]
+
+
+def candidate_clusters(cluster_to_label, hierarchy) -> np.ndarray:
+    """(n_labels, D) bool: for a container labeled ``l``, the clusters a fragment of it may
+    take: those named ``l`` or one of ``l``'s children in ``hierarchy``. Clusters pruned from
+    the hierarchy (``cluster_to_label < 0``) are never candidates."""
+    c2l = np.asarray(cluster_to_label, np.int64)
+    L = hierarchy.n_labels
+    allowed = np.eye(L, dtype=bool)
+    par = np.asarray(hierarchy.parent, np.int64)
+    child = np.flatnonzero(par >= 0)
+    allowed[par[child], child] = True  # label l allows its children
+    ok = c2l >= 0
+    out = np.zeros((L, len(c2l)), bool)
+    out[:, ok] = allowed[:, c2l[ok]]
+    return out
+
+
+def fragment_proba(dist, container_cluster, cluster_to_label, hierarchy, lam_c) -> np.ndarray:
+    """(m, D) label probabilities of m fragments: ``softmax(−λc ||f(x) − c_k||₁)`` over the
+    candidate clusters of each fragment's container (:func:`candidate_clusters`), zero
+    elsewhere. ``dist`` (m, D): L1 distances to the centres; ``container_cluster`` (m,): the
+    argmax cluster of each fragment's container."""
+    dist = np.asarray(dist, np.float64)
+    c2l = np.asarray(cluster_to_label, np.int64)
+    cand = candidate_clusters(c2l, hierarchy)
+    cc = np.asarray(container_cluster, np.int64)
+    lab = c2l[cc]
+    mask = np.zeros_like(dist, dtype=bool)
+    good = lab >= 0
+    mask[good] = cand[lab[good]]
+    # a container in a pruned cluster (no label, new data only): any labeled cluster
+    mask[~good] = c2l >= 0
+    logit = np.where(mask, -lam_c * dist, -np.inf)
+    logit -= logit.max(axis=1, keepdims=True)
+    e = np.exp(logit)
+    return e / e.sum(axis=1, keepdims=True)
+
+
+def fragment_proba_naive(dist, container_cluster, cluster_to_label, hierarchy, lam_c):
+    """Reference for :func:`fragment_proba`, one fragment and one cluster at a time."""
+    m, D = np.shape(dist)
+    out = np.zeros((m, D))
+    for i in range(m):
+        cc = int(container_cluster[i])
+        lab = int(cluster_to_label[cc])
+        if lab < 0:
+            ks = [k for k in range(D) if int(cluster_to_label[k]) >= 0]
+        else:
+            kids = [j for j in range(hierarchy.n_labels) if int(hierarchy.parent[j]) == lab]
+            ks = [k for k in range(D) if int(cluster_to_label[k]) in [lab] + kids]
+        mx = max(-lam_c * float(dist[i][k]) for k in ks)
+        w = {k: np.exp(-lam_c * float(dist[i][k]) - mx) for k in ks}
+        s = sum(w.values())
+        for k in ks:
+            out[i, k] = w[k] / s
+    return out

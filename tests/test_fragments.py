@@ -1,0 +1,133 @@
+"""Exploded parts (``PartAnalyzer(fragments="inherit")``): which nodes are fragments, the
+labels they may take, their probabilities against a loop, and a toy repository with exploded
+hubs labeled exactly."""
+
+from __future__ import annotations
+
+import sys
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from partminer.analysis.em import PartAnalyzer
+from partminer.analysis.fragments import (
+    candidate_clusters, fragment_nodes, fragment_proba, fragment_proba_naive,
+)
+from partminer.analysis.hierarchy import CanonicalHierarchy
+from partminer.errors import ConfigError, ConvergenceWarning
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _analysis_toy import DIMS, TOY_TAGS, toy_repository
+
+
+def _forest():
+    # shape 0: 0 > {1 > {3 x 4 leaves: 4..7}, 2 > {8 > {9, 10}, 11, 12}}
+    # shape 1: 13 > {14..18} (a flat export: five leaves under the root)
+    parent = [-1, 0, 0, 1, 1, 1, 1, 1, 2, 8, 8, 2, 2, -1, 13, 13, 13, 13, 13]
+    return np.array(parent)
+
+
+def test_fragment_nodes_exact():
+    par = _forest()
+    # node 1 has five leaf children (3..7); node 2 has an inner child (8); 8 has two leaves;
+    # the root 13 has five leaves, but a root's children are parts, never fragments
+    assert np.flatnonzero(fragment_nodes(par, 5)).tolist() == [3, 4, 5, 6, 7]
+    assert np.flatnonzero(fragment_nodes(par, 2)).tolist() == [3, 4, 5, 6, 7, 9, 10]
+    assert not fragment_nodes(par, 6).any()
+
+
+def _hierarchy():
+    # root > {body > {door, window}, wheel > {tire}}
+    return CanonicalHierarchy(["root", "body", "door", "window", "wheel", "tire"],
+                              [-1, 0, 1, 1, 0, 4])
+
+
+def test_candidate_clusters_are_the_label_and_its_children():
+    h = _hierarchy()
+    c2l = np.array([1, 2, 3, 4, 5, 2, -1])  # clusters 1 and 5 are both "door"; 6 pruned
+    cand = candidate_clusters(c2l, h)
+    assert cand.shape == (6, 7)
+    assert np.flatnonzero(cand[1]).tolist() == [0, 1, 2, 5]   # body: body, door x2, window
+    assert np.flatnonzero(cand[2]).tolist() == [1, 5]         # door: itself (a leaf label)
+    assert np.flatnonzero(cand[4]).tolist() == [3, 4]         # wheel: wheel, tire
+    assert np.flatnonzero(cand[5]).tolist() == [4]
+    assert not cand[:, 6].any()
+
+
+def test_fragment_proba_equals_loop():
+    h = _hierarchy()
+    c2l = np.array([1, 2, 3, 4, 5, 2, -1])
+    rng = np.random.default_rng(0)
+    dist = rng.uniform(0, 40, (12, 7))
+    cont = rng.integers(0, 7, 12)
+    cont[:3] = [0, 3, 6]  # body, wheel, a pruned cluster
+    fast = fragment_proba(dist, cont, c2l, h, 0.1)
+    slow = fragment_proba_naive(dist, cont, c2l, h, 0.1)
+    np.testing.assert_allclose(fast, slow, atol=1e-12)
+    np.testing.assert_allclose(fast.sum(1), 1.0)
+    # a fragment of a wheel is a wheel or a tire, never a door
+    assert set(np.flatnonzero(fast[1] > 0)) == {3, 4}
+    # a container in a pruned cluster: any labeled cluster, never the pruned one
+    assert fast[2, 6] == 0 and (fast[2, :6] > 0).all()
+
+
+def _exploded_toy(n_shapes=40, seed=0, n_frag=8):
+    """The toy repository with every other shape's hubs exploded into ``n_frag`` leaf
+    fragments (hub geometry, more noise, never tagged)."""
+    feats, si, par, tg, typ = toy_repository(n_shapes, seed=seed)
+    rng = np.random.default_rng(seed + 100)
+    rows = {g: [v] for g, v in feats.items()}
+    si_l, par_l, tg_l, typ_l = [si], [par], [tg], [typ]
+    n = len(si)
+    for h in np.flatnonzero((typ == 4) & (si % 2 == 0)):
+        for _ in range(n_frag):
+            for g in DIMS:
+                rows[g].append((feats[g][h] + rng.normal(0, 0.1, DIMS[g])).astype(np.float32)[None])
+            si_l.append([si[h]])
+            par_l.append([h])
+            tg_l.append([-1])
+            typ_l.append([4])
+            n += 1
+    feats = {g: np.concatenate(v) for g, v in rows.items()}
+    si, par, tg, typ = (np.concatenate(a) for a in (si_l, par_l, tg_l, typ_l))
+    order = np.argsort(si, kind="stable")  # keep each shape's nodes together
+    pos = np.empty_like(order)
+    pos[order] = np.arange(len(order))
+    par = np.where(par >= 0, pos[np.maximum(par, 0)], -1)[order]
+    return {g: v[order] for g, v in feats.items()}, si[order], par, tg[order], typ[order]
+
+
+def test_exploded_toy_fragments_take_their_container_label():
+    feats, si, par, tg, typ = _exploded_toy()
+    frag = fragment_nodes(par)
+    assert frag.sum() == 20 * 4 * 8 and (typ[frag] == 4).all()
+    a = PartAnalyzer(n_clusters=4, random_state=0, n_epochs=20, n_pairs=4000, m_steps=3,
+                     fragments="inherit")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        a.fit(feats, si, par, tg, TOY_TAGS)
+    assert a.n_fragments_ == int(frag.sum())
+    names = a.hierarchy_.labels
+    spoiler = [n for n in names if n.startswith("cluster_")]
+    assert len(spoiler) == 1
+    parent_name = {names[i]: names[a.hierarchy_.parent[i]] for i in range(1, len(names))}
+    assert parent_name == {"body": "root", "wheel": "root", "hub": "wheel", spoiler[0]: "body"}
+    expect = {0: "root", 1: "body", 2: spoiler[0], 3: "wheel", 4: "hub"}
+    got = np.array(names)[a.labels_]
+    assert all(got[i] == expect[t] for i, t in enumerate(typ))
+    assert a.proba_.shape == (len(si), 4)
+    np.testing.assert_allclose(a.proba_[par >= 0].sum(1), 1.0)
+    # prediction on new data labels fragments the same way
+    f2, s2, p2, _, ty2 = _exploded_toy(6, seed=5)
+    pred = np.array(names)[a.predict(f2, s2, p2)]
+    assert all(pred[i] == expect[t] for i, t in enumerate(ty2))
+
+
+def test_fragments_parameter_is_checked():
+    feats, si, par, tg, _ = toy_repository(4, seed=1)
+    with pytest.raises(ConfigError, match="fragments"):
+        PartAnalyzer(fragments="drop").fit(feats, si, par, tg, TOY_TAGS)
+    with pytest.raises(ConfigError, match="fragment_min_children"):
+        PartAnalyzer(fragments="inherit", fragment_min_children=1).fit(feats, si, par, tg, TOY_TAGS)
