@@ -209,6 +209,11 @@ def test_cli_analyze_hierarchy(toy_workspace):
                                  "--keep-whole-nodes"])
     assert r.exit_code == 0, r.output
     assert json.loads(rec.read_text())["whole_as_root"] is False
+    assert json.loads(rec.read_text())["config"]["fragments"] == "inherit"
+    r = CliRunner().invoke(app, ["analyze", str(toy_workspace), "--epochs", "1", "--clusters", "3",
+                                 "--fit-fragments"])
+    assert r.exit_code == 0, r.output
+    assert json.loads(rec.read_text())["config"]["fragments"] == "fit"
     r = CliRunner().invoke(app, ["analyze", str(toy_workspace / "nope")])
     assert r.exit_code == 2 and "error" in r.output
 

@@ -257,6 +257,11 @@ def analyze_cmd(
         False, "--keep-whole-nodes",
         help="Keep nodes that hold every face of their shape (wrappers) as parts, as the paper "
              "does; by default they are taken as the whole object."),
+    fit_fragments: bool = typer.Option(
+        False, "--fit-fragments",
+        help="Fit the fragments of exploded parts (leaf children of a node with 8 or more "
+             "children, all leaves) in the EM, as the paper does; by default they are left "
+             "out and take their container's label."),
 ):
     """Part-based analysis (Sec. 4): learn clusters, canonical hierarchy and a label per node.
 
@@ -280,6 +285,8 @@ def analyze_cmd(
         else:
             clusters_v = clusters
         cfg = AnalysisConfig() if threads is None else AnalysisConfig(n_threads=threads)
+        if fit_fragments:
+            cfg = cfg.replace(fragments="fit")
         model = run_analysis(workspace, cfg, seed=seed, epochs=epochs, clusters=clusters_v,
                              callback=show, whole_as_root=not keep_whole)
     except PartminerError as e:

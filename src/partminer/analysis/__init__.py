@@ -253,7 +253,8 @@ def run_analysis(workspace, config=None, seed: int | None = 0, epochs: int | Non
                      n_nodes=len(data), n_clusters=model.n_clusters_,
                      n_labels=model.hierarchy_.n_labels, converged=bool(model.converged_),
                      seconds=time.perf_counter() - t0, tag_names=data.tag_names,
-                     whole_as_root=bool(whole_as_root), n_whole_nodes=int(len(data.whole_nodes)))
+                     whole_as_root=bool(whole_as_root), n_whole_nodes=int(len(data.whole_nodes)),
+                     n_fragments=int(getattr(model, "n_fragments_", 0)))
     return model
 
 
