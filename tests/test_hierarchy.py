@@ -129,6 +129,33 @@ def test_merge_tagged_joins_split_parts():
     np.testing.assert_array_equal(c2l1, c2l2)
 
 
+def test_merge_tagged_keeps_group_clusters_apart():
+    """A cluster of group nodes (a car body) that carries two wrong `wheel` names is not the
+    wheel: it keeps its own label, while a leaf cluster with the same tags joins `wheel`."""
+    from partminer.analysis.estep import normc
+    from partminer.analysis.hierarchy import _same_kind
+
+    # clusters: 0 wheel (4 nodes, tagged), 1 group nodes (4 nodes, 2 tagged wheel),
+    # 2 untagged leaves (the group's children), 3 leaves (3 nodes, 2 tagged wheel)
+    node_cluster = np.array([-1, 0, 0, 0, 0, 1, 1, 1, 1, 2, 2, 3, 3, 3])
+    node_tag = np.array([-1, 0, 0, 0, 0, 0, 0, -1, -1, -1, -1, 0, 0, -1])
+    m_bar = np.zeros((5, 5))  # M index = cluster + 1
+    m_bar[0, 1], m_bar[0, 2], m_bar[0, 4] = 4, 4, 3
+    m_bar[2, 3] = 20           # 5 children per group node
+    m_bar[1, 4] = 1            # a wheel node with one child: 0.25 per node
+    M = normc(m_bar)
+    sizes = np.bincount(node_cluster[node_cluster >= 0], minlength=4)
+    assert not _same_kind(1, 0, m_bar, sizes) and _same_kind(3, 0, m_bar, sizes)
+    # both leafy, or both groups: the same kind
+    assert _same_kind(2, 3, m_bar, sizes) and _same_kind(1, 1, m_bar, sizes)
+    h, c2l, tmap = build_hierarchy(M, node_cluster, node_tag, ["wheel"], merge_tagged=True,
+                                   m_bar=m_bar)
+    assert tmap == {0: "wheel"}
+    assert h.labels == ["root", "wheel", "cluster_1", "cluster_2"]
+    np.testing.assert_array_equal(c2l, [1, 2, 3, 1])
+    assert h.labels[h.parent[3]] == "cluster_1"
+
+
 def test_root_weight_discounts_flat_exports():
     # labels 0 root, 1 body, 2 roof, 3 wheel. Roof: 45% of its edges from the root (flat
     # exports), 40% from body, 15% from itself (fragments); wheel and body: root only.

@@ -284,6 +284,22 @@ def assign_tags(counts) -> dict[int, int]:
     return {int(k): int(t) for t, k in zip(rows, cols) if c[t, k] > 0}
 
 
+#: merge_tagged's guard: a cluster with at least this many children per node (in M's
+#: statistics) is a cluster of group nodes
+GROUP_CHILDREN_PER_NODE = 0.5
+
+
+def _same_kind(k, j, stats, sizes) -> bool:
+    """Whether clusters ``k`` and ``j`` may be one part for ``merge_tagged``: False when one
+    is a cluster of group nodes (at least :data:`GROUP_CHILDREN_PER_NODE` children per node
+    in the statistics ``stats`` of M, index = cluster + 1) and the other has fewer than half
+    as many children per node. A body group named `wheel` by a few wrong names has ~10
+    children per node; the wheel cluster it would join has about 1."""
+    a = stats[np.array([k, j]) + 1, 1:].sum(1) / np.maximum(sizes[[k, j]], 1)
+    hi, lo = float(a.max()), float(a.min())
+    return not (hi >= GROUP_CHILDREN_PER_NODE and lo < 0.5 * hi)
+
+
 def build_hierarchy(M, node_cluster, node_tag, tag_names, min_parts: int = 1,
                     root_weight: float = 1.0, merge_tagged: bool = False, m_bar=None):
     """The outputs of Sec. 4.3 from a fitted model.
@@ -305,8 +321,10 @@ def build_hierarchy(M, node_cluster, node_tag, tag_names, min_parts: int = 1,
         Beyond the paper (whose linear assignment is one-to-one): after the assignment, an
         unmatched cluster holding at least 2 input-tagged parts, at least half of them with one
         tag whose cluster was matched, joins that tag's label (one part split over several
-        clusters, e.g. front and rear wheels, is labeled as one). The tree is then taken from
-        the label-level sufficient statistics (``m_bar`` summed over the merged clusters).
+        clusters, e.g. front and rear wheels, is labeled as one), unless one of the two is a
+        cluster of group nodes and the other is not (:func:`_same_kind`; since session 10).
+        The tree is then taken from the label-level sufficient statistics (``m_bar`` summed
+        over the merged clusters).
     m_bar : (D+1, D+1) float, optional
         Sufficient statistics of M (Eq. ``eqn:updatecm_minibatch``); needed for merging (when
         absent, ``M`` scaled by the cluster sizes stands in).
@@ -333,6 +351,9 @@ def build_hierarchy(M, node_cluster, node_tag, tag_names, min_parts: int = 1,
     tmap = assign_tags(counts[:, used])
     tag_map = {int(used[k]): tag_names[t] for k, t in tmap.items()}
     merged: dict[int, int] = {}  # cluster -> the matched cluster it joins
+    if m_bar is None:
+        m_bar = M * np.concatenate([[1.0], sizes])[None, :]
+    stats = np.asarray(m_bar, np.float64)
     if merge_tagged:
         tag_cluster = {t: int(used[k]) for k, t in tmap.items()}
         for k in used.tolist():
@@ -342,6 +363,8 @@ def build_hierarchy(M, node_cluster, node_tag, tag_names, min_parts: int = 1,
             n = int(col.sum())
             t = int(col.argmax()) if n else -1
             if n >= 2 and 2 * int(col[t]) >= n and t in tag_cluster:
+                if not _same_kind(k, tag_cluster[t], stats, sizes):
+                    continue
                 merged[k] = tag_cluster[t]
     own = np.array([k for k in used.tolist() if k not in merged], np.int64)
     names = [ROOT] + [tag_map.get(int(k), f"cluster_{int(k)}") for k in own]
@@ -352,8 +375,6 @@ def build_hierarchy(M, node_cluster, node_tag, tag_names, min_parts: int = 1,
     if not merged:
         parent = hierarchy_parent_from_m(M, np.concatenate([[0], own + 1]), root_weight)
     else:
-        if m_bar is None:
-            m_bar = M * np.concatenate([[1.0], sizes])[None, :]
         group = np.full(D + 1, -1, np.int64)  # M index -> label (-1: pruned)
         group[0] = 0
         group[np.flatnonzero(cluster_to_label >= 0) + 1] = cluster_to_label[cluster_to_label >= 0]
