@@ -72,6 +72,9 @@ def run_cell(ws_path: str, synth: str, n: int, epochs: int, seed: int, overrides
     fit_s = time.perf_counter() - t0
     gt = P.ground_truth_labels(ws, data, synth)
     g = P.ground_truth_evaluation(ws, data, model, gt=gt)
+    # the fitted model's labeling of the held-out tags (before the re-namings below, which
+    # replace the model's hierarchy and labels; until session 10 this was taken after them)
+    label_acc = float(np.mean(P._model_tags(model, names)[held] == truth))
     # the same fit's tree from M of Eq. eqn:optm on every shape's final p, instead of the
     # stochastic M (which with η = 0.5 mostly reflects the last batches)
     def retree(m_bar, merge):
@@ -98,7 +101,7 @@ def run_cell(ws_path: str, synth: str, n: int, epochs: int, seed: int, overrides
         "n_shapes": len(data.shape_ids), "n_nodes": len(data), "n_heldout": int(len(held)),
         "x": float(np.mean(P._nn_predict(P._x(data), train, held, data.tags[train]) == truth)),
         "f": float(np.mean(P._f_nn(model, data, train, held) == truth)),
-        "label": float(np.mean(P._model_tags(model, names)[held] == truth)),
+        "label": label_acc,
         "node": g["node_accuracy"], "purity": g["node_purity"], "parents": g["parent_recovery"],
         "never_named": g["never_named_found"], "parents_full_m": g_full["parent_recovery"],
         "node_full_m": g_full["node_accuracy"], "parents_one_to_one": g_one["parent_recovery"],
