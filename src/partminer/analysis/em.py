@@ -583,6 +583,7 @@ class PartAnalyzer:
         try:
             with blas:
                 fit_em(self, *fit_arrays, depth[keep], tag_names, d, category)
+                del fit_arrays  # the kept rows' copy (at 2,000 cars ~0.4 GB), before labeling
                 if frag.any():
                     self._label_fragments(feats, par, keep, frag)
                 self.n_fragments_ = int(frag.sum())
@@ -616,7 +617,7 @@ class PartAnalyzer:
         """(m, D) probabilities of the fragments ``frag`` given the rows ``P`` (N, D) of their
         containers."""
         rows = np.flatnonzero(frag)
-        fx = self._embed({k: v[rows] for k, v in feats.items()})
+        fx = self._embed(feats, rows)  # in chunks: no copy of the fragments' features
         dist = self._dist(fx, torch.from_numpy(np.asarray(self.cluster_centers_, np.float32)))[:, 1:]
         return fragment_proba(dist, P[par[rows]].argmax(1), self.cluster_to_label_,
                               self.hierarchy_, self.lambda_c)
