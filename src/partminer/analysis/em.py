@@ -252,9 +252,10 @@ class PartAnalyzer:
         leaves; :mod:`~partminer.analysis.fragments`) are left out of the EM and each takes,
         after the fit, its container's label or, when that label has children in the canonical
         hierarchy, the nearest centre among the label and its children. These fragments are
-        45-76% of the nodes of the synthetic repositories. Nine categories, three seeds: right
-        parents 0.479 -> 0.628, node accuracy 0.405 -> 0.576, labeling 0.780 -> 0.822
-        (docs/analysis.md, "Exploded parts"). ``"fit"`` puts every node in the EM (the paper).
+        45-76% of the nodes of the synthetic repositories. Nine categories, three seeds (with
+        the merge guard in both rows): right parents 0.497 -> 0.653, node accuracy 0.398 ->
+        0.577, labeling 0.777 -> 0.810 (docs/analysis.md, "Exploded parts"). ``"fit"`` puts
+        every node in the EM (the paper).
     fragment_min_children : int
         The smallest number of leaf children that makes a node an exploded part (default 8).
     n_threads : int or None
