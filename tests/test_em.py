@@ -12,8 +12,7 @@ from scipy.optimize import minimize
 
 from partminer.analysis.em import (
     PartAnalyzer, check_part_inputs, d_pairs, e_objective, e_step, e_step_naive, edge_weights,
-    m_statistics,
-    median_centers, normc, optimal_m, sample_s_pairs, tree_levels,
+    m_statistics, median_centers, normc, optimal_m, sample_s_pairs, tree_levels,
 )
 from partminer.analysis.estep import _depth_of
 from partminer.errors import ConvergenceWarning, NotFittedError, ValidationError
@@ -78,36 +77,6 @@ def test_weighted_e_step_equals_sequential_loop(lam_c, lam_m):
     assert np.abs(ones - fast).max() > 1e-3
 
 
-@pytest.mark.parametrize("node", [1, 4, 8])
-def test_weighted_update_is_the_exact_coordinate_minimiser(node):
-    """With edge weights w the update minimises λc Ec + λm Σ_e w_e (−ln M) − H over the row."""
-    lam_c, lam_m = 0.1, 2.0
-    dist, log_m, p0, _ = _problem(seed=4)
-    w = edge_weights(PARENT, "inverse_children")
-    L = p0.shape[1]
-    upd = p0.copy()
-    children = np.flatnonzero(PARENT == node)
-    logit = -lam_c * dist[node] + lam_m * w[node] * (p0[PARENT[node]] @ log_m)
-    logit = logit + lam_m * ((w[children, None] * p0[children]).sum(0) @ log_m.T)
-    logit[0] = -np.inf
-    upd[node] = np.exp(logit - logit.max()) / np.exp(logit - logit.max()).sum()
-
-    def obj(z):
-        q = p0.copy()
-        e = np.exp(z - z.max())
-        q[node] = np.concatenate([[0], e / e.sum()])
-        return e_objective(q, dist, PARENT, log_m, lam_c, lam_m, w)
-
-    best = min((minimize(obj, z0, method="BFGS", options={"gtol": 1e-10})
-                for z0 in np.random.default_rng(1).normal(0, 2, (5, L - 1))), key=lambda r: r.fun)
-    e = np.exp(best.x - best.x.max())
-    np.testing.assert_allclose(upd[node, 1:], e / e.sum(), atol=1e-5)
-    # and a whole weighted sweep never increases the weighted objective
-    full = e_step_naive(dist, PARENT, log_m, lam_c, lam_m, p0, 1, weight=w)
-    assert e_objective(full, dist, PARENT, log_m, lam_c, lam_m, w) <= \
-        e_objective(p0, dist, PARENT, log_m, lam_c, lam_m, w) + 1e-10
-
-
 def test_weighted_m_statistics_by_hand():
     lab = np.array([0, 1, 1, 2, 2, 3, 3, 0, 1, 2])
     p = np.eye(4)[lab]
@@ -121,21 +90,20 @@ def test_weighted_m_statistics_by_hand():
     assert expect[0, 1] == 1.5 and expect[0, 2] == 0.5 and expect[1, 2] == 1.0
 
 
-def _node_objective(p, i, dist, log_m, lam_c, lam_m):
-    return e_objective(p, dist, PARENT, log_m, lam_c, lam_m)
-
-
+@pytest.mark.parametrize("mode", ["one", "inverse_children"])
 @pytest.mark.parametrize("node", [1, 4, 6, 9])
-def test_single_update_is_the_exact_coordinate_minimiser(node):
-    """The App. C update of one node = argmin of λc Ec + λm Em − H over that node's simplex."""
+def test_single_update_is_the_exact_coordinate_minimiser(node, mode):
+    """The App. C update of one node = argmin of λc Ec + λm Em − H over that node's simplex
+    (Em with the edge weights of ``mode``; "one" is the paper)."""
     lam_c, lam_m = 0.1, 2.0
     dist, log_m, p0, _ = _problem(seed=3)
+    w = edge_weights(PARENT, mode)
     L = p0.shape[1]
-    # the update for this node alone (one level containing only it)
-    upd = e_step_naive(dist, PARENT, log_m, lam_c, lam_m, p0, n_sweeps=0)
+    # the update for this node alone
+    upd = p0.copy()
     children = np.flatnonzero(PARENT == node)
-    logit = -lam_c * dist[node] + lam_m * (p0[PARENT[node]] @ log_m)
-    logit = logit + lam_m * (p0[children].sum(0) @ log_m.T)
+    logit = -lam_c * dist[node] + lam_m * w[node] * (p0[PARENT[node]] @ log_m)
+    logit = logit + lam_m * ((w[children, None] * p0[children]).sum(0) @ log_m.T)
     logit[0] = -np.inf
     upd[node] = np.exp(logit - logit.max()) / np.exp(logit - logit.max()).sum()
 
@@ -144,22 +112,24 @@ def test_single_update_is_the_exact_coordinate_minimiser(node):
         q = p0.copy()
         e = np.exp(z - z.max())
         q[node] = np.concatenate([[0], e / e.sum()])
-        return _node_objective(q, node, dist, log_m, lam_c, lam_m)
+        return e_objective(q, dist, PARENT, log_m, lam_c, lam_m, w)
 
     best = min((minimize(obj, z0, method="BFGS", options={"gtol": 1e-10})
                 for z0 in np.random.default_rng(0).normal(0, 2, (5, L - 1))), key=lambda r: r.fun)
     e = np.exp(best.x - best.x.max())
     np.testing.assert_allclose(upd[node, 1:], e / e.sum(), atol=1e-5)
-    assert _node_objective(upd, node, dist, log_m, lam_c, lam_m) <= best.fun + 1e-9
+    assert e_objective(upd, dist, PARENT, log_m, lam_c, lam_m, w) <= best.fun + 1e-9
 
 
-def test_sweeps_never_increase_the_e_objective():
+@pytest.mark.parametrize("mode", ["one", "inverse_children"])
+def test_sweeps_never_increase_the_e_objective(mode):
     dist, log_m, p0, levels = _problem(seed=5)
-    prev = e_objective(p0, dist, PARENT, log_m, 0.1, 1.0)
+    w = edge_weights(PARENT, mode)
+    prev = e_objective(p0, dist, PARENT, log_m, 0.1, 1.0, w)
     p = p0
     for _ in range(6):
-        p = e_step(dist, PARENT, levels, log_m, 0.1, 1.0, p, 1)
-        cur = e_objective(p, dist, PARENT, log_m, 0.1, 1.0)
+        p = e_step(dist, PARENT, levels, log_m, 0.1, 1.0, p, 1, weight=w)
+        cur = e_objective(p, dist, PARENT, log_m, 0.1, 1.0, w)
         assert cur <= prev + 1e-10
         prev = cur
 

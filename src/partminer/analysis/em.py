@@ -51,7 +51,8 @@ import torch
 from ..errors import ConfigError, ConvergenceWarning, NotFittedError, ValidationError
 from .embedding import PART_TOWERS
 from .estep import (  # noqa: F401  (re-exported: public kernels of this module)
-    _depth_of, e_objective, e_step, edge_weights, e_step_naive, m_statistics, median_centers, normc, optimal_m,
+    _depth_of, e_objective, e_step, e_step_naive, edge_weights, m_statistics, median_centers, normc,
+    optimal_m,
     tree_levels,
 )
 from .fragments import FRAGMENT_MIN_CHILDREN, fragment_nodes, fragment_proba
