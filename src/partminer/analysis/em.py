@@ -51,9 +51,8 @@ import torch
 from ..errors import ConfigError, ConvergenceWarning, NotFittedError, ValidationError
 from .embedding import PART_TOWERS
 from .estep import (  # noqa: F401  (re-exported: public kernels of this module)
-    _depth_of, e_objective, e_step, e_step_naive, edge_weights, m_statistics, median_centers, normc,
-    optimal_m,
-    tree_levels,
+    _depth_of, e_objective, e_step, e_step_naive, edge_weight_arg, edge_weights, m_statistics,
+    median_centers, normc, optimal_m, tree_levels,
 )
 from .fragments import FRAGMENT_MIN_CHILDREN, fragment_nodes, fragment_proba
 from .hierarchy import ROOT
@@ -366,7 +365,11 @@ class PartAnalyzer:
     _PARAMS = (
         "n_clusters", "lambda_c", "lambda_s", "lambda_d", "lambda_m", "delta", "margin",
         "n_sweeps", "eta", "eps", "batch_shapes", "n_pairs", "max_d_pairs", "n_epochs",
-        "learning_rate", "center_learning_rate", "m_steps", "warmup_steps", "init_centers", "near_groups", "tag_clamp", "d_weight", "center_update", "s_balance", "s_mix", "d_lineage", "d_sibling_leaves", "d_sampling", "d_margin", "merge_tagged", "embedding_norm", "linear_skip", "skip_trainable", "skip_init", "standardize", "root_weight", "edge_weight", "fragments", "fragment_min_children", "tol", "n_threads", "random_state",
+        "learning_rate", "center_learning_rate", "m_steps", "warmup_steps", "init_centers",
+        "near_groups", "tag_clamp", "d_weight", "center_update", "s_balance", "s_mix", "d_lineage",
+        "d_sibling_leaves", "d_sampling", "d_margin", "merge_tagged", "embedding_norm",
+        "linear_skip", "skip_trainable", "skip_init", "standardize", "root_weight", "edge_weight",
+        "fragments", "fragment_min_children", "tol", "n_threads", "random_state",
     )
 
     def get_params(self, deep: bool = True) -> dict[str, Any]:
@@ -604,25 +607,28 @@ class PartAnalyzer:
     def _label_fragments(self, feats, par, keep, frag):
         """Extend ``proba_``, ``labels_cluster_`` and ``labels_`` of a fit on the rows ``keep``
         to all N nodes: each fragment from its container (:func:`~.fragments.fragment_proba`)."""
-        P = np.zeros((len(par), self.n_clusters_))
-        P[keep] = self.proba_
-        P[frag] = self._fragment_rows(feats, par, frag, P)
+        P = self._with_fragment_rows(feats, par, keep, frag, self.proba_)
         self.proba_ = P
         init = np.zeros_like(P)
         init[keep] = self.init_proba_
         init[frag] = P[frag]
         self.init_proba_ = init
         self.labels_cluster_ = np.where(par >= 0, P.argmax(1), -1)
-        self.labels_ = np.where(par >= 0, self.cluster_to_label_[np.maximum(self.labels_cluster_, 0)], 0)
+        self.labels_ = np.where(par >= 0,
+                                self.cluster_to_label_[np.maximum(self.labels_cluster_, 0)], 0)
 
-    def _fragment_rows(self, feats, par, frag, P):
-        """(m, D) probabilities of the fragments ``frag`` given the rows ``P`` (N, D) of their
-        containers."""
+    def _with_fragment_rows(self, feats, par, keep, frag, p_keep):
+        """(N, D) probabilities: ``p_keep`` on the rows ``keep``, and each fragment's from its
+        container's argmax cluster (:func:`~.fragments.fragment_proba`)."""
+        P = np.zeros((len(par), self.n_clusters_))
+        P[keep] = p_keep
         rows = np.flatnonzero(frag)
         fx = self._embed(feats, rows)  # in chunks: no copy of the fragments' features
-        dist = self._dist(fx, torch.from_numpy(np.asarray(self.cluster_centers_, np.float32)))[:, 1:]
-        return fragment_proba(dist, P[par[rows]].argmax(1), self.cluster_to_label_,
-                              self.hierarchy_, self.lambda_c)
+        centers = torch.from_numpy(np.asarray(self.cluster_centers_, np.float32))
+        dist = self._dist(fx, centers)[:, 1:]
+        P[rows] = fragment_proba(dist, P[par[rows]].argmax(1), self.cluster_to_label_,
+                                 self.hierarchy_, self.lambda_c)
+        return P
 
     def _fixed_labels(self, tg, par, D):
         """(N,) label fixed by ``tag_clamp`` (tag t -> label t + 1), -1 free; None when off."""
@@ -642,7 +648,7 @@ class PartAnalyzer:
             p0[np.flatnonzero(nr), np.argmin(dist[nr][:, 1:], 1) + 1] = 1
         levels = tree_levels(par, depth)
         return e_step(dist, par, levels, np.log(self.M_), self.lambda_c, self.lambda_m, p0,
-                      self.n_sweeps, fixed, edge_weights(par, self.edge_weight))
+                      self.n_sweeps, fixed, edge_weight_arg(par, self.edge_weight))
 
     def predict_proba(self, features, shape_index, parent):
         """(N, D) cluster probabilities of new nodes (E-step with the learned f, c, M; with
@@ -658,10 +664,8 @@ class PartAnalyzer:
             return self._predict_proba_arrays(feats, si, par, depth)[:, 1:]
         keep = np.flatnonzero(~frag)
         f2, s2, p2, _ = _subset(feats, si, par, np.full(len(par), -1), keep)
-        P = np.zeros((len(par), self.n_clusters_))
-        P[keep] = self._predict_proba_arrays(f2, s2, p2, depth[keep])[:, 1:]
-        P[frag] = self._fragment_rows(feats, par, frag, P)
-        return P
+        return self._with_fragment_rows(feats, par, keep, frag,
+                                        self._predict_proba_arrays(f2, s2, p2, depth[keep])[:, 1:])
 
     def predict(self, features, shape_index, parent):
         """(N,) hierarchy label index of every node (0 for roots), by argmax p (Sec. 4.3)."""
@@ -704,8 +708,9 @@ class PartAnalyzer:
         nr = par >= 0
         ec = float((torch.from_numpy(P[nr][:, 1:]).float() * torch.cdist(fx[nr], c, p=1)).sum())
         log_m = np.log(self.M_)
-        w = edge_weights(par, self.edge_weight)
-        em = -float(np.einsum("nu,uv,nv->", P[par[nr]], log_m, w[nr, None] * P[nr]))
+        w = edge_weight_arg(par, self.edge_weight)
+        q = P[nr] if w is None else w[nr, None] * P[nr]
+        em = -float(np.einsum("nu,uv,nv->", P[par[nr]], log_m, q))
         q = P[nr]
         h = -float(np.where(q > 0, q * np.log(np.where(q > 0, q, 1)), 0).sum())
         rng = np.random.default_rng(seed)
@@ -760,7 +765,7 @@ class PartAnalyzer:
             dist = sub._dist(fx, torch.from_numpy(sub.cluster_centers_))
             n = int((pe >= 0).sum())
             free = e_objective(P, dist, pe, np.log(sub.M_), self.lambda_c, self.lambda_m,
-                               edge_weights(pe, self.edge_weight)) / max(n, 1)
+                               edge_weight_arg(pe, self.edge_weight)) / max(n, 1)
             F = sub.cluster_centers_.shape[1]
             pen = self.lambda_c * (F * d + d * d) * math.log(max(n, 2)) / (2 * max(n, 1))
             scores[int(d)] = float(free + pen)

@@ -43,6 +43,12 @@ def edge_weights(parent, mode: str = "one") -> np.ndarray:
     return w
 
 
+def edge_weight_arg(parent, mode: str):
+    """The ``weight`` argument of the kernels for ``mode``: None for the paper's ``"one"``
+    (the kernels then skip the multiplication), else :func:`edge_weights`."""
+    return None if mode == "one" else edge_weights(parent, mode)
+
+
 def e_step(dist, parent, levels, log_m, lam_c, lam_m, p0, n_sweeps=5, fixed=None, weight=None):
     """Coordinate descent on ``λc Ec + λm Em − H`` over p (Eq. ``eqn:clustering``, App. C).
 
@@ -78,7 +84,7 @@ def e_step(dist, parent, levels, log_m, lam_c, lam_m, p0, n_sweeps=5, fixed=None
     dist = np.asarray(dist, dtype=np.float64)
     log_m = np.asarray(log_m, dtype=np.float64)
     n, L = p.shape
-    w = np.ones(n) if weight is None else np.asarray(weight, np.float64)
+    w = None if weight is None else np.asarray(weight, np.float64)[:, None]
     fix_rows = None
     if fixed is not None:
         fixed = np.asarray(fixed, np.int64)
@@ -93,13 +99,15 @@ def e_step(dist, parent, levels, log_m, lam_c, lam_m, p0, n_sweeps=5, fixed=None
                 continue
             logit = -lam_c * dist[nodes]
             # parent term: λm Σ_l p_bl ln M_lk
-            logit += lam_m * w[nodes, None] * (p[parent[nodes]] @ log_m)
+            par_term = p[parent[nodes]] @ log_m
+            logit += lam_m * (par_term if w is None else w[nodes] * par_term)
             # children term: λm Σ_{a∈C} w_a Σ_l p_al ln M_kl; the children are exactly level d+1's
             if d + 1 < len(levels) and len(levels[d + 1]):
                 ch = levels[d + 1]
                 pos = np.full(n, -1, np.int64)
                 pos[nodes] = np.arange(len(nodes))
-                csum = scatter_add(pos[parent[ch]], w[ch, None] * p[ch], len(nodes))
+                pc = p[ch] if w is None else w[ch] * p[ch]
+                csum = scatter_add(pos[parent[ch]], pc, len(nodes))
                 logit += lam_m * (csum @ log_m.T)
             logit[:, 0] = -np.inf  # a non-root node never takes the root label
             logit -= logit.max(axis=1, keepdims=True)

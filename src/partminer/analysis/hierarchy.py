@@ -382,7 +382,7 @@ def build_hierarchy(M, node_cluster, node_tag, tag_names, min_parts: int = 1,
         L1 = len(own) + 1
         G = np.zeros((len(keep), L1))
         G[np.arange(len(keep)), group[keep]] = 1.0
-        m_lab = G.T @ np.asarray(m_bar, np.float64)[np.ix_(keep, keep)] @ G
+        m_lab = G.T @ stats[np.ix_(keep, keep)] @ G
         from .estep import normc
 
         parent = hierarchy_parent_from_m(normc(m_lab, 1e-6), None, root_weight)

@@ -20,7 +20,7 @@ import torch
 
 from ..errors import ConvergenceWarning
 from .embedding import PART_TOWERS, part_embedding
-from .estep import e_step, edge_weights, m_statistics, median_centers, normc, tree_levels
+from .estep import e_step, edge_weight_arg, m_statistics, median_centers, normc, tree_levels
 from .hierarchy import build_hierarchy
 from .pairs import NearRelation, _unique_pairs, projection_basis
 
@@ -189,7 +189,8 @@ def fit_em(model, feats, si, par, tg, depth, tag_names, D, category):
         rows = np.flatnonzero(fixed >= 1)
         P[rows] = 0.0
         P[rows, fixed[rows]] = 1.0
-    ew = edge_weights(par, model.edge_weight)  # whole shapes per batch: local = global counts
+    # whole shapes per batch, so the batch's children counts are the global ones
+    ew = edge_weight_arg(par, model.edge_weight)
     m_bar = m_statistics(P, par, ew)
     M = normc(m_bar, model.eps)
     model.init_proba_ = P[:, 1:].copy()
@@ -223,11 +224,11 @@ def fit_em(model, feats, si, par, tg, depth, tag_names, D, category):
                 distb = model._dist(f_first.detach(), model.centers_param_.detach())
             log_m = np.log(M)
             pb = e_step(distb, lpar, levels, log_m, lam_c, lam_m, P[idx], model.n_sweeps,
-                        None if fixed is None else fixed[idx], ew[idx])
+                        None if fixed is None else fixed[idx], None if ew is None else ew[idx])
             P[idx] = pb
             nr = lpar >= 0
             acc["Em"] += -float(np.einsum("nu,uv,nv->", pb[lpar[nr]], log_m,
-                                          ew[idx][nr, None] * pb[nr]))
+                                          pb[nr] if ew is None else ew[idx][nr, None] * pb[nr]))
             q = pb[nr]
             acc["H"] += -float(np.where(q > 0, q * np.log(np.where(q > 0, q, 1)), 0).sum())
             # ---- pairs
@@ -277,7 +278,8 @@ def fit_em(model, feats, si, par, tg, depth, tag_names, D, category):
                     model.centers_param_.copy_(torch.from_numpy(median_centers(
                         fbn, lab, model.centers_param_.detach().numpy())))
             # ---- M by stochastic EM (Eqs. eqn:updateM-minibatch, eqn:updatecm_minibatch)
-            m_bar = (1 - model.eta) * m_bar + model.eta * m_statistics(pb, lpar, ew[idx])
+            stats_b = m_statistics(pb, lpar, None if ew is None else ew[idx])
+            m_bar = (1 - model.eta) * m_bar + model.eta * stats_b
             M = normc(m_bar, model.eps)
         if model.center_update == "median":
             lab = np.where(nonroot, P[:, 1:].argmax(1), -1)
