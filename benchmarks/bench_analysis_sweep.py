@@ -51,6 +51,7 @@ def run_cell(ws_path: str, synth: str, n: int, epochs: int, seed: int, overrides
     from partminer import __version__
     from partminer.analysis import collect_part_data
     from partminer.analysis.estep import m_statistics, normc
+    from partminer.analysis.inputs import subset_shapes as _subset
     from partminer.analysis.hierarchy import build_hierarchy
     from partminer.config import AnalysisConfig
     from partminer.evaluation import protocols as P
@@ -77,10 +78,17 @@ def run_cell(ws_path: str, synth: str, n: int, epochs: int, seed: int, overrides
     label_acc = float(np.mean(P._model_tags(model, names)[held] == truth))
     # the same fit's tree from M of Eq. eqn:optm on every shape's final p, instead of the
     # stochastic M (which with η = 0.5 mostly reflects the last batches)
+    # (the conditional rule counts the nodes the fit saw, as fit does: fragments out)
+    keep = np.flatnonzero(~model._fragments(data.parent))
+    _, fit_shape, fit_parent, _ = _subset({}, data.shape_index, data.parent, tags, keep)
+
     def retree(m_bar, merge):
+        cond = model.hierarchy_rule == "conditional"
         model.hierarchy_, model.cluster_to_label_, model.tag_map_ = build_hierarchy(
-            normc(m_bar, model.eps), model.labels_cluster_, tags, model.tag_names_,
-            root_weight=model.root_weight, merge_tagged=merge, m_bar=m_bar)
+            normc(m_bar, model.eps), model.labels_cluster_[keep] if cond else model.labels_cluster_,
+            tags[keep] if cond else tags, model.tag_names_,
+            root_weight=model.root_weight, merge_tagged=merge, m_bar=m_bar,
+            rule=model.hierarchy_rule, node_parent=fit_parent, node_shape=fit_shape)
         model.labels_ = np.where(data.parent >= 0,
                                  model.cluster_to_label_[np.maximum(model.labels_cluster_, 0)], 0)
         return P.ground_truth_evaluation(ws, data, model, gt=gt)

@@ -1,5 +1,6 @@
 """Canonical hierarchy construction (Sec. 4.3): directed MST vs brute force, tag assignment vs
-brute force, and build_hierarchy names, pruning and parents."""
+brute force, build_hierarchy names, pruning and parents, and the conditional tree rule against
+its node-by-node reference."""
 
 from __future__ import annotations
 
@@ -9,7 +10,8 @@ import numpy as np
 import pytest
 
 from partminer.analysis.hierarchy import (
-    CanonicalHierarchy, assign_tags, build_hierarchy, directed_mst, hierarchy_parent_from_m,
+    CanonicalHierarchy, assign_tags, build_hierarchy, conditional_statistics, directed_mst,
+    hierarchy_parent_conditional, hierarchy_parent_conditional_naive, hierarchy_parent_from_m,
 )
 
 
@@ -171,3 +173,83 @@ def test_root_weight_discounts_flat_exports():
     assert hierarchy_parent_from_m(M, root_weight=0.3).tolist() == [-1, 0, 1, 0]
     with pytest.raises(ValueError, match="root_weight"):
         hierarchy_parent_from_m(M, root_weight=0.0)
+
+
+def _forest(shapes):
+    """Concatenate shapes given as [(label, parent_local), ...] (root first, parent -1)."""
+    label, parent, si = [], [], []
+    for s, nodes in enumerate(shapes):
+        base = len(label)
+        for lab, par in nodes:
+            label.append(lab)
+            parent.append(-1 if par < 0 else base + par)
+            si.append(s)
+    return np.array(label), np.array(parent), np.array(si)
+
+
+def test_conditional_rule_counts_only_shapes_that_have_the_parent():
+    # labels 0 root, 1 body, 2 roof, 3 door. 4 shapes: body -> {roof, door}; 6 flat shapes:
+    # roof, door under the root. The paper's shares favour the root (6 of 10 roofs), the
+    # conditional rule compares 4/4 under body with 6/10 under the root.
+    deep = [(0, -1), (1, 0), (2, 1), (3, 1)]
+    flat = [(0, -1), (2, 0), (3, 0)]
+    label, parent, si = _forest([deep] * 4 + [flat] * 6)
+    C, N = conditional_statistics(label, parent, si, 4)
+    np.testing.assert_array_equal(C, [[0, 4, 6, 6], [0, 0, 4, 4], [0] * 4, [0] * 4])
+    np.testing.assert_array_equal(N, [[0, 4, 10, 10], [0, 4, 4, 4], [0, 4, 10, 10],
+                                      [0, 4, 10, 10]])
+    assert hierarchy_parent_conditional(C, N).tolist() == [-1, 0, 1, 1]
+    from partminer.analysis.estep import normc
+    assert hierarchy_parent_from_m(normc(C)).tolist() == [-1, 0, 0, 0]  # the paper's rule
+
+
+def test_conditional_rule_a_group_of_one_label_is_not_its_parent():
+    # labels 0 root, 1 feet, 2 feet-group, 3 seat. 5 shapes: group -> 4 feet; 5 shapes: 4
+    # feet under the root; a seat under the root everywhere. Feet under the group in 100% of
+    # the shapes that have one, but the group holds only feet: the root stays feet's parent.
+    grouped = [(0, -1), (2, 0), (1, 1), (1, 1), (1, 1), (1, 1), (3, 0)]
+    flat = [(0, -1), (1, 0), (1, 0), (1, 0), (1, 0), (3, 0)]
+    label, parent, si = _forest([grouped] * 5 + [flat] * 5)
+    C, N = conditional_statistics(label, parent, si, 4)
+    assert hierarchy_parent_conditional(C, N).tolist() == [-1, 0, 0, 0]
+    assert hierarchy_parent_conditional(C, N, group_share=1.01).tolist() == [-1, 2, 0, 0]
+
+
+@pytest.mark.parametrize("seed", range(40))
+def test_conditional_rule_equals_naive(seed):
+    rng = np.random.default_rng(seed)
+    L = int(rng.integers(2, 6))
+    shapes = []
+    for _ in range(int(rng.integers(1, 6))):
+        nodes = [(0, -1)]
+        for j in range(1, int(rng.integers(1, 9))):
+            lab = int(rng.integers(1, L)) if seed % 3 else int(rng.choice([-1, *range(1, L)]))
+            nodes.append((lab, int(rng.integers(0, j))))
+        shapes.append(nodes)
+    label, parent, si = _forest(shapes)
+    si = si * 7 + 3  # any shape ids
+    rw = [1.0, 0.5][seed % 2]
+    C, N = conditional_statistics(label, parent, si, L)
+    want, C2, N2 = hierarchy_parent_conditional_naive(label, parent, si, L, rw)
+    np.testing.assert_array_equal(C, C2)
+    np.testing.assert_array_equal(N, N2)
+    np.testing.assert_array_equal(hierarchy_parent_conditional(C, N, rw), want)
+
+
+def test_build_hierarchy_conditional_rule():
+    # clusters 0 body, 1 roof, 2 door: the deep/flat collection of the test above
+    deep = [(0, -1), (1, 0), (2, 1), (3, 1)]
+    flat = [(0, -1), (2, 0), (3, 0)]
+    label, parent, si = _forest([deep] * 4 + [flat] * 6)
+    node_cluster = np.where(parent >= 0, label - 1, -1)
+    node_tag = np.where(label == 2, 1, -1)
+    M = np.full((4, 4), 1e-6)
+    h, c2l, _ = build_hierarchy(M, node_cluster, node_tag, ["body", "roof"], rule="conditional",
+                                node_parent=parent, node_shape=si)
+    assert h.labels == ["root", "cluster_0", "roof", "cluster_2"]
+    assert h.parent.tolist() == [-1, 0, 1, 1]
+    np.testing.assert_array_equal(c2l, [1, 2, 3])
+    with pytest.raises(ValueError, match="node_parent"):
+        build_hierarchy(M, node_cluster, node_tag, ["body", "roof"], rule="conditional")
+    with pytest.raises(ValueError, match="rule"):
+        build_hierarchy(M, node_cluster, node_tag, ["body", "roof"], rule="nope")

@@ -239,6 +239,15 @@ class PartAnalyzer:
         root's place: on 500 cars / chairs / tables / airplanes (session 4) right parents at
         1.0 vs 0.1 are 0.417 / 0.182 / 0.143 / 0.100 vs 0.375 / 0.000 / 0.143 / 0.100, so the
         default went back to the paper's 1 (docs/analysis.md).
+    hierarchy_rule : "paper" or "conditional"
+        How the canonical tree is taken after the fit. ``"paper"``: the directed MST of
+        ``−ln M`` (Sec. 4.3). ``"conditional"`` (beyond the paper): from the final hard labels,
+        an edge ``u -> v`` weighs the share of ``v`` parts hanging from a ``u`` among the
+        shapes that have a ``u``, so flat exports no longer count against a part's true parent;
+        a label whose children are mostly one label is not that label's parent
+        (:func:`~partminer.analysis.hierarchy.hierarchy_parent_conditional`). With the
+        ground-truth labels of the nine synthetic categories, right parents 0.80 -> 0.98
+        (docs/analysis.md, "The conditional tree").
     edge_weight : str
         Beyond the paper: the weight of a parent-child edge in Em and in M's statistics
         (:func:`~partminer.analysis.estep.edge_weights`). ``"one"`` (default) is the paper;
@@ -305,6 +314,7 @@ class PartAnalyzer:
         skip_init: str = "gaussian",
         standardize: bool = True,
         root_weight: float = 1.0,
+        hierarchy_rule: str = "paper",
         edge_weight: str = "one",
         fragments: str = "inherit",
         fragment_min_children: int = FRAGMENT_MIN_CHILDREN,
@@ -350,6 +360,7 @@ class PartAnalyzer:
         self.standardize = standardize
         self.root_weight = root_weight
         self.edge_weight = edge_weight
+        self.hierarchy_rule = hierarchy_rule
         self.fragments = fragments
         self.fragment_min_children = fragment_min_children
         self.tol = tol
@@ -368,7 +379,7 @@ class PartAnalyzer:
         "learning_rate", "center_learning_rate", "m_steps", "warmup_steps", "init_centers",
         "near_groups", "tag_clamp", "d_weight", "center_update", "s_balance", "s_mix", "d_lineage",
         "d_sibling_leaves", "d_sampling", "d_margin", "merge_tagged", "embedding_norm",
-        "linear_skip", "skip_trainable", "skip_init", "standardize", "root_weight", "edge_weight",
+        "linear_skip", "skip_trainable", "skip_init", "standardize", "root_weight", "hierarchy_rule", "edge_weight",
         "fragments", "fragment_min_children", "tol", "n_threads", "random_state",
     )
 
@@ -421,6 +432,9 @@ class PartAnalyzer:
                 and self.fragment_min_children >= 2):
             raise ConfigError(f"fragment_min_children must be an integer >= 2, "
                               f"got {self.fragment_min_children!r}")
+        if self.hierarchy_rule not in ("paper", "conditional"):
+            raise ConfigError(f"hierarchy_rule must be 'paper' or 'conditional', "
+                              f"got {self.hierarchy_rule!r}")
         if self.edge_weight not in ("one", "inverse_children"):
             raise ConfigError(f"edge_weight must be 'one' or 'inverse_children', "
                               f"got {self.edge_weight!r}")

@@ -261,6 +261,112 @@ def hierarchy_parent_from_m(M, labels=None, root_weight: float = 1.0) -> np.ndar
     return directed_mst(w, root=0)
 
 
+#: ``rule="conditional"``: a label whose children are at least this share of one label ``v``
+#: is a group of ``v``'s (a "feet" node holding four feet), never ``v``'s parent
+GROUP_OF_ONE_SHARE = 0.8
+
+
+def conditional_statistics(label, parent, shape_index, n_labels: int):
+    """The counts of ``rule="conditional"`` (:func:`hierarchy_parent_conditional`) from hard
+    node labels.
+
+    Parameters
+    ----------
+    label : (N,) int
+        Label of every node (0 for the roots; ``-1``: left out, with its edges).
+    parent : (N,) int
+        Parent of every node, ``-1`` for the roots.
+    shape_index : (N,) int
+    n_labels : int
+
+    Returns
+    -------
+    C : (L, L) float
+        ``C[u, v]``: parent-child edges from a node labeled ``u`` to one labeled ``v``.
+    N : (L, L) float
+        ``N[u, v]``: non-root nodes labeled ``v`` in the shapes that have a node labeled
+        ``u`` (every shape has the root, so ``N[0, v]`` counts all of them).
+    """
+    label = np.asarray(label, np.int64)
+    parent = np.asarray(parent, np.int64)
+    _, shape = np.unique(np.asarray(shape_index, np.int64), return_inverse=True)
+    L, S = int(n_labels), int(shape.max()) + 1 if len(shape) else 0
+    nr = (parent >= 0) & (label >= 0)
+    edge = nr & (label[np.maximum(parent, 0)] >= 0)
+    C = count_pairs(label[parent[edge]], label[edge], L, L).astype(np.float64)
+    present = np.zeros((S, L), bool)
+    present[shape[nr], label[nr]] = True
+    present[:, 0] = True
+    per_shape = count_pairs(shape[nr], label[nr], S, L).astype(np.float64)
+    return C, present.T.astype(np.float64) @ per_shape
+
+
+def hierarchy_parent_conditional(C, N, root_weight: float = 1.0,
+                                 group_share: float = GROUP_OF_ONE_SHARE) -> np.ndarray:
+    """Parents of the labels by the *conditional* rule (beyond the paper; ``rule=
+    "conditional"``).
+
+    The paper's tree (:func:`hierarchy_parent_from_m`) weighs an edge ``u -> v`` by the share
+    of all ``v`` parts whose parent is a ``u``. A flat export, where the roof hangs from the
+    root, counts against the body in that share even though the shape has no body node that
+    the roof could hang from. Here the edge weighs ``C[u, v] / N[u, v]``: the share of ``v``
+    parts hanging from a ``u`` *among the shapes that have a ``u``*
+    (:func:`conditional_statistics`); the root is in every shape, so its weight is unchanged.
+    A label whose children are at least ``group_share`` one label ``v`` is a group of ``v``'s
+    (a "feet" node holding the feet) and is not offered as ``v``'s parent. The tree is the
+    directed MST of the costs ``−ln(C/N + 1e-6)`` rooted at label 0; ``root_weight`` scales
+    the root's row as in :func:`hierarchy_parent_from_m`. Right parents with the
+    ground-truth labels of the nine synthetic categories (500 shapes): 0.80 with the paper's
+    rule, 0.98 with this one (docs/analysis.md, "The conditional tree").
+
+    Returns (L,) parent labels, ``-1`` for the root.
+    """
+    C = np.asarray(C, np.float64)
+    N = np.asarray(N, np.float64)
+    if C.shape != N.shape or C.ndim != 2 or C.shape[0] != C.shape[1]:
+        raise ValueError(f"C and N must be square and of one shape, got {C.shape}, {N.shape}")
+    if not (0 < root_weight <= 1):
+        raise ValueError(f"root_weight must be in (0, 1], got {root_weight}")
+    share = np.divide(C, N, out=np.zeros_like(C), where=N > 0) + 1e-6
+    out = C.sum(axis=1)
+    top = C.argmax(axis=1)
+    u = np.flatnonzero((out > 0) & (C[np.arange(len(C)), top] >= group_share * out))
+    u = u[u > 0]
+    share[u, top[u]] = 1e-6  # a group of v's is not v's parent
+    share[0] *= root_weight
+    return directed_mst(-np.log(share), root=0)
+
+
+def hierarchy_parent_conditional_naive(label, parent, shape_index, n_labels,
+                                       root_weight=1.0, group_share=GROUP_OF_ONE_SHARE):
+    """Reference for :func:`conditional_statistics` + :func:`hierarchy_parent_conditional`,
+    node by node and shape by shape; returns ``(parent labels, C, N)``."""
+    L = int(n_labels)
+    C = np.zeros((L, L))
+    N = np.zeros((L, L))
+    for i in range(len(label)):
+        if parent[i] >= 0 and label[i] >= 0 and label[parent[i]] >= 0:
+            C[int(label[parent[i]]), int(label[i])] += 1
+    for s in set(int(x) for x in shape_index):
+        nodes = [i for i in range(len(label)) if int(shape_index[i]) == s]
+        have = {0} | {int(label[i]) for i in nodes if parent[i] >= 0 and label[i] >= 0}
+        for i in nodes:
+            if parent[i] >= 0 and label[i] >= 0:
+                for u in have:
+                    N[u, int(label[i])] += 1
+    W = np.full((L, L), np.inf)
+    for u in range(L):
+        kids = C[u].sum()
+        for v in range(L):
+            share = (C[u, v] / N[u, v] if N[u, v] > 0 else 0.0) + 1e-6
+            if u > 0 and kids > 0 and C[u, v] == C[u].max() and C[u, v] >= group_share * kids:
+                share = 1e-6
+            if u == 0:
+                share *= root_weight
+            W[u, v] = -np.log(share)
+    return directed_mst(W, root=0), C, N
+
+
 def assign_tags(counts) -> dict[int, int]:
     """Tags <-> clusters by linear assignment (Sec. 4.3).
 
@@ -301,7 +407,8 @@ def _same_kind(k, j, stats, sizes) -> bool:
 
 
 def build_hierarchy(M, node_cluster, node_tag, tag_names, min_parts: int = 1,
-                    root_weight: float = 1.0, merge_tagged: bool = False, m_bar=None):
+                    root_weight: float = 1.0, merge_tagged: bool = False, m_bar=None,
+                    rule: str = "paper", node_parent=None, node_shape=None):
     """The outputs of Sec. 4.3 from a fitted model.
 
     Parameters
@@ -328,6 +435,12 @@ def build_hierarchy(M, node_cluster, node_tag, tag_names, min_parts: int = 1,
     m_bar : (D+1, D+1) float, optional
         Sufficient statistics of M (Eq. ``eqn:updatecm_minibatch``); needed for merging (when
         absent, ``M`` scaled by the cluster sizes stands in).
+    rule : "paper" or "conditional"
+        How the tree is taken: from M (:func:`hierarchy_parent_from_m`, the paper) or from
+        the final hard labels by :func:`hierarchy_parent_conditional` (beyond the paper),
+        which needs ``node_parent`` and ``node_shape``.
+    node_parent, node_shape : (N,) int, optional
+        Parent and shape of every node (``rule="conditional"``).
 
     Returns
     -------
@@ -372,7 +485,15 @@ def build_hierarchy(M, node_cluster, node_tag, tag_names, min_parts: int = 1,
     cluster_to_label[own] = np.arange(1, len(own) + 1)
     for k, target in merged.items():
         cluster_to_label[k] = cluster_to_label[target]
-    if not merged:
+    if rule == "conditional":
+        if node_parent is None or node_shape is None:
+            raise ValueError('rule="conditional" needs node_parent and node_shape')
+        lab = np.where(nr, cluster_to_label[np.maximum(node_cluster, 0)], 0)
+        C, N = conditional_statistics(lab, node_parent, node_shape, len(own) + 1)
+        parent = hierarchy_parent_conditional(C, N, root_weight)
+    elif rule != "paper":
+        raise ValueError(f"rule must be 'paper' or 'conditional', got {rule!r}")
+    elif not merged:
         parent = hierarchy_parent_from_m(M, np.concatenate([[0], own + 1]), root_weight)
     else:
         group = np.full(D + 1, -1, np.int64)  # M index -> label (-1: pruned)

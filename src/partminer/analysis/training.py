@@ -311,7 +311,8 @@ def fit_em(model, feats, si, par, tg, depth, tag_names, D, category):
     model.labels_cluster_ = np.where(nonroot, model.proba_.argmax(1), -1)
     model.hierarchy_, model.cluster_to_label_, model.tag_map_ = build_hierarchy(
         model.M_, model.labels_cluster_, tg, model.tag_names_, root_weight=model.root_weight,
-        merge_tagged=model.merge_tagged, m_bar=m_bar)
+        merge_tagged=model.merge_tagged, m_bar=m_bar, rule=model.hierarchy_rule,
+        node_parent=par, node_shape=si)
     model.labels_ = np.where(nonroot, model.cluster_to_label_[np.maximum(model.labels_cluster_, 0)], 0)
     model.converged_ = converged
     model.fit_seconds_ = time.perf_counter() - t0

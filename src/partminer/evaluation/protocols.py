@@ -377,6 +377,11 @@ def ground_truth_evaluation(workspace, data, model, synth_root=None, gt=None) ->
         ok[gt_h.labels[g]] = bool(lg is not None and lpar is not None and int(lp[lg]) == lpar)
     oracle = {f"{w:g}": oracle_parent_recovery(gt_label, data.parent, gt_h, w)
               for w in sorted({0.1, 1.0, float(getattr(model, "root_weight", 1.0))})}
+    # the conditional tree on the nodes the fit saw (fragments out with fragments="inherit")
+    frag = model._fragments(data.parent) if hasattr(model, "_fragments") else None
+    oracle["conditional"] = oracle_parent_recovery(
+        gt_label, data.parent, gt_h, rule="conditional", shape_index=data.shape_index,
+        keep=None if frag is None else ~frag)
     names = set(data.tag_names)
     never = {}
     for g in present.tolist():
@@ -409,14 +414,20 @@ def ground_truth_evaluation(workspace, data, model, synth_root=None, gt=None) ->
     }
 
 
-def oracle_parent_recovery(gt_label, parent, gt_hierarchy, root_weight: float = 1.0) -> float:
+def oracle_parent_recovery(gt_label, parent, gt_hierarchy, root_weight: float = 1.0,
+                           rule: str = "paper", shape_index=None, keep=None) -> float:
     """Right parents of the hierarchy step alone: M by Eq. ``eqn:optm`` from the *ground-truth*
     node labels (one-hot p; nodes mixing parts get one extra label), then the tree of
-    :func:`~partminer.analysis.hierarchy.hierarchy_parent_from_m`. The share of ground-truth
-    labels present whose parent is right: an upper bound for ``parent_recovery`` that a perfect
-    clustering would reach."""
+    :func:`~partminer.analysis.hierarchy.hierarchy_parent_from_m` (``rule="paper"``) or of
+    :func:`~partminer.analysis.hierarchy.hierarchy_parent_conditional` (``"conditional"``,
+    which needs ``shape_index``). ``keep`` (N,) bool leaves the other nodes and their edges
+    out (the fragments, as the fit does). The share of ground-truth labels present whose
+    parent is right: an upper bound for ``parent_recovery`` that a perfect clustering would
+    reach."""
     from ..analysis.estep import normc
-    from ..analysis.hierarchy import hierarchy_parent_from_m
+    from ..analysis.hierarchy import (
+        conditional_statistics, hierarchy_parent_conditional, hierarchy_parent_from_m,
+    )
     from ..geometry import count_pairs
 
     gt_label = np.asarray(gt_label, np.int64)
@@ -424,9 +435,18 @@ def oracle_parent_recovery(gt_label, parent, gt_hierarchy, root_weight: float = 
     L = gt_hierarchy.n_labels
     nr = parent >= 0
     lab = np.where(nr, np.where(gt_label < 0, L, gt_label), 0)
-    # Eq. eqn:optm with one-hot p: M̄ = parent-child label counts over the edges
-    m_bar = count_pairs(lab[parent[nr]], lab[nr], L + 1, L + 1).astype(np.float64)
-    par = hierarchy_parent_from_m(normc(m_bar), np.arange(L + 1), root_weight)
+    if keep is not None:
+        lab = np.where(np.asarray(keep, bool) | ~nr, lab, -1)
+    if rule == "conditional":
+        if shape_index is None:
+            raise ValueError('rule="conditional" needs shape_index')
+        C, N = conditional_statistics(lab, parent, shape_index, L + 1)
+        par = hierarchy_parent_conditional(C, N, root_weight)
+    else:
+        # Eq. eqn:optm with one-hot p: M̄ = parent-child label counts over the edges
+        e = nr & (lab >= 0) & (lab[np.maximum(parent, 0)] >= 0)
+        m_bar = count_pairs(lab[parent[e]], lab[e], L + 1, L + 1).astype(np.float64)
+        par = hierarchy_parent_from_m(normc(m_bar), np.arange(L + 1), root_weight)
     present = [g for g in np.unique(gt_label[nr & (gt_label > 0)]).tolist()]
     if not present:
         return float("nan")
