@@ -41,7 +41,7 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 METRICS = ("x", "f", "label", "node", "purity", "parents", "never_named", "parents_full_m",
            "node_full_m", "parents_one_to_one", "node_one_to_one", "nmi_x", "nmi",
-           "nmi_gt_x", "nmi_gt")
+           "nmi_gt_x", "nmi_gt", "parents_oracle_paper", "parents_oracle_conditional")
 
 
 def run_cell(ws_path: str, synth: str, n: int, epochs: int, seed: int, overrides: dict,
@@ -113,7 +113,11 @@ def run_cell(ws_path: str, synth: str, n: int, epochs: int, seed: int, overrides
         "node": g["node_accuracy"], "purity": g["node_purity"], "parents": g["parent_recovery"],
         "never_named": g["never_named_found"], "parents_full_m": g_full["parent_recovery"],
         "node_full_m": g_full["node_accuracy"], "parents_one_to_one": g_one["parent_recovery"],
-        "node_one_to_one": g_one["node_accuracy"], "n_labels": g["n_learned_labels"],
+        "node_one_to_one": g_one["node_accuracy"],
+        # right parents of the tree step alone, from the ground-truth labels
+        "parents_oracle_paper": g["parent_recovery_oracle"]["1"],
+        "parents_oracle_conditional": g["parent_recovery_oracle"]["conditional"],
+        "n_labels": g["n_learned_labels"],
         "n_gt_labels": g["n_gt_labels"], "fit_s": fit_s, "version": __version__, **extra,
     }
 

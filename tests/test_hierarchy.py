@@ -194,13 +194,15 @@ def test_conditional_rule_counts_only_shapes_that_have_the_parent():
     deep = [(0, -1), (1, 0), (2, 1), (3, 1)]
     flat = [(0, -1), (2, 0), (3, 0)]
     label, parent, si = _forest([deep] * 4 + [flat] * 6)
-    C, N = conditional_statistics(label, parent, si, 4)
-    np.testing.assert_array_equal(C, [[0, 4, 6, 6], [0, 0, 4, 4], [0] * 4, [0] * 4])
-    np.testing.assert_array_equal(N, [[0, 4, 10, 10], [0, 4, 4, 4], [0, 4, 10, 10],
-                                      [0, 4, 10, 10]])
-    assert hierarchy_parent_conditional(C, N).tolist() == [-1, 0, 1, 1]
+    st = conditional_statistics(label, parent, si, 4)
+    np.testing.assert_array_equal(st.C, [[0, 4, 6, 6], [0, 0, 4, 4], [0] * 4, [0] * 4])
+    np.testing.assert_array_equal(st.N, [[0, 4, 10, 10], [0, 4, 4, 4], [0, 4, 10, 10],
+                                         [0, 4, 10, 10]])
+    np.testing.assert_array_equal(st.inner, [10, 4, 0, 0])
+    np.testing.assert_array_equal(st.groups, np.zeros((4, 4)))  # body holds roof and door
+    assert hierarchy_parent_conditional(st).tolist() == [-1, 0, 1, 1]
     from partminer.analysis.estep import normc
-    assert hierarchy_parent_from_m(normc(C)).tolist() == [-1, 0, 0, 0]  # the paper's rule
+    assert hierarchy_parent_from_m(normc(st.C)).tolist() == [-1, 0, 0, 0]  # the paper's rule
 
 
 def test_conditional_rule_a_group_of_one_label_is_not_its_parent():
@@ -210,9 +212,14 @@ def test_conditional_rule_a_group_of_one_label_is_not_its_parent():
     grouped = [(0, -1), (2, 0), (1, 1), (1, 1), (1, 1), (1, 1), (3, 0)]
     flat = [(0, -1), (1, 0), (1, 0), (1, 0), (1, 0), (3, 0)]
     label, parent, si = _forest([grouped] * 5 + [flat] * 5)
-    C, N = conditional_statistics(label, parent, si, 4)
-    assert hierarchy_parent_conditional(C, N).tolist() == [-1, 0, 0, 0]
-    assert hierarchy_parent_conditional(C, N, group_share=1.01).tolist() == [-1, 2, 0, 0]
+    st = conditional_statistics(label, parent, si, 4)
+    assert st.groups[2, 1] == 5 and st.inner[2] == 5 and st.groups.sum() == 5
+    assert hierarchy_parent_conditional(st).tolist() == [-1, 0, 0, 0]
+    assert hierarchy_parent_conditional(st, group_share=1.01).tolist() == [-1, 2, 0, 0]
+    # a wheel (2) holding one hub (1) in every shape is the hub's parent, not a group of hubs
+    label, parent, si = _forest([[(0, -1), (2, 0), (1, 1), (3, 0)]] * 4 + [flat] * 2)
+    st = conditional_statistics(label, parent, si, 4)
+    assert st.groups.sum() == 0 and hierarchy_parent_conditional(st).tolist() == [-1, 2, 0, 0]
 
 
 @pytest.mark.parametrize("seed", range(40))
@@ -229,11 +236,11 @@ def test_conditional_rule_equals_naive(seed):
     label, parent, si = _forest(shapes)
     si = si * 7 + 3  # any shape ids
     rw = [1.0, 0.5][seed % 2]
-    C, N = conditional_statistics(label, parent, si, L)
-    want, C2, N2 = hierarchy_parent_conditional_naive(label, parent, si, L, rw)
-    np.testing.assert_array_equal(C, C2)
-    np.testing.assert_array_equal(N, N2)
-    np.testing.assert_array_equal(hierarchy_parent_conditional(C, N, rw), want)
+    st = conditional_statistics(label, parent, si, L)
+    want, ref = hierarchy_parent_conditional_naive(label, parent, si, L, rw)
+    for a, b in zip(st, ref):
+        np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(hierarchy_parent_conditional(st, rw), want)
 
 
 def test_build_hierarchy_conditional_rule():

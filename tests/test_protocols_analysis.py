@@ -214,6 +214,11 @@ def test_cli_analyze_hierarchy(toy_workspace):
                                  "--fit-fragments"])
     assert r.exit_code == 0, r.output
     assert json.loads(rec.read_text())["config"]["fragments"] == "fit"
+    assert json.loads(rec.read_text())["config"]["hierarchy_rule"] == "conditional"
+    r = CliRunner().invoke(app, ["analyze", str(toy_workspace), "--epochs", "1", "--clusters", "3",
+                                 "--paper-tree"])
+    assert r.exit_code == 0, r.output
+    assert json.loads(rec.read_text())["config"]["hierarchy_rule"] == "paper"
     r = CliRunner().invoke(app, ["analyze", str(toy_workspace / "nope")])
     assert r.exit_code == 2 and "error" in r.output
 

@@ -262,6 +262,10 @@ def analyze_cmd(
         help="Fit the fragments of exploded parts (leaf children of a node with 8 or more "
              "children, all leaves) in the EM, as the paper does; by default they are left "
              "out and take their container's label."),
+    paper_tree: bool = typer.Option(
+        False, "--paper-tree",
+        help="Take the canonical tree from M as the paper does; by default an edge u -> v "
+             "weighs the share of v parts under a u among the shapes that have a u."),
 ):
     """Part-based analysis (Sec. 4): learn clusters, canonical hierarchy and a label per node.
 
@@ -287,6 +291,8 @@ def analyze_cmd(
         cfg = AnalysisConfig() if threads is None else AnalysisConfig(n_threads=threads)
         if fit_fragments:
             cfg = cfg.replace(fragments="fit")
+        if paper_tree:
+            cfg = cfg.replace(hierarchy_rule="paper")
         model = run_analysis(workspace, cfg, seed=seed, epochs=epochs, clusters=clusters_v,
                              callback=show, whole_as_root=not keep_whole)
     except PartminerError as e:

@@ -367,9 +367,10 @@ class AnalysisConfig(StageConfig):
     #: weight of "parent = whole object" evidence in the hierarchy (1 = the paper; 0.1 measured
     #: worse with learned labels in session 4, docs/analysis.md)
     root_weight: float = 1.0
-    #: how the canonical tree is taken: "paper" (the directed MST of -ln M) or "conditional"
-    #: (beyond the paper: the share of v parts under a u among the shapes that have a u)
-    hierarchy_rule: str = "paper"
+    #: how the canonical tree is taken: "conditional" (beyond the paper, default since session
+    #: 11: the share of v parts under a u among the shapes that have a u) or "paper" (the
+    #: directed MST of -ln M)
+    hierarchy_rule: str = "conditional"
     #: beyond the paper: the weight of a parent-child edge in Em and in M's statistics, "one"
     #: (the paper) or "inverse_children" (1 / the parent's number of children, so an exploded
     #: part counts as one inner node, not as hundreds of edges)

@@ -239,15 +239,16 @@ class PartAnalyzer:
         root's place: on 500 cars / chairs / tables / airplanes (session 4) right parents at
         1.0 vs 0.1 are 0.417 / 0.182 / 0.143 / 0.100 vs 0.375 / 0.000 / 0.143 / 0.100, so the
         default went back to the paper's 1 (docs/analysis.md).
-    hierarchy_rule : "paper" or "conditional"
+    hierarchy_rule : "conditional" or "paper"
         How the canonical tree is taken after the fit. ``"paper"``: the directed MST of
-        ``−ln M`` (Sec. 4.3). ``"conditional"`` (beyond the paper): from the final hard labels,
-        an edge ``u -> v`` weighs the share of ``v`` parts hanging from a ``u`` among the
-        shapes that have a ``u``, so flat exports no longer count against a part's true parent;
-        a label whose children are mostly one label is not that label's parent
-        (:func:`~partminer.analysis.hierarchy.hierarchy_parent_conditional`). With the
-        ground-truth labels of the nine synthetic categories, right parents 0.80 -> 0.98
-        (docs/analysis.md, "The conditional tree").
+        ``−ln M`` (Sec. 4.3). ``"conditional"`` (beyond the paper; default since session 11):
+        from the final hard labels, an edge ``u -> v`` weighs the share of ``v`` parts hanging
+        from a ``u`` among the shapes that have a ``u``, so flat exports no longer count
+        against a part's true parent; a label whose children are mostly one label is not that
+        label's parent (:func:`~partminer.analysis.hierarchy.hierarchy_parent_conditional`).
+        Nine synthetic categories, 500 shapes: right parents with the ground-truth labels
+        0.80 -> 0.98; with the learned labels (three seeds) 0.653 -> 0.673 (docs/analysis.md,
+        "The conditional tree").
     edge_weight : str
         Beyond the paper: the weight of a parent-child edge in Em and in M's statistics
         (:func:`~partminer.analysis.estep.edge_weights`). ``"one"`` (default) is the paper;
@@ -314,7 +315,7 @@ class PartAnalyzer:
         skip_init: str = "gaussian",
         standardize: bool = True,
         root_weight: float = 1.0,
-        hierarchy_rule: str = "paper",
+        hierarchy_rule: str = "conditional",
         edge_weight: str = "one",
         fragments: str = "inherit",
         fragment_min_children: int = FRAGMENT_MIN_CHILDREN,

@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 from functools import cached_property
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -261,12 +262,28 @@ def hierarchy_parent_from_m(M, labels=None, root_weight: float = 1.0) -> np.ndar
     return directed_mst(w, root=0)
 
 
-#: ``rule="conditional"``: a label whose children are at least this share of one label ``v``
-#: is a group of ``v``'s (a "feet" node holding four feet), never ``v``'s parent
-GROUP_OF_ONE_SHARE = 0.8
+#: ``rule="conditional"``: a label at least this share of whose inner nodes hold two or more
+#: children, all of one label ``v``, is a group of ``v``'s (a "feet" node holding four feet)
+#: and never ``v``'s parent
+GROUP_OF_ONE_SHARE = 0.5
 
 
-def conditional_statistics(label, parent, shape_index, n_labels: int):
+class ConditionalStatistics(NamedTuple):
+    """The counts of ``rule="conditional"`` (:func:`conditional_statistics`), all (L, L)
+    except ``inner`` (L,)."""
+
+    #: ``C[u, v]``: parent-child edges from a node labeled ``u`` to one labeled ``v``
+    C: np.ndarray
+    #: ``N[u, v]``: non-root nodes labeled ``v`` in the shapes that have a node labeled ``u``
+    #: (every shape has the root, so ``N[0, v]`` counts all of them)
+    N: np.ndarray
+    #: ``groups[u, v]``: nodes labeled ``u`` with two or more children, all labeled ``v``
+    groups: np.ndarray
+    #: ``inner[u]``: nodes labeled ``u`` with at least one child
+    inner: np.ndarray
+
+
+def conditional_statistics(label, parent, shape_index, n_labels: int) -> ConditionalStatistics:
     """The counts of ``rule="conditional"`` (:func:`hierarchy_parent_conditional`) from hard
     node labels.
 
@@ -278,30 +295,34 @@ def conditional_statistics(label, parent, shape_index, n_labels: int):
         Parent of every node, ``-1`` for the roots.
     shape_index : (N,) int
     n_labels : int
-
-    Returns
-    -------
-    C : (L, L) float
-        ``C[u, v]``: parent-child edges from a node labeled ``u`` to one labeled ``v``.
-    N : (L, L) float
-        ``N[u, v]``: non-root nodes labeled ``v`` in the shapes that have a node labeled
-        ``u`` (every shape has the root, so ``N[0, v]`` counts all of them).
     """
     label = np.asarray(label, np.int64)
     parent = np.asarray(parent, np.int64)
+    n = len(label)
     _, shape = np.unique(np.asarray(shape_index, np.int64), return_inverse=True)
     L, S = int(n_labels), int(shape.max()) + 1 if len(shape) else 0
     nr = (parent >= 0) & (label >= 0)
     edge = nr & (label[np.maximum(parent, 0)] >= 0)
-    C = count_pairs(label[parent[edge]], label[edge], L, L).astype(np.float64)
+    pe, ce = parent[edge], label[edge]
+    C = count_pairs(label[pe], ce, L, L).astype(np.float64)
     present = np.zeros((S, L), bool)
     present[shape[nr], label[nr]] = True
     present[:, 0] = True
     per_shape = count_pairs(shape[nr], label[nr], S, L).astype(np.float64)
-    return C, present.T.astype(np.float64) @ per_shape
+    N = present.T.astype(np.float64) @ per_shape
+    # per parent node: children, and children with the label of the first one
+    n_children = np.bincount(pe, minlength=n)
+    first = np.full(n, -1, np.int64)
+    first[pe[::-1]] = ce[::-1]
+    n_same = np.bincount(pe, weights=(ce == first[pe]), minlength=n)
+    inner = n_children > 0
+    inner_count = np.bincount(label[inner], minlength=L).astype(np.float64)
+    grp = inner & (n_children >= 2) & (n_same == n_children)
+    groups = count_pairs(label[grp], first[grp], L, L).astype(np.float64)
+    return ConditionalStatistics(C, N, groups, inner_count)
 
 
-def hierarchy_parent_conditional(C, N, root_weight: float = 1.0,
+def hierarchy_parent_conditional(stats: ConditionalStatistics, root_weight: float = 1.0,
                                  group_share: float = GROUP_OF_ONE_SHARE) -> np.ndarray:
     """Parents of the labels by the *conditional* rule (beyond the paper; ``rule=
     "conditional"``).
@@ -312,25 +333,25 @@ def hierarchy_parent_conditional(C, N, root_weight: float = 1.0,
     the roof could hang from. Here the edge weighs ``C[u, v] / N[u, v]``: the share of ``v``
     parts hanging from a ``u`` *among the shapes that have a ``u``*
     (:func:`conditional_statistics`); the root is in every shape, so its weight is unchanged.
-    A label whose children are at least ``group_share`` one label ``v`` is a group of ``v``'s
-    (a "feet" node holding the feet) and is not offered as ``v``'s parent. The tree is the
-    directed MST of the costs ``−ln(C/N + 1e-6)`` rooted at label 0; ``root_weight`` scales
-    the root's row as in :func:`hierarchy_parent_from_m`. Right parents with the
-    ground-truth labels of the nine synthetic categories (500 shapes): 0.80 with the paper's
-    rule, 0.98 with this one (docs/analysis.md, "The conditional tree").
+    A label of which at least ``group_share`` of the inner nodes hold two or more children,
+    all labeled ``v``, is a group of ``v``'s (a "feet" node holding the feet, split from
+    ``feet`` by the clustering) and is not offered as ``v``'s parent; a wheel holding one hub
+    is not such a group. The tree is the directed MST of the costs ``−ln(C/N + 1e-6)``
+    rooted at label 0; ``root_weight`` scales the root's row as in
+    :func:`hierarchy_parent_from_m`. Right parents with the ground-truth labels of the nine
+    synthetic categories (500 shapes, fragments left out): 0.80 with the paper's rule, 0.98
+    with this one (docs/analysis.md, "The conditional tree").
 
     Returns (L,) parent labels, ``-1`` for the root.
     """
-    C = np.asarray(C, np.float64)
-    N = np.asarray(N, np.float64)
+    C, N, groups, inner = (np.asarray(a, np.float64) for a in stats)
     if C.shape != N.shape or C.ndim != 2 or C.shape[0] != C.shape[1]:
         raise ValueError(f"C and N must be square and of one shape, got {C.shape}, {N.shape}")
     if not (0 < root_weight <= 1):
         raise ValueError(f"root_weight must be in (0, 1], got {root_weight}")
     share = np.divide(C, N, out=np.zeros_like(C), where=N > 0) + 1e-6
-    out = C.sum(axis=1)
-    top = C.argmax(axis=1)
-    u = np.flatnonzero((out > 0) & (C[np.arange(len(C)), top] >= group_share * out))
+    top = groups.argmax(axis=1)
+    u = np.flatnonzero((inner > 0) & (groups[np.arange(len(C)), top] >= group_share * inner))
     u = u[u > 0]
     share[u, top[u]] = 1e-6  # a group of v's is not v's parent
     share[0] *= root_weight
@@ -340,13 +361,18 @@ def hierarchy_parent_conditional(C, N, root_weight: float = 1.0,
 def hierarchy_parent_conditional_naive(label, parent, shape_index, n_labels,
                                        root_weight=1.0, group_share=GROUP_OF_ONE_SHARE):
     """Reference for :func:`conditional_statistics` + :func:`hierarchy_parent_conditional`,
-    node by node and shape by shape; returns ``(parent labels, C, N)``."""
+    node by node and shape by shape; returns ``(parent labels, ConditionalStatistics)``."""
     L = int(n_labels)
-    C = np.zeros((L, L))
-    N = np.zeros((L, L))
+    C, N, groups, inner = np.zeros((L, L)), np.zeros((L, L)), np.zeros((L, L)), np.zeros(L)
+    ok = [parent[i] >= 0 and label[i] >= 0 and label[parent[i]] >= 0 for i in range(len(label))]
     for i in range(len(label)):
-        if parent[i] >= 0 and label[i] >= 0 and label[parent[i]] >= 0:
+        if ok[i]:
             C[int(label[parent[i]]), int(label[i])] += 1
+        kids = [int(label[j]) for j in range(len(label)) if ok[j] and parent[j] == i]
+        if kids:
+            inner[int(label[i])] += 1
+            if len(kids) >= 2 and len(set(kids)) == 1:
+                groups[int(label[i]), kids[0]] += 1
     for s in set(int(x) for x in shape_index):
         nodes = [i for i in range(len(label)) if int(shape_index[i]) == s]
         have = {0} | {int(label[i]) for i in nodes if parent[i] >= 0 and label[i] >= 0}
@@ -356,15 +382,15 @@ def hierarchy_parent_conditional_naive(label, parent, shape_index, n_labels,
                     N[u, int(label[i])] += 1
     W = np.full((L, L), np.inf)
     for u in range(L):
-        kids = C[u].sum()
         for v in range(L):
             share = (C[u, v] / N[u, v] if N[u, v] > 0 else 0.0) + 1e-6
-            if u > 0 and kids > 0 and C[u, v] == C[u].max() and C[u, v] >= group_share * kids:
+            first_max = min(k for k in range(L) if groups[u, k] == groups[u].max())
+            if u > 0 and inner[u] > 0 and v == first_max and groups[u, v] >= group_share * inner[u]:
                 share = 1e-6
             if u == 0:
                 share *= root_weight
             W[u, v] = -np.log(share)
-    return directed_mst(W, root=0), C, N
+    return directed_mst(W, root=0), ConditionalStatistics(C, N, groups, inner)
 
 
 def assign_tags(counts) -> dict[int, int]:
@@ -489,8 +515,8 @@ def build_hierarchy(M, node_cluster, node_tag, tag_names, min_parts: int = 1,
         if node_parent is None or node_shape is None:
             raise ValueError('rule="conditional" needs node_parent and node_shape')
         lab = np.where(nr, cluster_to_label[np.maximum(node_cluster, 0)], 0)
-        C, N = conditional_statistics(lab, node_parent, node_shape, len(own) + 1)
-        parent = hierarchy_parent_conditional(C, N, root_weight)
+        parent = hierarchy_parent_conditional(
+            conditional_statistics(lab, node_parent, node_shape, len(own) + 1), root_weight)
     elif rule != "paper":
         raise ValueError(f"rule must be 'paper' or 'conditional', got {rule!r}")
     elif not merged:

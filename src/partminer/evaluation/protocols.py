@@ -440,8 +440,8 @@ def oracle_parent_recovery(gt_label, parent, gt_hierarchy, root_weight: float = 
     if rule == "conditional":
         if shape_index is None:
             raise ValueError('rule="conditional" needs shape_index')
-        C, N = conditional_statistics(lab, parent, shape_index, L + 1)
-        par = hierarchy_parent_conditional(C, N, root_weight)
+        par = hierarchy_parent_conditional(
+            conditional_statistics(lab, parent, shape_index, L + 1), root_weight)
     else:
         # Eq. eqn:optm with one-hot p: M̄ = parent-child label counts over the edges
         e = nr & (lab >= 0) & (lab[np.maximum(parent, 0)] >= 0)
