@@ -767,3 +767,34 @@ def test_default_n_clusters_rule():
     assert MIN_DEFAULT_CLUSTERS == 16
     # 2·|T| + 5, at least 16: guitar (2 tags) 16, chair (5) 16, motorbike (6) 17, car (15) 35
     assert [default_n_clusters(t) for t in (0, 2, 5, 6, 15)] == [16, 16, 16, 17, 35]
+
+
+def test_kmeans_seeding_inner_share_and_power():
+    import torch
+
+    from partminer.analysis.training import initial_centers
+
+    rng = np.random.default_rng(0)
+    fx = torch.from_numpy(rng.normal(size=(40, 3)).astype(np.float32))
+    nonroot = np.ones(40, bool)
+    nonroot[[0, 20]] = False
+    tg = np.full(40, -1)
+    tg[[1, 2]] = 0  # tag 0's mean is centre 0
+    inner = np.zeros(40, bool)
+    inner[[5, 9, 13, 27]] = True
+    c = initial_centers(fx, nonroot, tg, 1, 4, "kmeans++", np.random.default_rng(1), inner, 1.0)
+    np.testing.assert_allclose(c[0].numpy(), fx[[1, 2]].mean(0).numpy(), rtol=1e-6)
+    rows = [int(np.flatnonzero((fx == c[k]).all(1).numpy())[0]) for k in (1, 2, 3)]
+    assert len(set(rows)) == 3 and set(rows) <= {5, 9, 13, 27}  # drawn among inner nodes only
+    # a share: the first round(share x 3) = 1 draw is inner, later draws may be any node
+    c = initial_centers(fx, nonroot, tg, 1, 4, "kmeans++", np.random.default_rng(1), inner, 0.34)
+    assert int(np.flatnonzero((fx == c[1]).all(1).numpy())[0]) in {5, 9, 13, 27}
+    # power 2 (classic k-means++): a far outlier is the first untagged centre at every seed
+    far = fx.clone()
+    far[33] = 1000.0
+    for s in range(20):
+        c = initial_centers(far, nonroot, tg, 1, 2, "kmeans++", np.random.default_rng(s), power=2.0)
+        assert (c[1] == far[33]).all()
+    for bad in ({"seed_inner_share": 1.5}, {"seed_power": 0}):
+        with pytest.raises(Exception, match=next(iter(bad))):
+            PartAnalyzer(**bad).fit({"lfd": np.zeros((2, 1))}, [0, 0], [-1, 0])

@@ -371,6 +371,10 @@ class AnalysisConfig(StageConfig):
     #: 11: the share of v parts under a u among the shapes that have a u) or "paper" (the
     #: directed MST of -ln M)
     hierarchy_rule: str = "conditional"
+    #: with init_centers="kmeans++": the power of the L1 distance that weights the draws (2 =
+    #: the classic k-means++), and the share of untagged centres drawn among inner nodes only
+    seed_power: float = 1.0
+    seed_inner_share: float = 0.0
     #: beyond the paper: the weight of a parent-child edge in Em and in M's statistics, "one"
     #: (the paper) or "inverse_children" (1 / the parent's number of children, so an exploded
     #: part counts as one inner node, not as hundreds of edges)

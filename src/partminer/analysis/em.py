@@ -146,6 +146,16 @@ class PartAnalyzer:
         part, no part picks it, and never-named parts stay in a tagged cluster (measured on the
         toy repositories of the tests: "normal" merges the spoiler into body, "kmeans++" finds it
         for every seed tried).
+    seed_power : float
+        With ``"kmeans++"``: a node is drawn as a centre with probability proportional to its
+        L1 distance to the nearest centre to this power (1, the default; 2 is the classic
+        k-means++).
+    seed_inner_share : float
+        With ``"kmeans++"``, beyond the paper: the share of the untagged centres drawn among
+        the inner nodes (nodes with children) only (0, the default: among all nodes). Nine
+        categories, three seeds (session 11): 0.3 gives node accuracy 0.580 -> 0.594 but right
+        parents 0.685 -> 0.673; with ``seed_power=2`` too, right parents 0.625
+        (docs/analysis.md, "The conditional tree").
     tag_clamp : bool
         Beyond the paper (default False = the paper, whose clusters have "no explicit
         association with tags"): every tagged part's p is fixed to one-hot at its tag's cluster
@@ -298,6 +308,8 @@ class PartAnalyzer:
         m_steps: int = 3,
         warmup_steps: int = 100,
         init_centers: str = "kmeans++",
+        seed_power: float = 1.0,
+        seed_inner_share: float = 0.0,
         near_groups: Sequence[str] | None = ("lfd", "pca", "diameter", "area"),
         tag_clamp: bool = False,
         d_weight: str = "label",
@@ -343,6 +355,8 @@ class PartAnalyzer:
         self.center_learning_rate = center_learning_rate
         self.warmup_steps = warmup_steps
         self.init_centers = init_centers
+        self.seed_power = seed_power
+        self.seed_inner_share = seed_inner_share
         self.near_groups = None if near_groups is None else tuple(near_groups)
         self.tag_clamp = tag_clamp
         self.d_weight = d_weight
@@ -378,7 +392,7 @@ class PartAnalyzer:
         "n_clusters", "lambda_c", "lambda_s", "lambda_d", "lambda_m", "delta", "margin",
         "n_sweeps", "eta", "eps", "batch_shapes", "n_pairs", "max_d_pairs", "n_epochs",
         "learning_rate", "center_learning_rate", "m_steps", "warmup_steps", "init_centers",
-        "near_groups", "tag_clamp", "d_weight", "center_update", "s_balance", "s_mix", "d_lineage",
+        "near_groups", "seed_power", "seed_inner_share", "tag_clamp", "d_weight", "center_update", "s_balance", "s_mix", "d_lineage",
         "d_sibling_leaves", "d_sampling", "d_margin", "merge_tagged", "embedding_norm",
         "linear_skip", "skip_trainable", "skip_init", "standardize", "root_weight", "hierarchy_rule", "edge_weight",
         "fragments", "fragment_min_children", "tol", "n_threads", "random_state",
@@ -413,6 +427,10 @@ class PartAnalyzer:
             raise ConfigError(f"eta must be in (0, 1], got {self.eta}")
         if not (self.learning_rate > 0):
             raise ConfigError(f"learning_rate must be > 0, got {self.learning_rate}")
+        if not (isinstance(self.seed_power, (int, float)) and self.seed_power > 0):
+            raise ConfigError(f"seed_power must be a number > 0, got {self.seed_power!r}")
+        if not (isinstance(self.seed_inner_share, (int, float)) and 0 <= self.seed_inner_share <= 1):
+            raise ConfigError(f"seed_inner_share must be in [0, 1], got {self.seed_inner_share!r}")
         if self.init_centers not in ("normal", "kmeans++"):
             raise ConfigError(f"init_centers must be 'normal' or 'kmeans++', got {self.init_centers!r}")
         if self.center_update not in ("adam", "median", "median_batch"):

@@ -46,12 +46,16 @@ def local_parent(parent, idx, n):
     return np.where(parent[idx] >= 0, pos[np.maximum(parent[idx], 0)], -1)
 
 
-def initial_centers(fx, nonroot, tg, n_tags, D, how, rng):
+def initial_centers(fx, nonroot, tg, n_tags, D, how, rng, inner=None, inner_share=0.0,
+                    power=1.0):
     """(D, F) centres of Sec. 4.2: the mean embedding of each tag's parts for the first
     ``min(n_tags, D)`` clusters; the others (and tags without parts) normal samples with the
     embeddings' mean and spread (``how="normal"``, the paper) or, beyond the paper, k-means++
-    seeding on the non-root embeddings (``"kmeans++"``: farthest-point sampling weighted by
-    the L1 distance to the nearest centre, so that no centre starts far from every part)."""
+    seeding on the non-root embeddings (``"kmeans++"``: sampling weighted by the L1 distance
+    to the nearest centre to the power ``power``, so that no centre starts far from every
+    part). With ``inner`` ((N,) bool: nodes with children) and ``inner_share > 0``, the first
+    ``round(inner_share · untagged)`` of the k-means++ centres are drawn among inner nodes
+    only (group parts are few, and the parents of the canonical tree)."""
     centers = torch.empty((D, fx.shape[1]))
     mu, sd = fx[nonroot].mean(0), fx[nonroot].std(0) + 1e-6
     gen = torch.Generator().manual_seed(int(rng.integers(2**31)))
@@ -65,8 +69,13 @@ def initial_centers(fx, nonroot, tg, n_tags, D, how, rng):
     if how == "kmeans++" and len(have) < D:
         pts = fx[nonroot]
         chosen = centers[have] if have else pts[:1]
-        for k in [k for k in range(D) if k not in have]:
-            dmin = torch.cdist(pts, chosen, p=1).min(1).values.double().numpy()
+        rest = [k for k in range(D) if k not in have]
+        in_pts = None if inner is None else np.asarray(inner, bool)[np.asarray(nonroot, bool)]
+        n_inner = 0 if in_pts is None or not in_pts.any() else int(round(inner_share * len(rest)))
+        for i, k in enumerate(rest):
+            dmin = torch.cdist(pts, chosen, p=1).min(1).values.double().numpy() ** power
+            if i < n_inner:
+                dmin = dmin * in_pts
             pr = dmin / dmin.sum() if dmin.sum() > 0 else None
             j = int(rng.choice(len(pts), p=pr))
             centers[k] = pts[j]
@@ -178,7 +187,9 @@ def fit_em(model, feats, si, par, tg, depth, tag_names, D, category):
     if model.warmup_steps:
         warmup(model, feats, tg, par, shape_local, shape_nodes, N, rng)
     fx = model._embed(feats)
-    centers = initial_centers(fx, nonroot, tg, len(tag_names), D, model.init_centers, rng)
+    inner = np.bincount(par[nonroot], minlength=N) > 0
+    centers = initial_centers(fx, nonroot, tg, len(tag_names), D, model.init_centers, rng,
+                              inner, model.seed_inner_share, model.seed_power)
     dist = model._dist(fx, centers)
     P = np.zeros((N, L))
     P[~nonroot, 0] = 1.0
