@@ -756,7 +756,7 @@ def test_bad_switch_values():
     for k, v in (("d_weight", "some"), ("center_update", "sgd"), ("s_balance", "x"),
                  ("s_mix", "all"), ("d_margin", "relative"),
                  ("embedding_norm", -1.0), ("linear_skip", 0), ("linear_skip", True),
-                 ("skip_init", "random")):
+                 ("skip_init", "random"), ("min_clusters", 0), ("hierarchy_rule", "mst")):
         with pytest.raises(Exception, match=k):
             PartAnalyzer(**{k: v}).fit(*toy_repository(2, seed=0)[:4], TOY_TAGS)
 
@@ -767,6 +767,7 @@ def test_default_n_clusters_rule():
     assert MIN_DEFAULT_CLUSTERS == 16
     # 2·|T| + 5, at least 16: guitar (2 tags) 16, chair (5) 16, motorbike (6) 17, car (15) 35
     assert [default_n_clusters(t) for t in (0, 2, 5, 6, 15)] == [16, 16, 16, 17, 35]
+    assert [default_n_clusters(t, 24) for t in (0, 2, 9, 10)] == [24, 24, 24, 25]
 
 
 def test_kmeans_seeding_inner_share_and_power():

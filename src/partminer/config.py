@@ -293,6 +293,8 @@ class AnalysisConfig(StageConfig):
 
     #: D: an integer, "auto" (held-out criterion, beyond the paper) or None (max(2·|T| + 5, 16))
     n_clusters: Any = None
+    #: the floor of the default D rule max(2 |T| + 5, min_clusters)
+    min_clusters: int = 16
     #: weights of Ec, Es, Ed, Em in Eq. eq:EMobj
     lambda_c: float = 0.1
     lambda_s: float = 1.0

@@ -76,8 +76,9 @@ FEATURE_GROUPS: tuple[str, ...] = tuple(PART_TOWERS)
 MIN_DEFAULT_CLUSTERS = 16
 
 
-def default_n_clusters(n_tags: int) -> int:
-    """Default D: ``max(2·|T| + 5, 16)``.
+def default_n_clusters(n_tags: int, floor: int = MIN_DEFAULT_CLUSTERS) -> int:
+    """Default D: ``max(2·|T| + 5, floor)`` (``floor`` 16 by default; ``PartAnalyzer``'s
+    ``min_clusters``).
 
     Every tag needs a cluster; the rest are for parts artists never name and for parts that
     several tags share in part (the paper's "null clusters for outliers", Sec. 6). Empty clusters
@@ -86,7 +87,7 @@ def default_n_clusters(n_tags: int) -> int:
     a synthetic guitar. Nine synthetic categories, three seeds: right parents 0.387 -> 0.479,
     node accuracy 0.420 -> 0.405, purity 0.555 -> 0.583 (docs/analysis.md).
     """
-    return max(2 * int(n_tags) + 5, MIN_DEFAULT_CLUSTERS)
+    return max(2 * int(n_tags) + 5, int(floor))
 
 
 class PartAnalyzer:
@@ -95,8 +96,11 @@ class PartAnalyzer:
     Parameters
     ----------
     n_clusters : int, "auto" or None
-        D. ``None``: :func:`default_n_clusters` (``max(2·|T| + 5, 16)``). ``"auto"``: chosen by the
-        held-out-objective criterion of :meth:`select_n_clusters` (beyond the paper, Sec. 7).
+        D. ``None``: :func:`default_n_clusters` (``max(2·|T| + 5, min_clusters)``). ``"auto"``:
+        chosen by the held-out-objective criterion of :meth:`select_n_clusters` (beyond the
+        paper, Sec. 7).
+    min_clusters : int
+        The floor of the default D rule (16).
     lambda_c, lambda_s, lambda_d, lambda_m : float
         Weights of Ec, Es, Ed, Em (Eq. ``eq:EMobj``): 0.1, 1, 1, 0.05.
     delta : float
@@ -290,6 +294,7 @@ class PartAnalyzer:
         self,
         n_clusters: int | str | None = None,
         *,
+        min_clusters: int = MIN_DEFAULT_CLUSTERS,
         lambda_c: float = 0.1,
         lambda_s: float = 1.0,
         lambda_d: float = 1.0,
@@ -337,6 +342,7 @@ class PartAnalyzer:
         callback: Callable[[int, dict], None] | None = None,
     ):
         self.n_clusters = n_clusters
+        self.min_clusters = min_clusters
         self.lambda_c = lambda_c
         self.lambda_s = lambda_s
         self.lambda_d = lambda_d
@@ -389,7 +395,7 @@ class PartAnalyzer:
     _near = None
 
     _PARAMS = (
-        "n_clusters", "lambda_c", "lambda_s", "lambda_d", "lambda_m", "delta", "margin",
+        "n_clusters", "min_clusters", "lambda_c", "lambda_s", "lambda_d", "lambda_m", "delta", "margin",
         "n_sweeps", "eta", "eps", "batch_shapes", "n_pairs", "max_d_pairs", "n_epochs",
         "learning_rate", "center_learning_rate", "m_steps", "warmup_steps", "init_centers",
         "near_groups", "seed_power", "seed_inner_share", "tag_clamp", "d_weight", "center_update", "s_balance", "s_mix", "d_lineage",
@@ -419,7 +425,7 @@ class PartAnalyzer:
             v = getattr(self, k)
             if not (isinstance(v, (int, float)) and v >= 0 and math.isfinite(v)):
                 raise ConfigError(f"{k} must be a finite number >= 0, got {v!r}")
-        for k in ("n_sweeps", "batch_shapes", "n_epochs", "m_steps"):
+        for k in ("n_sweeps", "batch_shapes", "n_epochs", "m_steps", "min_clusters"):
             v = getattr(self, k)
             if not (isinstance(v, (int, np.integer)) and v >= 1):
                 raise ConfigError(f"{k} must be an integer >= 1, got {v!r}")
@@ -604,7 +610,7 @@ class PartAnalyzer:
         if self.n_clusters == "auto":
             d = self.select_n_clusters(*fit_arrays, tag_names)["n_clusters"]
         elif self.n_clusters is None:
-            d = default_n_clusters(len(tag_names))
+            d = default_n_clusters(len(tag_names), self.min_clusters)
         else:
             d = int(self.n_clusters)
         d = max(1, min(d, int((fit_arrays[2] >= 0).sum())))
