@@ -392,3 +392,27 @@ def test_cli_eval_analysis_prints_ground_truth_rows(monkeypatch, tmp_path):
     assert ("held-out tags wrong by the ground truth: 0.250; on the 3 rightly tagged: chance 0.100, "
             "lfd 0.500, x 0.600, no_ec 0.700, no_em 0.750, ours 0.875, ours_label 0.625") in lines
     assert "NMI against the ground-truth labels: x 0.500, ours 0.625" in lines
+
+
+def test_oracle_parent_recovery_both_rules():
+    from partminer.analysis.hierarchy import CanonicalHierarchy
+    from partminer.evaluation.protocols import oracle_parent_recovery
+
+    # ground truth: root -> body -> {roof, door}; 4 shapes with the body node, 6 flat ones
+    gt = CanonicalHierarchy(["root", "body", "roof", "door"], [-1, 0, 1, 1])
+    label, parent, shape = [], [], []
+    for s, deep in enumerate([True] * 4 + [False] * 6):
+        base = len(label)
+        label += [0, 1, 2, 3] if deep else [0, 2, 3]
+        parent += [-1, base, base + 1, base + 1] if deep else [-1, base, base]
+        shape += [s] * (4 if deep else 3)
+    label, parent = np.array(label), np.array(parent)
+    # the paper's tree hangs roof and door from the root (6 of 10): body right, 1 of 3
+    assert oracle_parent_recovery(label, parent, gt) == pytest.approx(1 / 3)
+    assert oracle_parent_recovery(label, parent, gt, rule="conditional", shape_index=shape) == 1.0
+    # leaving the deep shapes' doors out: door is then only under the root
+    keep = ~((label == 3) & (parent >= 0) & (label[np.maximum(parent, 0)] == 1))
+    assert oracle_parent_recovery(label, parent, gt, rule="conditional", shape_index=shape,
+                                  keep=keep) == pytest.approx(2 / 3)
+    with pytest.raises(ValueError, match="shape_index"):
+        oracle_parent_recovery(label, parent, gt, rule="conditional")

@@ -352,7 +352,9 @@ def ground_truth_evaluation(workspace, data, model, synth_root=None, gt=None) ->
     Learned labels are matched one-to-one to ground-truth labels (linear assignment on the
     node co-occurrence counts). Returns a dict with ``node_accuracy`` (non-root nodes whose
     ground-truth label is defined), ``parent_recovery`` (ground-truth labels that occur in the
-    data), ``per_label_parent``, ``never_named`` ({label: {found, learned, precision, recall}}),
+    data), ``parent_recovery_oracle`` (the tree step fed the ground-truth labels,
+    :func:`oracle_parent_recovery`: the paper's tree at root weights ``"0.1"``, ``"1"`` and
+    the model's, and ``"conditional"``), ``per_label_parent``, ``never_named`` ({label: {found, learned, precision, recall}}),
     ``never_named_found`` (share), ``input_tag_noise`` (share of the input-tagged nodes whose
     tag is not true of them, :func:`tag_truth`). ``synth_root`` is passed to ``ground_truth``;
     ``gt``, the output of :func:`ground_truth_labels`, skips reading the sidecars again.
