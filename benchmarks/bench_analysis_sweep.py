@@ -51,8 +51,8 @@ def run_cell(ws_path: str, synth: str, n: int, epochs: int, seed: int, overrides
     from partminer import __version__
     from partminer.analysis import collect_part_data
     from partminer.analysis.estep import m_statistics, normc
-    from partminer.analysis.inputs import subset_shapes as _subset
     from partminer.analysis.hierarchy import build_hierarchy
+    from partminer.analysis.inputs import subset_shapes as _subset
     from partminer.config import AnalysisConfig
     from partminer.evaluation import protocols as P
     from partminer.workspace import Workspace

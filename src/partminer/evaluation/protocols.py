@@ -354,8 +354,8 @@ def ground_truth_evaluation(workspace, data, model, synth_root=None, gt=None) ->
     ground-truth label is defined), ``parent_recovery`` (ground-truth labels that occur in the
     data), ``parent_recovery_oracle`` (the tree step fed the ground-truth labels,
     :func:`oracle_parent_recovery`: the paper's tree at root weights ``"0.1"``, ``"1"`` and
-    the model's, and ``"conditional"``), ``per_label_parent``, ``never_named`` ({label: {found, learned, precision, recall}}),
-    ``never_named_found`` (share), ``input_tag_noise`` (share of the input-tagged nodes whose
+    the model's, and ``"conditional"``), ``per_label_parent``, ``never_named`` ({label:
+    {found, learned, precision, recall}}), ``never_named_found`` (share), ``input_tag_noise`` (share of the input-tagged nodes whose
     tag is not true of them, :func:`tag_truth`). ``synth_root`` is passed to ``ground_truth``;
     ``gt``, the output of :func:`ground_truth_labels`, skips reading the sidecars again.
     """
@@ -428,7 +428,9 @@ def oracle_parent_recovery(gt_label, parent, gt_hierarchy, root_weight: float = 
     reach."""
     from ..analysis.estep import normc
     from ..analysis.hierarchy import (
-        conditional_statistics, hierarchy_parent_conditional, hierarchy_parent_from_m,
+        conditional_statistics,
+        hierarchy_parent_conditional,
+        hierarchy_parent_from_m,
     )
     from ..geometry import count_pairs
 
