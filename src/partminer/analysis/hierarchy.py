@@ -373,7 +373,7 @@ def hierarchy_parent_conditional_naive(label, parent, shape_index, n_labels,
             inner[int(label[i])] += 1
             if len(kids) >= 2 and len(set(kids)) == 1:
                 groups[int(label[i]), kids[0]] += 1
-    for s in set(int(x) for x in shape_index):
+    for s in {int(x) for x in shape_index}:
         nodes = [i for i in range(len(label)) if int(shape_index[i]) == s]
         have = {0} | {int(label[i]) for i in nodes if parent[i] >= 0 and label[i] >= 0}
         for i in nodes:

@@ -71,7 +71,7 @@ def initial_centers(fx, nonroot, tg, n_tags, D, how, rng, inner=None, inner_shar
         chosen = centers[have] if have else pts[:1]
         rest = [k for k in range(D) if k not in have]
         in_pts = None if inner is None else np.asarray(inner, bool)[np.asarray(nonroot, bool)]
-        n_inner = 0 if in_pts is None or not in_pts.any() else int(round(inner_share * len(rest)))
+        n_inner = 0 if in_pts is None or not in_pts.any() else round(inner_share * len(rest))
         for i, k in enumerate(rest):
             dmin = torch.cdist(pts, chosen, p=1).min(1).values.double().numpy() ** power
             if i < n_inner:
