@@ -799,3 +799,28 @@ def test_kmeans_seeding_inner_share_and_power():
     for bad in ({"seed_inner_share": 1.5}, {"seed_power": 0}):
         with pytest.raises(Exception, match=next(iter(bad))):
             PartAnalyzer(**bad).fit({"lfd": np.zeros((2, 1))}, [0, 0], [-1, 0])
+
+
+def test_objective_terms_against_a_loop(toy_fit):
+    a, (feats, si, par, tg, typ) = toy_fit
+    res = a.objective(feats, si, par, tg, proba=a.proba_)
+    p = np.concatenate([np.where(par[:, None] < 0, 1.0, 0.0), a.proba_], 1)
+    fx = a.transform(feats)
+    c = a.cluster_centers_
+    ec = em = h = 0.0
+    log_m = np.log(a.M_)
+    for i in range(len(par)):
+        if par[i] < 0:
+            continue
+        for k in range(c.shape[0]):
+            ec += p[i, k + 1] * float(np.abs(fx[i] - c[k]).sum())
+        for u in range(p.shape[1]):
+            for v in range(p.shape[1]):
+                em -= p[par[i], u] * log_m[u, v] * p[i, v]
+            if p[i, u] > 0:
+                h -= p[i, u] * np.log(p[i, u])
+    assert res["Ec"] == pytest.approx(ec, rel=1e-5)
+    assert res["Em"] == pytest.approx(em, rel=1e-9)
+    assert res["H"] == pytest.approx(h, rel=1e-9, abs=1e-9)
+    want = a.lambda_c * ec + a.lambda_s * res["Es"] + a.lambda_d * res["Ed"] + a.lambda_m * em - h
+    assert res["total"] == pytest.approx(want, rel=1e-5)

@@ -51,8 +51,8 @@ import torch
 from ..errors import ConfigError, ConvergenceWarning, NotFittedError, ValidationError
 from .embedding import PART_TOWERS
 from .estep import (  # noqa: F401  (re-exported: public kernels of this module)
-    _depth_of, e_objective, e_step, e_step_naive, edge_weight_arg, edge_weights, m_statistics,
-    median_centers, normc, optimal_m, tree_levels,
+    _depth_of, e_objective, e_step, e_step_naive, e_terms, edge_weight_arg, edge_weights,
+    m_statistics, median_centers, normc, optimal_m, tree_levels,
 )
 from .fragments import FRAGMENT_MIN_CHILDREN, fragment_nodes, fragment_proba
 from .hierarchy import ROOT
@@ -743,15 +743,8 @@ class PartAnalyzer:
         P = self._predict_proba_arrays(feats, si, par, depth) if proba is None else np.concatenate(
             [np.where(par[:, None] < 0, 1.0, 0.0), proba], 1)
         fx = self._embed(feats)
-        c = torch.from_numpy(np.asarray(self.cluster_centers_, np.float32))
-        nr = par >= 0
-        ec = float((torch.from_numpy(P[nr][:, 1:]).float() * torch.cdist(fx[nr], c, p=1)).sum())
-        log_m = np.log(self.M_)
-        w = edge_weight_arg(par, self.edge_weight)
-        q = P[nr] if w is None else w[nr, None] * P[nr]
-        em = -float(np.einsum("nu,uv,nv->", P[par[nr]], log_m, q))
-        q = P[nr]
-        h = -float(np.where(q > 0, q * np.log(np.where(q > 0, q, 1)), 0).sum())
+        dist = self._dist(fx, torch.from_numpy(np.asarray(self.cluster_centers_, np.float32)))
+        ec, em, h = e_terms(P, dist, par, np.log(self.M_), edge_weight_arg(par, self.edge_weight))
         rng = np.random.default_rng(seed)
         us, sl = np.unique(si, return_inverse=True)
         es = ed = 0.0

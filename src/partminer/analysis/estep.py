@@ -156,9 +156,10 @@ def _depth_of(parent, i):
     return d
 
 
-def e_objective(p, dist, parent, log_m, lam_c, lam_m, weight=None):
-    """``λc Ec + λm Em − H`` of Eq. ``eqn:clustering`` (non-root nodes; the root is fixed).
-    ``weight``: the edge weights of Em (:func:`edge_weights`), None = 1."""
+def e_terms(p, dist, parent, log_m, weight=None) -> tuple[float, float, float]:
+    """``(Ec, Em, H)`` of Eq. ``eqn:clustering`` over the non-root nodes (the root is fixed):
+    ``Σ p·dist``, ``−Σ_edges w p_parentᵀ ln M p_child`` and the entropy of p. ``weight``: the
+    edge weights of Em (:func:`edge_weights`), None = 1."""
     nr = parent >= 0
     q = p[nr]
     ec = float((q[:, 1:] * dist[nr][:, 1:]).sum())
@@ -166,6 +167,12 @@ def e_objective(p, dist, parent, log_m, lam_c, lam_m, weight=None):
     em = -float(np.einsum("nu,uv,nv->", p[parent[nr]], log_m, wq))
     with np.errstate(divide="ignore", invalid="ignore"):
         h = -float(np.where(q > 0, q * np.log(q), 0.0).sum())
+    return ec, em, h
+
+
+def e_objective(p, dist, parent, log_m, lam_c, lam_m, weight=None):
+    """``λc Ec + λm Em − H`` of Eq. ``eqn:clustering`` (:func:`e_terms`)."""
+    ec, em, h = e_terms(p, dist, parent, log_m, weight)
     return lam_c * ec + lam_m * em - h
 
 
