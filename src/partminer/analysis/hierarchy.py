@@ -250,16 +250,22 @@ def hierarchy_parent_from_m(M, labels=None, root_weight: float = 1.0) -> np.ndar
     labels a small weight lets a cluster of group nodes take the root's place, and 1 was as
     good or better on four categories, so ``PartAnalyzer`` uses 1 by default (session 4).
     """
-    M = np.array(M, dtype=np.float64, copy=True)
+    M = np.asarray(M, dtype=np.float64)
     labels = np.arange(M.shape[0]) if labels is None else np.asarray(labels, np.int64)
     if labels[0] != 0:
         raise ValueError("labels[0] must be the root (0)")
+    return _tree_of_weights(M[np.ix_(labels, labels)], root_weight)
+
+
+def _tree_of_weights(W, root_weight: float) -> np.ndarray:
+    """The tree of both rules: row 0 (parent = the whole object) of the edge weights ``W``
+    scaled by ``root_weight``, then the directed MST of the costs ``−ln W`` rooted at 0."""
     if not (0 < root_weight <= 1):
         raise ValueError(f"root_weight must be in (0, 1], got {root_weight}")
-    M[0] *= root_weight
+    W = np.array(W, dtype=np.float64, copy=True)
+    W[0] *= root_weight
     with np.errstate(divide="ignore"):
-        w = -np.log(M[np.ix_(labels, labels)])
-    return directed_mst(w, root=0)
+        return directed_mst(-np.log(W), root=0)
 
 
 #: ``rule="conditional"``: a label at least this share of whose inner nodes hold two or more
@@ -347,15 +353,12 @@ def hierarchy_parent_conditional(stats: ConditionalStatistics, root_weight: floa
     C, N, groups, inner = (np.asarray(a, np.float64) for a in stats)
     if C.shape != N.shape or C.ndim != 2 or C.shape[0] != C.shape[1]:
         raise ValueError(f"C and N must be square and of one shape, got {C.shape}, {N.shape}")
-    if not (0 < root_weight <= 1):
-        raise ValueError(f"root_weight must be in (0, 1], got {root_weight}")
     share = np.divide(C, N, out=np.zeros_like(C), where=N > 0) + 1e-6
     top = groups.argmax(axis=1)
     u = np.flatnonzero((inner > 0) & (groups[np.arange(len(C)), top] >= group_share * inner))
     u = u[u > 0]
     share[u, top[u]] = 1e-6  # a group of v's is not v's parent
-    share[0] *= root_weight
-    return directed_mst(-np.log(share), root=0)
+    return _tree_of_weights(share, root_weight)
 
 
 def hierarchy_parent_conditional_naive(label, parent, shape_index, n_labels,
