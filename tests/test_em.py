@@ -824,3 +824,19 @@ def test_objective_terms_against_a_loop(toy_fit):
     assert res["H"] == pytest.approx(h, rel=1e-9, abs=1e-9)
     want = a.lambda_c * ec + a.lambda_s * res["Es"] + a.lambda_d * res["Ed"] + a.lambda_m * em - h
     assert res["total"] == pytest.approx(want, rel=1e-5)
+
+
+def test_select_n_clusters_and_auto():
+    feats, si, par, tg, _ = toy_repository(10, seed=3)
+    a = PartAnalyzer(n_epochs=2, warmup_steps=20, random_state=0)
+    with _nowarn():
+        res = a.select_n_clusters(feats, si, par, tg, TOY_TAGS, candidates=[2, 4], n_epochs=2)
+    assert set(res["scores"]) == {2, 4} and all(np.isfinite(list(res["scores"].values())))
+    assert res["n_clusters"] == min(res["scores"], key=res["scores"].get)
+    assert a.n_clusters_scores_ == res["scores"]
+    with _nowarn():
+        b = PartAnalyzer(n_clusters="auto", n_epochs=1, warmup_steps=20, random_state=0).fit(
+            feats, si, par, tg, TOY_TAGS)
+    # the default candidates for T = 3 tags: T, T+1, T+2, 1.5T+2, 2T+5, 3T+5
+    assert set(b.n_clusters_scores_) == {3, 4, 5, 6, 11, 14}
+    assert b.n_clusters_ == min(b.n_clusters_scores_, key=b.n_clusters_scores_.get)

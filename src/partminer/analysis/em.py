@@ -40,7 +40,6 @@ from __future__ import annotations
 
 import logging
 import math
-import warnings
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -48,7 +47,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from ..errors import ConfigError, ConvergenceWarning, NotFittedError, ValidationError
+from ..errors import ConfigError, NotFittedError, ValidationError
 from .embedding import PART_TOWERS
 from .estep import (  # noqa: F401  (re-exported: public kernels of this module)
     _depth_of, e_objective, e_step, e_step_naive, e_terms, edge_weight_arg, edge_weights,
@@ -773,38 +772,10 @@ class PartAnalyzer:
         E-step optimum (lower is better) plus a BIC-like penalty ``(F·D + D²)·ln(n) / (2n)·λc``
         for the centres and M. Returns ``{"n_clusters": D, "scores": {D: score}}``.
         """
-        feats, si, par, tg, depth = check_part_inputs(features, shape_index, parent, tags)
-        T = len(tag_names)
-        if candidates is None:
-            base = max(T, 2)
-            candidates = sorted({max(1, T), base + 1, base + 2, int(1.5 * base) + 2, 2 * base + 5,
-                                 3 * base + 5})
-        rng = np.random.default_rng(self.random_state)
-        us = np.unique(si)
-        test_shapes = rng.choice(us, max(1, int(round(holdout * len(us)))), replace=False)
-        test = np.isin(si, test_shapes)
-        tr_idx, te_idx = np.flatnonzero(~test), np.flatnonzero(test)
-        scores = {}
-        for d in candidates:
-            sub = PartAnalyzer(**{**self.get_params(), "n_clusters": int(d), "n_epochs": n_epochs})
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", ConvergenceWarning)
-                sub.fit(*_subset(feats, si, par, tg, tr_idx), tag_names=tag_names)
-            f2, s2, p2, t2 = _subset(feats, si, par, tg, te_idx)
-            fe, se, pe, _, de = check_part_inputs(f2, s2, p2, t2)
-            P = sub._predict_proba_arrays(fe, se, pe, de)
-            fx = sub._embed(fe)
-            dist = sub._dist(fx, torch.from_numpy(sub.cluster_centers_))
-            n = int((pe >= 0).sum())
-            free = e_objective(P, dist, pe, np.log(sub.M_), self.lambda_c, self.lambda_m,
-                               edge_weight_arg(pe, self.edge_weight)) / max(n, 1)
-            F = sub.cluster_centers_.shape[1]
-            pen = self.lambda_c * (F * d + d * d) * math.log(max(n, 2)) / (2 * max(n, 1))
-            scores[int(d)] = float(free + pen)
-            logger.info("select_n_clusters: D=%d held-out score %.4f", d, scores[int(d)])
-        best = min(scores, key=scores.get)
-        self.n_clusters_scores_ = scores
-        return {"n_clusters": int(best), "scores": scores}
+        from .selection import select_n_clusters
+
+        return select_n_clusters(self, features, shape_index, parent, tags, tag_names,
+                                 candidates, n_epochs, holdout)
 
     # ------------------------------------------------------------------ persistence
     def save(self, folder: str | Path) -> Path:
