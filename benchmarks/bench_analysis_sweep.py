@@ -89,6 +89,7 @@ def run_cell(ws_path: str, synth: str, n: int, epochs: int, seed: int, overrides
             tags[keep] if cond else tags, model.tag_names_,
             root_weight=model.root_weight, merge_tagged=merge, m_bar=m_bar,
             rule=model.hierarchy_rule, node_parent=fit_parent, node_shape=fit_shape)
+        model.nest_outer_ = None  # these variants of the tree leave the nesting split out
         model.labels_ = np.where(data.parent >= 0,
                                  model.cluster_to_label_[np.maximum(model.labels_cluster_, 0)], 0)
         return P.ground_truth_evaluation(ws, data, model, gt=gt)

@@ -58,6 +58,7 @@ from .hierarchy import ROOT
 from .inputs import check_part_inputs  # noqa: F401  (re-exported)
 from .inputs import column_mean_std as _column_mean_std  # noqa: F401
 from .inputs import subset_shapes as _subset
+from .nesting import apply_nesting
 from .pairs import (  # noqa: F401  (re-exported)
     NearRelation, _unique_pairs, d_pairs, lineage_pairs, near_pairs, projection_basis,
     sample_s_pairs, sibling_leaf_pairs,
@@ -262,6 +263,14 @@ class PartAnalyzer:
         Nine synthetic categories, 500 shapes: right parents with the ground-truth labels
         0.80 -> 0.98; with the learned labels (three seeds) 0.653 -> 0.673 (docs/analysis.md,
         "The conditional tree").
+    nest_share : float or None
+        Beyond the paper (with ``hierarchy_rule="conditional"``; the paper's tree comes from M,
+        which has no row for a split label, so there it has no effect): a label whose nodes
+        hold a node of the same label in at least this share of the shapes that have it (and
+        in at least 3 shapes) gets an outer label ``<name>_group``, taken by every node of
+        the label that holds one of its own; the tree is then taken over both
+        (:mod:`~partminer.analysis.nesting`). A chair's seat group and its seat surface, both
+        tagged `seat` and near in f, become ``seat_group`` -> ``seat``. None or 0: off.
     edge_weight : str
         Beyond the paper: the weight of a parent-child edge in Em and in M's statistics
         (:func:`~partminer.analysis.estep.edge_weights`). ``"one"`` (default) is the paper;
@@ -332,6 +341,7 @@ class PartAnalyzer:
         standardize: bool = True,
         root_weight: float = 1.0,
         hierarchy_rule: str = "conditional",
+        nest_share: float | None = None,
         edge_weight: str = "one",
         fragments: str = "inherit",
         fragment_min_children: int = FRAGMENT_MIN_CHILDREN,
@@ -381,6 +391,7 @@ class PartAnalyzer:
         self.root_weight = root_weight
         self.edge_weight = edge_weight
         self.hierarchy_rule = hierarchy_rule
+        self.nest_share = nest_share
         self.fragments = fragments
         self.fragment_min_children = fragment_min_children
         self.tol = tol
@@ -399,7 +410,7 @@ class PartAnalyzer:
         "learning_rate", "center_learning_rate", "m_steps", "warmup_steps", "init_centers",
         "near_groups", "seed_power", "seed_inner_share", "tag_clamp", "d_weight", "center_update", "s_balance", "s_mix", "d_lineage",
         "d_sibling_leaves", "d_sampling", "d_margin", "merge_tagged", "embedding_norm",
-        "linear_skip", "skip_trainable", "skip_init", "standardize", "root_weight", "hierarchy_rule", "edge_weight",
+        "linear_skip", "skip_trainable", "skip_init", "standardize", "root_weight", "hierarchy_rule", "nest_share", "edge_weight",
         "fragments", "fragment_min_children", "tol", "n_threads", "random_state",
     )
 
@@ -459,6 +470,9 @@ class PartAnalyzer:
         if self.hierarchy_rule not in ("paper", "conditional"):
             raise ConfigError(f"hierarchy_rule must be 'paper' or 'conditional', "
                               f"got {self.hierarchy_rule!r}")
+        ns = self.nest_share
+        if not (ns is None or (isinstance(ns, (int, float, np.floating)) and 0 <= ns <= 1)):
+            raise ConfigError(f"nest_share must be None or a number in [0, 1], got {ns!r}")
         if self.edge_weight not in ("one", "inverse_children"):
             raise ConfigError(f"edge_weight must be 'one' or 'inverse_children', "
                               f"got {self.edge_weight!r}")
@@ -652,8 +666,7 @@ class PartAnalyzer:
         init[frag] = P[frag]
         self.init_proba_ = init
         self.labels_cluster_ = np.where(par >= 0, P.argmax(1), -1)
-        self.labels_ = np.where(par >= 0,
-                                self.cluster_to_label_[np.maximum(self.labels_cluster_, 0)], 0)
+        self.labels_ = self._node_labels(self.labels_cluster_, par, frag)
 
     def _with_fragment_rows(self, feats, par, keep, frag, p_keep):
         """(N, D) probabilities: ``p_keep`` on the rows ``keep``, and each fragment's from its
@@ -711,7 +724,19 @@ class PartAnalyzer:
         par = np.asarray(parent)
         # clusters pruned from the hierarchy (no training part) never win
         p = np.where(self.cluster_to_label_[None, :] >= 0, p, -1.0)
-        return np.where(par >= 0, self.cluster_to_label_[p.argmax(1)], 0)
+        return self._node_labels(np.where(par >= 0, p.argmax(1), -1), par, self._fragments(par))
+
+    def _node_labels(self, cluster, par, frag=None) -> np.ndarray:
+        """(N,) hierarchy labels from argmax clusters (``-1`` for roots): ``cluster_to_label_``,
+        then the outer labels of :mod:`~.nesting` (``nest_outer_``; fragments, ``frag``, are
+        neither split nor counted as children)."""
+        lab = np.where(par >= 0, self.cluster_to_label_[np.maximum(cluster, 0)], 0)
+        outer = getattr(self, "nest_outer_", None)
+        if outer is None or not (np.asarray(outer) >= 0).any():
+            return lab
+        base = lab if frag is None or not frag.any() else np.where(frag, -1, lab)
+        nested = apply_nesting(base, par, outer)
+        return nested if frag is None else np.where(frag, lab, nested)
 
     def transform(self, features):
         """(N, F) embeddings ``f(x)``."""

@@ -34,6 +34,8 @@ def save_analyzer(model, folder: str | Path) -> Path:
         "tag_names": model.tag_names_,
         "tag_map": {str(k): v for k, v in model.tag_map_.items()},
         "cluster_to_label": model.cluster_to_label_.tolist(),
+        "nest_outer": (None if getattr(model, "nest_outer_", None) is None
+                       else np.asarray(model.nest_outer_).tolist()),
         "hierarchy": model.hierarchy_.to_dict(),
         "converged": bool(model.converged_),
         "history": model.history_,
@@ -84,6 +86,8 @@ def load_analyzer(cls, folder: str | Path):
     model.tag_map_ = {int(k): v for k, v in meta["tag_map"].items()}
     model.cluster_to_label_ = np.asarray(meta["cluster_to_label"], np.int64)
     model.hierarchy_ = CanonicalHierarchy.from_dict(meta["hierarchy"])
+    outer = meta.get("nest_outer")  # absent in models saved before session 12
+    model.nest_outer_ = None if outer is None else np.asarray(outer, np.int64)
     model.converged_ = bool(meta.get("converged", False))
     model.history_ = list(meta.get("history", []))
     return model

@@ -22,6 +22,7 @@ from ..errors import ConvergenceWarning
 from .embedding import PART_TOWERS, part_embedding
 from .estep import e_step, edge_weight_arg, m_statistics, median_centers, normc, tree_levels
 from .hierarchy import build_hierarchy
+from .nesting import nest_hierarchy
 from .pairs import NearRelation, _unique_pairs, projection_basis
 
 logger = logging.getLogger("partminer.analysis.em")
@@ -324,7 +325,12 @@ def fit_em(model, feats, si, par, tg, depth, tag_names, D, category):
         model.M_, model.labels_cluster_, tg, model.tag_names_, root_weight=model.root_weight,
         merge_tagged=model.merge_tagged, m_bar=m_bar, rule=model.hierarchy_rule,
         node_parent=par, node_shape=si)
-    model.labels_ = np.where(nonroot, model.cluster_to_label_[np.maximum(model.labels_cluster_, 0)], 0)
+    model.nest_outer_ = None
+    if model.nest_share and model.hierarchy_rule == "conditional":
+        base = np.where(nonroot, model.cluster_to_label_[np.maximum(model.labels_cluster_, 0)], 0)
+        model.hierarchy_, model.nest_outer_ = nest_hierarchy(
+            model.hierarchy_, base, par, si, float(model.nest_share), root_weight=model.root_weight)
+    model.labels_ = model._node_labels(model.labels_cluster_, par)
     model.converged_ = converged
     model.fit_seconds_ = time.perf_counter() - t0
     if not converged:

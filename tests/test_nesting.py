@@ -1,0 +1,187 @@
+"""Labels nested in themselves (analysis/nesting.py): the split into an outer label."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+
+from partminer.analysis.em import PartAnalyzer
+from partminer.errors import ConvergenceWarning
+from partminer.analysis.hierarchy import CanonicalHierarchy
+from partminer.analysis.nesting import (
+    apply_nesting,
+    nest_hierarchy,
+    nested_nodes,
+    nested_share,
+    nested_share_naive,
+    outer_labels,
+    outer_names,
+)
+
+# two shapes: 0 root; 1 seat group (label 1) holding 2 seat surface (label 1) and 3 frame (2);
+# 4 leg (3) under the root. Shape 2 has its seat as one node (5 root, 6 seat, 7 leg).
+PARENT = np.array([-1, 0, 1, 1, 0, -1, 5, 5])
+LABEL = np.array([0, 1, 1, 2, 3, 0, 1, 3])
+SHAPE = np.array([0, 0, 0, 0, 0, 1, 1, 1])
+
+
+def test_nested_nodes_by_hand():
+    np.testing.assert_array_equal(nested_nodes(LABEL, PARENT), [0, 1, 0, 0, 0, 0, 0, 0])
+    # a child left out (-1, a fragment) does not count; nor does a root holding label 0
+    lab = LABEL.copy()
+    lab[2] = -1
+    assert not nested_nodes(lab, PARENT).any()
+    assert not nested_nodes(np.zeros(3, int), np.array([-1, 0, 0])).any()
+
+
+def test_nested_share_and_outer_labels_by_hand():
+    nested, having = nested_share(LABEL, PARENT, SHAPE, 4)
+    np.testing.assert_array_equal(nested, [0, 1, 0, 0])
+    np.testing.assert_array_equal(having, [0, 2, 1, 2])
+    # label 1 is nested in 1 of its 2 shapes: split at share 0.5, not above
+    np.testing.assert_array_equal(outer_labels(LABEL, PARENT, SHAPE, 4, 0.5, 1), [-1, 4, -1, -1])
+    np.testing.assert_array_equal(outer_labels(LABEL, PARENT, SHAPE, 4, 0.51, 1), [-1] * 4)
+    # and in fewer shapes than min_shapes: not split
+    np.testing.assert_array_equal(outer_labels(LABEL, PARENT, SHAPE, 4, 0.5, 2), [-1] * 4)
+
+
+def test_apply_nesting_and_names_by_hand():
+    outer = np.array([-1, 4, -1, -1])
+    np.testing.assert_array_equal(apply_nesting(LABEL, PARENT, outer), [0, 4, 1, 2, 3, 0, 1, 3])
+    np.testing.assert_array_equal(apply_nesting(LABEL, PARENT, [-1] * 4), LABEL)
+    assert outer_names(["root", "seat", "frame", "leg"], outer) == ["seat_group"]
+    assert outer_names(["root", "seat", "seat_group"], [-1, 3, -1]) == ["seat_group_2"]
+
+
+def _random_forest(rng, n_shapes=6, L=4):
+    par, lab, si = [], [], []
+    for s in range(n_shapes):
+        base = len(par)
+        par.append(-1)
+        lab.append(0)
+        si.append(s)
+        for j in range(1, int(rng.integers(2, 12))):
+            par.append(base + int(rng.integers(0, j)))
+            lab.append(int(rng.integers(-1, L)) or 1)  # -1: a left-out node
+            si.append(s)
+    return np.array(lab), np.array(par), np.array(si)
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_nested_share_equals_loop(seed):
+    lab, par, si = _random_forest(np.random.default_rng(seed))
+    got = nested_share(lab, par, si, 4)
+    want = nested_share_naive(lab, par, si, 4)
+    np.testing.assert_array_equal(got[0], want[0])
+    np.testing.assert_array_equal(got[1], want[1])
+
+
+def test_nest_hierarchy_puts_the_outer_label_above_its_parts():
+    # three shapes with a seat group (seat surface + frame), one with a plain seat
+    par = np.array([-1, 0, 1, 1, 0] * 3 + [-1, 0, 0])
+    par[5:15] += np.repeat([5, 10], 5) * (par[5:15] >= 0)
+    par[15:] += 15 * (par[15:] >= 0)
+    lab = np.array([0, 1, 1, 2, 3] * 3 + [0, 1, 3])
+    si = np.repeat([0, 1, 2, 3], [5, 5, 5, 3])
+    flat = CanonicalHierarchy(["root", "seat", "cluster_1", "leg"], [-1, 0, 0, 0])
+    h, outer = nest_hierarchy(flat, lab, par, si, share=0.25, min_shapes=3)
+    np.testing.assert_array_equal(outer, [-1, 4, -1, -1])
+    assert h.labels == ["root", "seat", "cluster_1", "leg", "seat_group"]
+    assert {h.labels[i]: h.labels[p] for i, p in enumerate(h.parent) if i} == {
+        "seat": "seat_group", "cluster_1": "seat_group", "leg": "root", "seat_group": "root"}
+    np.testing.assert_array_equal(h.cluster, [-1, 0, 1, 2, -1])
+    # nothing to split: the hierarchy comes back unchanged
+    h2, outer2 = nest_hierarchy(flat, lab, par, si, share=0.9, min_shapes=3)
+    assert h2 is flat and (outer2 < 0).all()
+
+
+def _seat_repository(n_shapes=24, seed=0):
+    """Every shape: a seat group (tagged `seat`) holding a seat surface of nearly the same
+    geometry (also tagged `seat`) and an untagged frame; four legs (tagged `leg`) under the
+    root."""
+    rng = np.random.default_rng(seed)
+    dims = {"lfd": 12, "pca": 9, "com": 3, "diameter": 1, "area": 1}
+    proto_rng = np.random.default_rng(50)
+    proto = {t: {g: proto_rng.normal(0, 1, d) for g, d in dims.items()}
+             for t in ("root", "seat", "frame", "leg")}
+    rows = {g: [] for g in dims}
+    si, par, tags, kind = [], [], [], []
+
+    def add(s, t, p, tag):
+        for g, d in dims.items():
+            rows[g].append(proto[t][g] + rng.normal(0, 0.02, d))
+        si.append(s)
+        par.append(p)
+        tags.append(tag)
+        kind.append(t)
+        return len(si) - 1
+
+    for s in range(n_shapes):
+        r = add(s, "root", -1, -1)
+        g = add(s, "seat", r, 0)
+        kind[g] = "seat_group"
+        add(s, "seat", g, 0 if s % 2 else -1)
+        add(s, "frame", g, -1)
+        for _ in range(4):
+            add(s, "leg", r, 1 if s % 3 else -1)
+    feats = {g: np.asarray(v, np.float32) for g, v in rows.items()}
+    return feats, np.array(si), np.array(par), np.array(tags), np.array(kind)
+
+
+def _fit(nest_share, data):
+    feats, si, par, tg, _ = data
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        return PartAnalyzer(n_clusters=3, n_epochs=6, n_pairs=2000, random_state=0,
+                            nest_share=nest_share).fit(feats, si, par, tg, ["seat", "leg"])
+
+
+@pytest.fixture(scope="module")
+def seat_data():
+    return _seat_repository()
+
+
+def test_analyzer_splits_the_seat_group_and_predicts_it(seat_data, tmp_path):
+    feats, si, par, tg, kind = seat_data
+    plain = _fit(None, seat_data)
+    names = np.array(plain.hierarchy_.labels)
+    # without the split the seat group and its surface share one label
+    assert (names[plain.labels_[kind == "seat_group"]] == "seat").all()
+    assert (names[plain.labels_[kind == "seat"]] == "seat").all()
+
+    a = _fit(0.25, seat_data)
+    h = a.hierarchy_
+    frame = [n for n in h.labels if n.startswith("cluster_")]
+    assert len(frame) == 1
+    assert {h.labels[i]: h.labels[p] for i, p in enumerate(h.parent) if i} == {
+        "seat": "seat_group", frame[0]: "seat_group", "leg": "root", "seat_group": "root"}
+    names = np.array(h.labels)
+    expect = {"root": "root", "seat_group": "seat_group", "seat": "seat", "frame": frame[0],
+              "leg": "leg"}
+    assert [names[x] for x in a.labels_] == [expect[k] for k in kind]
+    # new shapes: the same rule; and it travels with the saved model
+    f2, s2, p2, _, k2 = _seat_repository(3, seed=5)
+    pred = a.predict(f2, s2, p2)
+    assert [names[x] for x in pred] == [expect[k] for k in k2]
+    a.save(tmp_path / "m")
+    b = PartAnalyzer.load(tmp_path / "m")
+    np.testing.assert_array_equal(b.nest_outer_, a.nest_outer_)
+    np.testing.assert_array_equal(b.predict(f2, s2, p2), pred)
+
+
+def test_nest_share_has_no_effect_with_the_paper_tree(seat_data):
+    feats, si, par, tg, _ = seat_data
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        a = PartAnalyzer(n_clusters=3, n_epochs=2, n_pairs=2000, random_state=0,
+                         nest_share=0.25, hierarchy_rule="paper").fit(feats, si, par, tg, ["seat", "leg"])
+    assert a.nest_outer_ is None and "seat_group" not in a.hierarchy_.labels
+
+
+def test_bad_nest_share():
+    feats, si, par, tg, _ = _seat_repository(2)
+    for v in (-0.1, 1.5, "half"):
+        with pytest.raises(Exception, match="nest_share"):
+            PartAnalyzer(nest_share=v).fit(feats, si, par, tg, ["seat", "leg"])
