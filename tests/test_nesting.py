@@ -8,7 +8,6 @@ import numpy as np
 import pytest
 
 from partminer.analysis.em import PartAnalyzer
-from partminer.errors import ConvergenceWarning
 from partminer.analysis.hierarchy import CanonicalHierarchy
 from partminer.analysis.nesting import (
     apply_nesting,
@@ -19,6 +18,7 @@ from partminer.analysis.nesting import (
     outer_labels,
     outer_names,
 )
+from partminer.errors import ConvergenceWarning
 
 # two shapes: 0 root; 1 seat group (label 1) holding 2 seat surface (label 1) and 3 frame (2);
 # 4 leg (3) under the root. Shape 2 has its seat as one node (5 root, 6 seat, 7 leg).
@@ -144,7 +144,7 @@ def seat_data():
 
 
 def test_analyzer_splits_the_seat_group_and_predicts_it(seat_data, tmp_path):
-    feats, si, par, tg, kind = seat_data
+    kind = seat_data[4]
     plain = _fit(None, seat_data)
     names = np.array(plain.hierarchy_.labels)
     # without the split the seat group and its surface share one label
