@@ -92,6 +92,18 @@ def test_nest_hierarchy_puts_the_outer_label_above_its_parts():
     assert {h.labels[i]: h.labels[p] for i, p in enumerate(h.parent) if i} == {
         "seat": "seat_group", "cluster_1": "seat_group", "leg": "root", "seat_group": "root"}
     np.testing.assert_array_equal(h.cluster, [-1, 0, 1, 2, -1])
+    # with the input tags: `seat` moves to the outer label when it holds more of the tag
+    tags = np.full(len(lab), -1)
+    tags[[1, 6, 11]] = 0  # the three seat groups
+    tags[16] = 0  # the plain seat
+    h3, _ = nest_hierarchy(flat, lab, par, si, share=0.25, min_shapes=3, node_tag=tags,
+                           tag_names=["seat"])
+    assert h3.labels == ["root", "seat_part", "cluster_1", "leg", "seat"]
+    np.testing.assert_array_equal(h3.parent, h.parent)
+    tags[[2, 7]] = 0  # two surfaces more: 3 and 3, and a tie leaves the name inside
+    h4, _ = nest_hierarchy(flat, lab, par, si, share=0.25, min_shapes=3, node_tag=tags,
+                           tag_names=["seat"])
+    assert h4.labels == h.labels
     # nothing to split: the hierarchy comes back unchanged
     h2, outer2 = nest_hierarchy(flat, lab, par, si, share=0.9, min_shapes=3)
     assert h2 is flat and (outer2 < 0).all()
@@ -155,10 +167,12 @@ def test_analyzer_splits_the_seat_group_and_predicts_it(seat_data, tmp_path):
     h = a.hierarchy_
     frame = [n for n in h.labels if n.startswith("cluster_")]
     assert len(frame) == 1
+    # every seat group is tagged `seat`, half of the surfaces are: the outer label takes the
+    # tag's name, the surfaces become `seat_part`
     assert {h.labels[i]: h.labels[p] for i, p in enumerate(h.parent) if i} == {
-        "seat": "seat_group", frame[0]: "seat_group", "leg": "root", "seat_group": "root"}
+        "seat_part": "seat", frame[0]: "seat", "leg": "root", "seat": "root"}
     names = np.array(h.labels)
-    expect = {"root": "root", "seat_group": "seat_group", "seat": "seat", "frame": frame[0],
+    expect = {"root": "root", "seat_group": "seat", "seat": "seat_part", "frame": frame[0],
               "leg": "leg"}
     assert [names[x] for x in a.labels_] == [expect[k] for k in kind]
     # new shapes: the same rule; and it travels with the saved model
@@ -177,7 +191,7 @@ def test_nest_share_has_no_effect_with_the_paper_tree(seat_data):
         warnings.simplefilter("ignore", ConvergenceWarning)
         a = PartAnalyzer(n_clusters=3, n_epochs=2, n_pairs=2000, random_state=0,
                          nest_share=0.25, hierarchy_rule="paper").fit(feats, si, par, tg, ["seat", "leg"])
-    assert a.nest_outer_ is None and "seat_group" not in a.hierarchy_.labels
+    assert a.nest_outer_ is None and "seat_part" not in a.hierarchy_.labels
 
 
 def test_bad_nest_share():

@@ -113,7 +113,8 @@ def outer_names(names, outer) -> list[str]:
 
 
 def nest_hierarchy(hierarchy, label, parent, shape_index, share: float = NEST_SHARE,
-                   min_shapes: int = NEST_MIN_SHAPES, root_weight: float = 1.0):
+                   min_shapes: int = NEST_MIN_SHAPES, root_weight: float = 1.0,
+                   node_tag=None, tag_names=None):
     """The hierarchy with the outer labels of :func:`outer_labels` added, and the tree taken
     again by the conditional rule over the enlarged label set.
 
@@ -124,6 +125,12 @@ def nest_hierarchy(hierarchy, label, parent, shape_index, share: float = NEST_SH
     label : (N,) int
         Hard label of every node (0: roots; ``-1``: left out, e.g. fragments).
     parent, shape_index : (N,) int
+    node_tag, tag_names : optional
+        Input tag of every node (``-1`` untagged) and the tag names. With them, a split label
+        named after a tag gives that name to whichever of its two labels holds more of the
+        tag's input-tagged nodes (the paper's naming principle: agreement with the input
+        tags); the other one is ``<tag>_group`` (the outer) or ``<tag>_part`` (the inner).
+        Without them the inner label keeps its name.
 
     Returns
     -------
@@ -144,5 +151,26 @@ def nest_hierarchy(hierarchy, label, parent, shape_index, share: float = NEST_SH
     tree = hierarchy_parent_conditional(conditional_statistics(lab, parent, shape_index, L + k),
                                         root_weight)
     names = list(hierarchy.labels) + outer_names(hierarchy.labels, outer)
+    if node_tag is not None and tag_names is not None:
+        names = _tag_side_names(names, outer, lab, node_tag, list(tag_names))
     cluster = np.concatenate([hierarchy.cluster, np.full(k, -1, np.int64)])
     return CanonicalHierarchy(names, tree, cluster), outer
+
+
+def _tag_side_names(names, outer, lab, node_tag, tag_names) -> list[str]:
+    """``names`` with each tag moved to the outer label when the outer label holds more of
+    the tag's input-tagged nodes than the inner one (see :func:`nest_hierarchy`)."""
+    names = list(names)
+    tag = np.asarray(node_tag, np.int64)
+    for v in np.flatnonzero(np.asarray(outer) >= 0).tolist():
+        o = int(outer[v])
+        if names[v] not in tag_names:
+            continue
+        t = tag_names.index(names[v])
+        if int(((lab == o) & (tag == t)).sum()) > int(((lab == v) & (tag == t)).sum()):
+            base, taken = f"{names[v]}_part", set(names)
+            name, i = base, 2
+            while name in taken:
+                name, i = f"{base}_{i}", i + 1
+            names[o], names[v] = names[v], name
+    return names
