@@ -266,6 +266,11 @@ def analyze_cmd(
         False, "--paper-tree",
         help="Take the canonical tree from M as the paper does; by default an edge u -> v "
              "weighs the share of v parts under a u among the shapes that have a u."),
+    no_nest_split: bool = typer.Option(
+        False, "--no-nest-split",
+        help="Keep a label whose nodes hold nodes of the same label as one label, as the paper "
+             "does; by default such a label is split into an outer label and an inner one "
+             "(a seat group holding a seat surface). --paper-tree implies it."),
 ):
     """Part-based analysis (Sec. 4): learn clusters, canonical hierarchy and a label per node.
 
@@ -293,6 +298,8 @@ def analyze_cmd(
             cfg = cfg.replace(fragments="fit")
         if paper_tree:
             cfg = cfg.replace(hierarchy_rule="paper")
+        if paper_tree or no_nest_split:
+            cfg = cfg.replace(nest_share=None)
         model = run_analysis(workspace, cfg, seed=seed, epochs=epochs, clusters=clusters_v,
                              callback=show, whole_as_root=not keep_whole)
     except PartminerError as e:

@@ -373,10 +373,10 @@ class AnalysisConfig(StageConfig):
     #: 11: the share of v parts under a u among the shapes that have a u) or "paper" (the
     #: directed MST of -ln M)
     hierarchy_rule: str = "conditional"
-    #: beyond the paper (with hierarchy_rule="conditional"): a label nested in itself in at
-    #: least this share of the shapes that have it gets an outer label "<name>_group" for its
-    #: nodes that hold one of their own (None = off; analysis/nesting.py)
-    nest_share: Any = None
+    #: beyond the paper (default since session 12, with hierarchy_rule="conditional"): a label
+    #: nested in itself in at least this share of the shapes that have it gets an outer label
+    #: for its nodes that hold one of their own (None = off, the paper; analysis/nesting.py)
+    nest_share: Any = 0.25
     #: with init_centers="kmeans++": the power of the L1 distance that weights the draws (2 =
     #: the classic k-means++), and the share of untagged centres drawn among inner nodes only
     seed_power: float = 1.0

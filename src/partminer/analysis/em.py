@@ -58,7 +58,7 @@ from .hierarchy import ROOT
 from .inputs import check_part_inputs  # noqa: F401  (re-exported)
 from .inputs import column_mean_std as _column_mean_std  # noqa: F401
 from .inputs import subset_shapes as _subset
-from .nesting import apply_nesting
+from .nesting import NEST_SHARE, apply_nesting
 from .pairs import (  # noqa: F401  (re-exported)
     NearRelation, _unique_pairs, d_pairs, lineage_pairs, near_pairs, projection_basis,
     sample_s_pairs, sibling_leaf_pairs,
@@ -264,13 +264,17 @@ class PartAnalyzer:
         0.80 -> 0.98; with the learned labels (three seeds) 0.653 -> 0.673 (docs/analysis.md,
         "The conditional tree").
     nest_share : float or None
-        Beyond the paper (with ``hierarchy_rule="conditional"``; the paper's tree comes from M,
-        which has no row for a split label, so there it has no effect): a label whose nodes
-        hold a node of the same label in at least this share of the shapes that have it (and
-        in at least 3 shapes) gets an outer label ``<name>_group``, taken by every node of
-        the label that holds one of its own; the tree is then taken over both
-        (:mod:`~partminer.analysis.nesting`). A chair's seat group and its seat surface, both
-        tagged `seat` and near in f, become ``seat_group`` -> ``seat``. None or 0: off.
+        Beyond the paper (default 0.25 since session 12; with ``hierarchy_rule="conditional"``
+        only: the paper's tree comes from M, which has no row for a split label, so there it
+        has no effect): a label whose nodes hold a node of the same label in at least this
+        share of the shapes that have it (and in at least 3 shapes) gets an outer label,
+        taken by every node of the label that holds one of its own; the tree is then taken
+        over both (:mod:`~partminer.analysis.nesting`). The tag goes to whichever of the two
+        holds more of its input-tagged nodes; the other is ``<tag>_group`` or ``<tag>_part``.
+        A chair's seat groups and seat surfaces, both tagged `seat` and near in f, become
+        ``seat`` -> ``seat_part``. Nine categories, three seeds: right parents 0.685 ->
+        0.788, node accuracy 0.580 -> 0.587 (docs/analysis.md, "Labels nested in
+        themselves"). None or 0: off (the paper).
     edge_weight : str
         Beyond the paper: the weight of a parent-child edge in Em and in M's statistics
         (:func:`~partminer.analysis.estep.edge_weights`). ``"one"`` (default) is the paper;
@@ -341,7 +345,7 @@ class PartAnalyzer:
         standardize: bool = True,
         root_weight: float = 1.0,
         hierarchy_rule: str = "conditional",
-        nest_share: float | None = None,
+        nest_share: float | None = NEST_SHARE,
         edge_weight: str = "one",
         fragments: str = "inherit",
         fragment_min_children: int = FRAGMENT_MIN_CHILDREN,

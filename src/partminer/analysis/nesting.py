@@ -8,11 +8,14 @@ of the same label, the tree has nowhere to put the group, and the ground-truth `
 is merged into the surfaces.
 
 The split: a label ``v`` whose nodes hold a node labeled ``v`` (a child, fragments left out)
-in at least ``share`` of the shapes that have a ``v`` gets a second label, its *outer* label
-``v_group``; every ``v`` node with a ``v`` child takes it. The tree is then taken over the
-enlarged label set, where ``v_group`` can be ``v``'s parent. The rule only looks at the
-final hard labels and the scene graphs, so it applies to new data as it did to the training
-nodes (:func:`apply_nesting`). One pass: an outer label is not split again.
+in at least ``share`` of the shapes that have a ``v`` gets a second label, its *outer* label;
+every ``v`` node with a ``v`` child takes it. The tree is then taken over the enlarged label
+set, where the outer label can be ``v``'s parent. The rule only looks at the final hard
+labels and the scene graphs, so it applies to new data as it did to the training nodes
+(:func:`apply_nesting`). One pass: an outer label is not split again. Names: the outer label
+is ``<name>_group``; when ``v`` is named after a tag and the outer label holds more of that
+tag's input-tagged nodes, the outer label takes the tag's name and ``v`` becomes
+``<tag>_part`` (:func:`nest_hierarchy`).
 
 Measured in session 12 (nine categories, three seeds; ``docs/analysis.md``, "Labels nested in
 themselves").
