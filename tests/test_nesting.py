@@ -175,6 +175,9 @@ def test_analyzer_splits_the_seat_group_and_predicts_it(seat_data, tmp_path):
     expect = {"root": "root", "seat_group": "seat", "seat": "seat_part", "frame": frame[0],
               "leg": "leg"}
     assert [names[x] for x in a.labels_] == [expect[k] for k in kind]
+    # both labels of the pair stand for the tag `seat`
+    assert dict(zip(h.labels, a.label_tags())) == {
+        "root": None, "seat": "seat", "seat_part": "seat", frame[0]: None, "leg": "leg"}
     # new shapes: the same rule; and it travels with the saved model
     f2, s2, p2, _, k2 = _seat_repository(3, seed=5)
     pred = a.predict(f2, s2, p2)

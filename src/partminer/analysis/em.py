@@ -742,6 +742,20 @@ class PartAnalyzer:
         nested = apply_nesting(base, par, outer)
         return nested if frag is None else np.where(frag, lab, nested)
 
+    def label_tags(self) -> list[str | None]:
+        """The input tag every hierarchy label stands for (None: a discovered ``cluster_N``):
+        its name when that is a tag; both labels of a split pair (:mod:`~.nesting`, e.g.
+        ``seat`` and ``seat_part``) stand for the tag of the one named after it, since the
+        artists tag both the part and its main sub-part with it."""
+        self._check_fitted()
+        tags = set(self.tag_names_)
+        out = [n if n in tags else None for n in self.hierarchy_.labels]
+        outer = getattr(self, "nest_outer_", None)
+        for v in [] if outer is None else np.flatnonzero(np.asarray(outer) >= 0).tolist():
+            o = int(outer[v])
+            out[v] = out[o] = out[v] or out[o]
+        return out
+
     def transform(self, features):
         """(N, F) embeddings ``f(x)``."""
         self._check_fitted()

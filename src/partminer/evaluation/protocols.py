@@ -88,8 +88,9 @@ def _f_nn(model, data, train, held):
 
 
 def _model_tags(model, tag_names):
-    """(N,) predicted tag index of every training node (-1: root or unmatched cluster)."""
-    names = model.hierarchy_.labels
+    """(N,) predicted tag index of every training node (-1: root or unmatched cluster): the
+    tag its label stands for (:meth:`PartAnalyzer.label_tags`)."""
+    names = model.label_tags() if hasattr(model, "label_tags") else model.hierarchy_.labels
     lut = np.array([tag_names.index(n) if n in tag_names else -1 for n in names], np.int64)
     return lut[model.labels_]
 
