@@ -11,10 +11,12 @@ from partminer.analysis.em import PartAnalyzer
 from partminer.analysis.hierarchy import CanonicalHierarchy
 from partminer.analysis.nesting import (
     apply_nesting,
+    label_tags,
     nest_hierarchy,
     nested_nodes,
     nested_share,
     nested_share_naive,
+    node_labels,
     outer_labels,
     outer_names,
 )
@@ -53,6 +55,24 @@ def test_apply_nesting_and_names_by_hand():
     np.testing.assert_array_equal(apply_nesting(LABEL, PARENT, [-1] * 4), LABEL)
     assert outer_names(["root", "seat", "frame", "leg"], outer) == ["seat_group"]
     assert outer_names(["root", "seat", "seat_group"], [-1, 3, -1]) == ["seat_group_2"]
+
+
+def test_node_labels_with_fragments_and_label_tags_by_hand():
+    # clusters: 0 -> label 1 (seat), 1 -> label 2, 2 -> label 3; roots -1
+    cluster = np.array([-1, 0, 0, 1, 2, -1, 0, 2])
+    c2l = np.array([1, 2, 3])
+    outer = np.array([-1, 4, -1, -1])
+    np.testing.assert_array_equal(node_labels(cluster, PARENT, c2l), LABEL)
+    np.testing.assert_array_equal(node_labels(cluster, PARENT, c2l, outer), [0, 4, 1, 2, 3, 0, 1, 3])
+    # node 2 a fragment: it keeps its label and no longer makes node 1 nested
+    frag = np.zeros(8, bool)
+    frag[2] = True
+    np.testing.assert_array_equal(node_labels(cluster, PARENT, c2l, outer, frag), LABEL)
+    assert label_tags(["root", "seat", "x", "leg", "seat_group"], ["seat", "leg"], outer) == [
+        None, "seat", None, "leg", "seat"]
+    assert label_tags(["root", "seat_part", "x", "leg", "seat"], ["seat", "leg"], outer) == [
+        None, "seat", None, "leg", "seat"]
+    assert label_tags(["root", "seat", "x", "leg"], ["seat", "leg"]) == [None, "seat", None, "leg"]
 
 
 def _random_forest(rng, n_shapes=6, L=4):

@@ -58,7 +58,7 @@ from .hierarchy import ROOT
 from .inputs import check_part_inputs  # noqa: F401  (re-exported)
 from .inputs import column_mean_std as _column_mean_std  # noqa: F401
 from .inputs import subset_shapes as _subset
-from .nesting import NEST_SHARE, apply_nesting
+from .nesting import NEST_SHARE, label_tags, node_labels
 from .pairs import (  # noqa: F401  (re-exported)
     NearRelation, _unique_pairs, d_pairs, lineage_pairs, near_pairs, projection_basis,
     sample_s_pairs, sibling_leaf_pairs,
@@ -731,30 +731,16 @@ class PartAnalyzer:
         return self._node_labels(np.where(par >= 0, p.argmax(1), -1), par, self._fragments(par))
 
     def _node_labels(self, cluster, par, frag=None) -> np.ndarray:
-        """(N,) hierarchy labels from argmax clusters (``-1`` for roots): ``cluster_to_label_``,
-        then the outer labels of :mod:`~.nesting` (``nest_outer_``; fragments, ``frag``, are
-        neither split nor counted as children)."""
-        lab = np.where(par >= 0, self.cluster_to_label_[np.maximum(cluster, 0)], 0)
-        outer = getattr(self, "nest_outer_", None)
-        if outer is None or not (np.asarray(outer) >= 0).any():
-            return lab
-        base = lab if frag is None or not frag.any() else np.where(frag, -1, lab)
-        nested = apply_nesting(base, par, outer)
-        return nested if frag is None else np.where(frag, lab, nested)
+        """(N,) hierarchy labels from argmax clusters (``-1`` for roots), with the outer labels
+        of the nest split (:func:`~.nesting.node_labels`)."""
+        return node_labels(cluster, par, self.cluster_to_label_, getattr(self, "nest_outer_", None), frag)
 
     def label_tags(self) -> list[str | None]:
-        """The input tag every hierarchy label stands for (None: a discovered ``cluster_N``):
-        its name when that is a tag; both labels of a split pair (:mod:`~.nesting`, e.g.
-        ``seat`` and ``seat_part``) stand for the tag of the one named after it, since the
-        artists tag both the part and its main sub-part with it."""
+        """The input tag every hierarchy label stands for, None for a discovered ``cluster_N``
+        (:func:`~.nesting.label_tags`: both labels of a split pair, ``seat`` and ``seat_part``,
+        stand for ``seat``)."""
         self._check_fitted()
-        tags = set(self.tag_names_)
-        out = [n if n in tags else None for n in self.hierarchy_.labels]
-        outer = getattr(self, "nest_outer_", None)
-        for v in [] if outer is None else np.flatnonzero(np.asarray(outer) >= 0).tolist():
-            o = int(outer[v])
-            out[v] = out[o] = out[v] or out[o]
-        return out
+        return label_tags(self.hierarchy_.labels, self.tag_names_, getattr(self, "nest_outer_", None))
 
     def transform(self, features):
         """(N, F) embeddings ``f(x)``."""

@@ -177,3 +177,28 @@ def _tag_side_names(names, outer, lab, node_tag, tag_names) -> list[str]:
                 name, i = f"{base}_{i}", i + 1
             names[o], names[v] = names[v], name
     return names
+
+
+def node_labels(cluster, parent, cluster_to_label, outer=None, frag=None) -> np.ndarray:
+    """(N,) hierarchy labels of nodes from their argmax clusters (``-1`` for roots, which get
+    label 0): ``cluster_to_label``, then :func:`apply_nesting` with ``outer`` (None: no
+    split). Fragments (``frag``, bool) are neither split nor counted as children."""
+    parent = np.asarray(parent, np.int64)
+    lab = np.where(parent >= 0, np.asarray(cluster_to_label)[np.maximum(cluster, 0)], 0)
+    if outer is None or not (np.asarray(outer) >= 0).any():
+        return lab
+    if frag is None or not np.any(frag):
+        return apply_nesting(lab, parent, outer)
+    return np.where(frag, lab, apply_nesting(np.where(frag, -1, lab), parent, outer))
+
+
+def label_tags(names, tag_names, outer=None) -> list[str | None]:
+    """The input tag every label stands for: its name when that is a tag, else None; both
+    labels of a split pair (``outer``) stand for the tag of the one named after it, since
+    the artists tag both the part and its main sub-part with it."""
+    tags = set(tag_names)
+    out = [n if n in tags else None for n in names]
+    for v in [] if outer is None else np.flatnonzero(np.asarray(outer) >= 0).tolist():
+        o = int(outer[v])
+        out[v] = out[o] = out[v] or out[o]
+    return out
