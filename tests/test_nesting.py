@@ -18,7 +18,7 @@ from partminer.analysis.nesting import (
     nested_share_naive,
     node_labels,
     outer_labels,
-    outer_names,
+    split_names,
 )
 from partminer.errors import ConvergenceWarning
 
@@ -53,8 +53,13 @@ def test_apply_nesting_and_names_by_hand():
     outer = np.array([-1, 4, -1, -1])
     np.testing.assert_array_equal(apply_nesting(LABEL, PARENT, outer), [0, 4, 1, 2, 3, 0, 1, 3])
     np.testing.assert_array_equal(apply_nesting(LABEL, PARENT, [-1] * 4), LABEL)
-    assert outer_names(["root", "seat", "frame", "leg"], outer) == ["seat_group"]
-    assert outer_names(["root", "seat", "seat_group"], [-1, 3, -1]) == ["seat_group_2"]
+    names = ["root", "seat", "cluster_1", "leg"]
+    assert split_names(names, outer) == names + ["seat_group"]
+    assert split_names(names, outer, ["seat", "leg"]) == [
+        "root", "seat_part", "cluster_1", "leg", "seat"]
+    assert split_names(names, [-1, -1, 4, -1], ["seat"]) == names + ["cluster_1_group"]
+    assert split_names(["root", "seat", "seat_part"], [-1, 3, -1], ["seat"]) == [
+        "root", "seat_part_2", "seat_part", "seat"]
 
 
 def test_node_labels_with_fragments_and_label_tags_by_hand():
@@ -112,18 +117,10 @@ def test_nest_hierarchy_puts_the_outer_label_above_its_parts():
     assert {h.labels[i]: h.labels[p] for i, p in enumerate(h.parent) if i} == {
         "seat": "seat_group", "cluster_1": "seat_group", "leg": "root", "seat_group": "root"}
     np.testing.assert_array_equal(h.cluster, [-1, 0, 1, 2, -1])
-    # with the input tags: `seat` moves to the outer label when it holds more of the tag
-    tags = np.full(len(lab), -1)
-    tags[[1, 6, 11]] = 0  # the three seat groups
-    tags[16] = 0  # the plain seat
-    h3, _ = nest_hierarchy(flat, lab, par, si, share=0.25, min_shapes=3, node_tag=tags,
-                           tag_names=["seat"])
+    # with the tags: the outer label, the whole seat, takes the tag's name
+    h3, _ = nest_hierarchy(flat, lab, par, si, share=0.25, min_shapes=3, tag_names=["seat"])
     assert h3.labels == ["root", "seat_part", "cluster_1", "leg", "seat"]
     np.testing.assert_array_equal(h3.parent, h.parent)
-    tags[[2, 7]] = 0  # two surfaces more: 3 and 3, and a tie leaves the name inside
-    h4, _ = nest_hierarchy(flat, lab, par, si, share=0.25, min_shapes=3, node_tag=tags,
-                           tag_names=["seat"])
-    assert h4.labels == h.labels
     # nothing to split: the hierarchy comes back unchanged
     h2, outer2 = nest_hierarchy(flat, lab, par, si, share=0.9, min_shapes=3)
     assert h2 is flat and (outer2 < 0).all()
@@ -187,8 +184,7 @@ def test_analyzer_splits_the_seat_group_and_predicts_it(seat_data, tmp_path):
     h = a.hierarchy_
     frame = [n for n in h.labels if n.startswith("cluster_")]
     assert len(frame) == 1
-    # every seat group is tagged `seat`, half of the surfaces are: the outer label takes the
-    # tag's name, the surfaces become `seat_part`
+    # the outer label, the whole seat, takes the tag's name; the surfaces become `seat_part`
     assert {h.labels[i]: h.labels[p] for i, p in enumerate(h.parent) if i} == {
         "seat_part": "seat", frame[0]: "seat", "leg": "root", "seat": "root"}
     names = np.array(h.labels)

@@ -269,10 +269,11 @@ class PartAnalyzer:
         has no effect): a label whose nodes hold a node of the same label in at least this
         share of the shapes that have it (and in at least 3 shapes) gets an outer label,
         taken by every node of the label that holds one of its own; the tree is then taken
-        over both (:mod:`~partminer.analysis.nesting`). The tag goes to whichever of the two
-        holds more of its input-tagged nodes; the other is ``<tag>_group`` or ``<tag>_part``.
-        A chair's seat groups and seat surfaces, both tagged `seat` and near in f, become
-        ``seat`` -> ``seat_part``. Nine categories, three seeds: right parents 0.685 ->
+        over both (:mod:`~partminer.analysis.nesting`). A tag's name goes to the outer label,
+        the whole part, and the inner one becomes ``<tag>_part`` (an untagged ``cluster_N``
+        gets ``cluster_N_group``); both stand for the tag (:meth:`label_tags`). A chair's seat
+        groups and seat surfaces, both tagged `seat` and near in f, become ``seat`` ->
+        ``seat_part``. Nine categories, three seeds: right parents 0.685 ->
         0.788, node accuracy 0.580 -> 0.587 (docs/analysis.md, "Labels nested in
         themselves"). None or 0: off (the paper).
     edge_weight : str

@@ -12,10 +12,10 @@ in at least ``share`` of the shapes that have a ``v`` gets a second label, its *
 every ``v`` node with a ``v`` child takes it. The tree is then taken over the enlarged label
 set, where the outer label can be ``v``'s parent. The rule only looks at the final hard
 labels and the scene graphs, so it applies to new data as it did to the training nodes
-(:func:`apply_nesting`). One pass: an outer label is not split again. Names: the outer label
-is ``<name>_group``; when ``v`` is named after a tag and the outer label holds more of that
-tag's input-tagged nodes, the outer label takes the tag's name and ``v`` becomes
-``<tag>_part`` (:func:`nest_hierarchy`).
+(:func:`apply_nesting`). One pass: an outer label is not split again. Names
+(:func:`split_names`): when ``v`` is named after a tag, the outer label, the whole part,
+takes the tag's name and ``v`` becomes ``<tag>_part``; otherwise the outer label is
+``<name>_group``. Both stand for the tag (:func:`label_tags`).
 
 Measured in session 12 (nine categories, three seeds; ``docs/analysis.md``, "Labels nested in
 themselves").
@@ -100,24 +100,35 @@ def apply_nesting(label, parent, outer) -> np.ndarray:
     return np.where(nest & (o >= 0), o, label)
 
 
-def outer_names(names, outer) -> list[str]:
-    """Names of the outer labels, in order: ``<inner name>_group`` (suffixed ``_2``, ... when
-    taken)."""
+def split_names(names, outer, tag_names=()) -> list[str]:
+    """The names of the labels after the split: ``names`` followed by the outer labels' names.
+    A split label named after a tag (in ``tag_names``) gives that name to its outer label, the
+    whole part, and becomes ``<tag>_part`` (chair: ``seat`` -> ``seat_part``); any other split
+    label keeps its name and its outer label is ``<name>_group``. A taken name gets ``_2``,
+    ``_3``, ..."""
+    names = list(names)
+    tags = set(tag_names)
     taken = set(names)
-    out = []
-    for v in np.flatnonzero(np.asarray(outer) >= 0).tolist():
-        base = f"{names[v]}{OUTER_SUFFIX}"
+
+    def free(base):
         name, i = base, 2
         while name in taken:
             name, i = f"{base}_{i}", i + 1
         taken.add(name)
-        out.append(name)
-    return out
+        return name
+
+    new = []
+    for v in np.flatnonzero(np.asarray(outer) >= 0).tolist():
+        if names[v] in tags:
+            new.append(names[v])
+            names[v] = free(f"{names[v]}_part")
+        else:
+            new.append(free(f"{names[v]}{OUTER_SUFFIX}"))
+    return names + new
 
 
 def nest_hierarchy(hierarchy, label, parent, shape_index, share: float = NEST_SHARE,
-                   min_shapes: int = NEST_MIN_SHAPES, root_weight: float = 1.0,
-                   node_tag=None, tag_names=None):
+                   min_shapes: int = NEST_MIN_SHAPES, root_weight: float = 1.0, tag_names=()):
     """The hierarchy with the outer labels of :func:`outer_labels` added, and the tree taken
     again by the conditional rule over the enlarged label set.
 
@@ -128,12 +139,9 @@ def nest_hierarchy(hierarchy, label, parent, shape_index, share: float = NEST_SH
     label : (N,) int
         Hard label of every node (0: roots; ``-1``: left out, e.g. fragments).
     parent, shape_index : (N,) int
-    node_tag, tag_names : optional
-        Input tag of every node (``-1`` untagged) and the tag names. With them, a split label
-        named after a tag gives that name to whichever of its two labels holds more of the
-        tag's input-tagged nodes (the paper's naming principle: agreement with the input
-        tags); the other one is ``<tag>_group`` (the outer) or ``<tag>_part`` (the inner).
-        Without them the inner label keeps its name.
+    tag_names : sequence of str
+        The tags: a split label named after one gives the name to its outer label
+        (:func:`split_names`).
 
     Returns
     -------
@@ -153,30 +161,9 @@ def nest_hierarchy(hierarchy, label, parent, shape_index, share: float = NEST_SH
     lab = apply_nesting(label, parent, outer)
     tree = hierarchy_parent_conditional(conditional_statistics(lab, parent, shape_index, L + k),
                                         root_weight)
-    names = list(hierarchy.labels) + outer_names(hierarchy.labels, outer)
-    if node_tag is not None and tag_names is not None:
-        names = _tag_side_names(names, outer, lab, node_tag, list(tag_names))
+    names = split_names(hierarchy.labels, outer, tag_names)
     cluster = np.concatenate([hierarchy.cluster, np.full(k, -1, np.int64)])
     return CanonicalHierarchy(names, tree, cluster), outer
-
-
-def _tag_side_names(names, outer, lab, node_tag, tag_names) -> list[str]:
-    """``names`` with each tag moved to the outer label when the outer label holds more of
-    the tag's input-tagged nodes than the inner one (see :func:`nest_hierarchy`)."""
-    names = list(names)
-    tag = np.asarray(node_tag, np.int64)
-    for v in np.flatnonzero(np.asarray(outer) >= 0).tolist():
-        o = int(outer[v])
-        if names[v] not in tag_names:
-            continue
-        t = tag_names.index(names[v])
-        if int(((lab == o) & (tag == t)).sum()) > int(((lab == v) & (tag == t)).sum()):
-            base, taken = f"{names[v]}_part", set(names)
-            name, i = base, 2
-            while name in taken:
-                name, i = f"{base}_{i}", i + 1
-            names[o], names[v] = names[v], name
-    return names
 
 
 def node_labels(cluster, parent, cluster_to_label, outer=None, frag=None) -> np.ndarray:

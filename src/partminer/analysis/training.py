@@ -330,7 +330,7 @@ def fit_em(model, feats, si, par, tg, depth, tag_names, D, category):
         base = np.where(nonroot, model.cluster_to_label_[np.maximum(model.labels_cluster_, 0)], 0)
         model.hierarchy_, model.nest_outer_ = nest_hierarchy(
             model.hierarchy_, base, par, si, float(model.nest_share), root_weight=model.root_weight,
-            node_tag=tg, tag_names=model.tag_names_)
+            tag_names=model.tag_names_)
     model.labels_ = model._node_labels(model.labels_cluster_, par)
     model.converged_ = converged
     model.fit_seconds_ = time.perf_counter() - t0
