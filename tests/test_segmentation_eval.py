@@ -42,6 +42,10 @@ def test_name_mapping_between_hierarchies():
     ours = CanonicalHierarchy(["root", "wheel", "cluster_1", "body"], [-1, 0, 1, 0])
     assert name_mapping(ours, HIER).tolist() == [0, 2, 2, 1]
     assert name_mapping(HIER, HIER).tolist() == [0, 1, 2, 3, 4]
+    # a nest split's inner label `<tag>_part` stands for its tag; `tire` keeps its own name
+    split = CanonicalHierarchy(["root", "wheel", "wheel_part", "body_part", "tire", "x_part"],
+                               [-1, 0, 1, 0, 2, 0])
+    assert name_mapping(split, HIER).tolist() == [0, 2, 2, 1, 3, 0]
 
 
 def test_face_tags_from_node_names():

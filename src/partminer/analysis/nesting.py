@@ -29,8 +29,10 @@ import numpy as np
 NEST_SHARE = 0.25
 #: ... and in at least this many shapes
 NEST_MIN_SHAPES = 3
-#: the outer label's name: the inner label's name + this
+#: the outer label's name: the inner label's name + this (an untagged label)
 OUTER_SUFFIX = "_group"
+#: the inner label's name when the outer label takes its tag: the tag + this
+PART_SUFFIX = "_part"
 
 
 def nested_nodes(label, parent) -> np.ndarray:
@@ -121,7 +123,7 @@ def split_names(names, outer, tag_names=()) -> list[str]:
     for v in np.flatnonzero(np.asarray(outer) >= 0).tolist():
         if names[v] in tags:
             new.append(names[v])
-            names[v] = free(f"{names[v]}_part")
+            names[v] = free(f"{names[v]}{PART_SUFFIX}")
         else:
             new.append(free(f"{names[v]}{OUTER_SUFFIX}"))
     return names + new
@@ -189,3 +191,10 @@ def label_tags(names, tag_names, outer=None) -> list[str | None]:
         o = int(outer[v])
         out[v] = out[o] = out[v] or out[o]
     return out
+
+
+def part_synonyms(names) -> dict[str, str]:
+    """``{"<tag>_part": "<tag>"}`` for every inner label of a split named after a tag (see
+    :func:`split_names`): for mappings by name, where such a label stands for its tag."""
+    return {n: n[: -len(PART_SUFFIX)] for n in names
+            if n.endswith(PART_SUFFIX) and len(n) > len(PART_SUFFIX)}

@@ -92,12 +92,16 @@ def level_scores(pred: np.ndarray, true: np.ndarray, hierarchy: CanonicalHierarc
 
 
 def name_mapping(ours: CanonicalHierarchy, theirs: CanonicalHierarchy) -> np.ndarray:
-    """(L_ours,) int: our label -> their label by name, via the nearest named ancestor."""
+    """(L_ours,) int: our label -> their label by name, via the nearest named ancestor. The
+    inner label of a nest split, ``<tag>_part``, stands for its tag
+    (:func:`~partminer.analysis.nesting.part_synonyms`)."""
     from ..adaptation import LabelMapping
+    from ..analysis.nesting import part_synonyms
 
     if ours == theirs:
         return np.arange(ours.n_labels)
-    mp = LabelMapping.from_names(ours, theirs.labels)
+    syn = {k: v for k, v in part_synonyms(ours.labels).items() if k not in theirs.labels}
+    mp = LabelMapping.from_names(ours, theirs.labels, syn)
     t = mp.table
     t[0] = 0  # root is root
     return t
