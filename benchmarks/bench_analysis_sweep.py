@@ -53,6 +53,7 @@ def run_cell(ws_path: str, synth: str, n: int, epochs: int, seed: int, overrides
     from partminer.analysis.estep import m_statistics, normc
     from partminer.analysis.hierarchy import build_hierarchy
     from partminer.analysis.inputs import subset_shapes as _subset
+    from partminer.analysis.nesting import node_labels
     from partminer.config import AnalysisConfig
     from partminer.evaluation import protocols as P
     from partminer.workspace import Workspace
@@ -90,8 +91,7 @@ def run_cell(ws_path: str, synth: str, n: int, epochs: int, seed: int, overrides
             root_weight=model.root_weight, merge_tagged=merge, m_bar=m_bar,
             rule=model.hierarchy_rule, node_parent=fit_parent, node_shape=fit_shape)
         model.nest_outer_ = None  # these variants of the tree leave the nesting split out
-        model.labels_ = np.where(data.parent >= 0,
-                                 model.cluster_to_label_[np.maximum(model.labels_cluster_, 0)], 0)
+        model.labels_ = node_labels(model.labels_cluster_, data.parent, model.cluster_to_label_)
         return P.ground_truth_evaluation(ws, data, model, gt=gt)
 
     # the same fit named one-to-one (merge_tagged=False, the paper's linear assignment)

@@ -25,6 +25,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..geometry import count_pairs
+
 #: a label nested in itself in at least this share of the shapes that have it is split
 NEST_SHARE = 0.25
 #: ... and in at least this many shapes
@@ -55,14 +57,11 @@ def nested_share(label, parent, shape_index, n_labels: int):
     parent = np.asarray(parent, np.int64)
     _, shape = np.unique(np.asarray(shape_index, np.int64), return_inverse=True)
     S = int(shape.max()) + 1 if len(shape) else 0
-    nest = nested_nodes(label, parent)
-    nr = (parent >= 0) & (label > 0)
 
     def shapes_per_label(mask):
-        key = np.unique(label[mask] * max(S, 1) + shape[mask])
-        return np.bincount(key // max(S, 1), minlength=n_labels)[:n_labels]
+        return (count_pairs(label[mask], shape[mask], n_labels, S) > 0).sum(1)
 
-    return shapes_per_label(nest), shapes_per_label(nr)
+    return shapes_per_label(nested_nodes(label, parent)), shapes_per_label((parent >= 0) & (label > 0))
 
 
 def nested_share_naive(label, parent, shape_index, n_labels: int):

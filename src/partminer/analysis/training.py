@@ -22,7 +22,7 @@ from ..errors import ConvergenceWarning
 from .embedding import PART_TOWERS, part_embedding
 from .estep import e_step, edge_weight_arg, m_statistics, median_centers, normc, tree_levels
 from .hierarchy import build_hierarchy
-from .nesting import nest_hierarchy
+from .nesting import nest_hierarchy, node_labels
 from .pairs import NearRelation, _unique_pairs, projection_basis
 
 logger = logging.getLogger("partminer.analysis.em")
@@ -327,9 +327,8 @@ def fit_em(model, feats, si, par, tg, depth, tag_names, D, category):
         node_parent=par, node_shape=si)
     model.nest_outer_ = None
     if model.nest_share and model.hierarchy_rule == "conditional":
-        base = np.where(nonroot, model.cluster_to_label_[np.maximum(model.labels_cluster_, 0)], 0)
         model.hierarchy_, model.nest_outer_ = nest_hierarchy(
-            model.hierarchy_, base, par, si, float(model.nest_share), root_weight=model.root_weight,
+            model.hierarchy_, node_labels(model.labels_cluster_, par, model.cluster_to_label_), par, si, float(model.nest_share), root_weight=model.root_weight,
             tag_names=model.tag_names_)
     model.labels_ = model._node_labels(model.labels_cluster_, par)
     model.converged_ = converged
