@@ -119,7 +119,8 @@ def run_cell(ws_path: str, synth: str, n: int, epochs: int, seed: int, overrides
         "parents_oracle_paper": g["parent_recovery_oracle"]["1"],
         "parents_oracle_conditional": g["parent_recovery_oracle"]["conditional"],
         "n_labels": g["n_learned_labels"],
-        "n_gt_labels": g["n_gt_labels"], "fit_s": fit_s, "version": __version__, **extra,
+        "n_gt_labels": g["n_gt_labels"], "wrong_parents": g["wrong_parents"], "fit_s": fit_s,
+        "version": __version__, **extra,
     }
 
 

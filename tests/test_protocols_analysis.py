@@ -218,7 +218,14 @@ def test_cli_analyze_hierarchy(toy_workspace):
     r = CliRunner().invoke(app, ["analyze", str(toy_workspace), "--epochs", "1", "--clusters", "3",
                                  "--paper-tree"])
     assert r.exit_code == 0, r.output
-    assert json.loads(rec.read_text())["config"]["hierarchy_rule"] == "paper"
+    cfg = json.loads(rec.read_text())["config"]
+    assert cfg["hierarchy_rule"] == "paper" and cfg["nest_share"] is None and cfg["alike_overlap"] is None
+    r = CliRunner().invoke(app, ["analyze", str(toy_workspace), "--epochs", "1", "--clusters", "3",
+                                 "--no-alike-merge"])
+    assert r.exit_code == 0, r.output
+    cfg = json.loads(rec.read_text())["config"]
+    assert cfg["hierarchy_rule"] == "conditional" and cfg["nest_share"] == 0.25
+    assert cfg["alike_overlap"] is None
     r = CliRunner().invoke(app, ["analyze", str(toy_workspace / "nope")])
     assert r.exit_code == 2 and "error" in r.output
 

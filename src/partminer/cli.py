@@ -271,6 +271,11 @@ def analyze_cmd(
         help="Keep a label whose nodes hold nodes of the same label as one label, as the paper "
              "does; by default such a label is split into an outer label and an inner one "
              "(a seat group holding a seat surface). --paper-tree implies it."),
+    no_alike_merge: bool = typer.Option(
+        False, "--no-alike-merge",
+        help="Keep two group labels apart even when their children carry the same labels and "
+             "no shape has both; by default they are folded into one (a guitar body split "
+             "over two clusters). --paper-tree implies it."),
 ):
     """Part-based analysis (Sec. 4): learn clusters, canonical hierarchy and a label per node.
 
@@ -300,6 +305,8 @@ def analyze_cmd(
             cfg = cfg.replace(hierarchy_rule="paper")
         if paper_tree or no_nest_split:
             cfg = cfg.replace(nest_share=None)
+        if paper_tree or no_alike_merge:
+            cfg = cfg.replace(alike_overlap=None)
         model = run_analysis(workspace, cfg, seed=seed, epochs=epochs, clusters=clusters_v,
                              callback=show, whole_as_root=not keep_whole)
     except PartminerError as e:
@@ -307,6 +314,8 @@ def analyze_cmd(
     h = model.hierarchy_
     typer.echo(f"{h.n_labels - 1} part labels ({len(model.tag_map_)} named by tags), "
                f"converged={model.converged_}; written to {Path(workspace) / 'models' / 'analysis'}")
+    for a, b in (getattr(model, "folded_labels_", None) or {}).items():
+        typer.echo(f"folded {a} into {b} (group labels of one role)")
 
 
 @app.command("hierarchy")

@@ -377,6 +377,10 @@ class AnalysisConfig(StageConfig):
     #: nested in itself in at least this share of the shapes that have it gets an outer label
     #: for its nodes that hold one of their own (None = off, the paper; analysis/nesting.py)
     nest_share: Any = 0.25
+    #: beyond the paper (with hierarchy_rule="conditional"): two group labels whose children's
+    #: labels overlap at least this much and that (almost) never share a shape are folded into
+    #: one (None = off; analysis/alike.py)
+    alike_overlap: Any = 0.5
     #: with init_centers="kmeans++": the power of the L1 distance that weights the draws (2 =
     #: the classic k-means++), and the share of untagged centres drawn among inner nodes only
     seed_power: float = 1.0

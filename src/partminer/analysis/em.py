@@ -58,6 +58,7 @@ from .hierarchy import ROOT
 from .inputs import check_part_inputs  # noqa: F401  (re-exported)
 from .inputs import column_mean_std as _column_mean_std  # noqa: F401
 from .inputs import subset_shapes as _subset
+from .alike import ALIKE_OVERLAP
 from .nesting import NEST_SHARE, label_tags, node_labels
 from .pairs import (  # noqa: F401  (re-exported)
     NearRelation, _unique_pairs, d_pairs, lineage_pairs, near_pairs, projection_basis,
@@ -276,6 +277,16 @@ class PartAnalyzer:
         ``seat_part``. Nine categories, three seeds: right parents 0.685 ->
         0.788, node accuracy 0.580 -> 0.587 (docs/analysis.md, "Labels nested in
         themselves"). None or 0: off (the paper).
+    alike_overlap : float or None
+        Beyond the paper (with ``hierarchy_rule="conditional"`` only): after the nest split,
+        two *group* labels (at least one child per node) whose children's labels overlap at
+        least this much (``sum_v min(P(v | u), P(v | w))``) and that share a shape in at most
+        5% of the shapes of the rarer one are one part: the one not named after a tag is
+        folded into the other and the tree is taken again
+        (:mod:`~partminer.analysis.alike`). A guitar's body groups, split between `body` and
+        the outer label of a body-shell cluster, become one `body` (docs/analysis.md,
+        "Group labels of one role"). ``folded_labels_`` records what was folded. None or 0:
+        off.
     edge_weight : str
         Beyond the paper: the weight of a parent-child edge in Em and in M's statistics
         (:func:`~partminer.analysis.estep.edge_weights`). ``"one"`` (default) is the paper;
@@ -347,6 +358,7 @@ class PartAnalyzer:
         root_weight: float = 1.0,
         hierarchy_rule: str = "conditional",
         nest_share: float | None = NEST_SHARE,
+        alike_overlap: float | None = ALIKE_OVERLAP,
         edge_weight: str = "one",
         fragments: str = "inherit",
         fragment_min_children: int = FRAGMENT_MIN_CHILDREN,
@@ -397,6 +409,7 @@ class PartAnalyzer:
         self.edge_weight = edge_weight
         self.hierarchy_rule = hierarchy_rule
         self.nest_share = nest_share
+        self.alike_overlap = alike_overlap
         self.fragments = fragments
         self.fragment_min_children = fragment_min_children
         self.tol = tol
@@ -415,7 +428,8 @@ class PartAnalyzer:
         "learning_rate", "center_learning_rate", "m_steps", "warmup_steps", "init_centers",
         "near_groups", "seed_power", "seed_inner_share", "tag_clamp", "d_weight", "center_update", "s_balance", "s_mix", "d_lineage",
         "d_sibling_leaves", "d_sampling", "d_margin", "merge_tagged", "embedding_norm",
-        "linear_skip", "skip_trainable", "skip_init", "standardize", "root_weight", "hierarchy_rule", "nest_share", "edge_weight",
+        "linear_skip", "skip_trainable", "skip_init", "standardize", "root_weight", "hierarchy_rule", "nest_share",
+        "alike_overlap", "edge_weight",
         "fragments", "fragment_min_children", "tol", "n_threads", "random_state",
     )
 
@@ -478,6 +492,9 @@ class PartAnalyzer:
         ns = self.nest_share
         if not (ns is None or (isinstance(ns, (int, float, np.floating)) and 0 <= ns <= 1)):
             raise ConfigError(f"nest_share must be None or a number in [0, 1], got {ns!r}")
+        ao = self.alike_overlap
+        if not (ao is None or (isinstance(ao, (int, float, np.floating)) and 0 <= ao <= 1)):
+            raise ConfigError(f"alike_overlap must be None or a number in [0, 1], got {ao!r}")
         if self.edge_weight not in ("one", "inverse_children"):
             raise ConfigError(f"edge_weight must be 'one' or 'inverse_children', "
                               f"got {self.edge_weight!r}")

@@ -36,6 +36,7 @@ def save_analyzer(model, folder: str | Path) -> Path:
         "cluster_to_label": model.cluster_to_label_.tolist(),
         "nest_outer": (None if getattr(model, "nest_outer_", None) is None
                        else np.asarray(model.nest_outer_).tolist()),
+        "folded_labels": dict(getattr(model, "folded_labels_", {}) or {}),
         "hierarchy": model.hierarchy_.to_dict(),
         "converged": bool(model.converged_),
         "history": model.history_,
@@ -88,6 +89,7 @@ def load_analyzer(cls, folder: str | Path):
     model.hierarchy_ = CanonicalHierarchy.from_dict(meta["hierarchy"])
     outer = meta.get("nest_outer")  # absent in models saved before session 12
     model.nest_outer_ = None if outer is None else np.asarray(outer, np.int64)
+    model.folded_labels_ = dict(meta.get("folded_labels", {}))  # absent before session 13
     model.converged_ = bool(meta.get("converged", False))
     model.history_ = list(meta.get("history", []))
     return model

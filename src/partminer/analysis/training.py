@@ -19,6 +19,7 @@ import numpy as np
 import torch
 
 from ..errors import ConvergenceWarning
+from .alike import merge_alike
 from .embedding import PART_TOWERS, part_embedding
 from .estep import e_step, edge_weight_arg, m_statistics, median_centers, normc, tree_levels
 from .hierarchy import build_hierarchy
@@ -326,10 +327,19 @@ def fit_em(model, feats, si, par, tg, depth, tag_names, D, category):
         merge_tagged=model.merge_tagged, m_bar=m_bar, rule=model.hierarchy_rule,
         node_parent=par, node_shape=si)
     model.nest_outer_ = None
+    model.folded_labels_ = {}
     if model.nest_share and model.hierarchy_rule == "conditional":
         model.hierarchy_, model.nest_outer_ = nest_hierarchy(
-            model.hierarchy_, node_labels(model.labels_cluster_, par, model.cluster_to_label_), par, si, float(model.nest_share), root_weight=model.root_weight,
+            model.hierarchy_, node_labels(model.labels_cluster_, par, model.cluster_to_label_),
+            par, si, float(model.nest_share), root_weight=model.root_weight,
             tag_names=model.tag_names_)
+    if model.alike_overlap and model.hierarchy_rule == "conditional":
+        h, c2l, outer, folded = merge_alike(
+            model.hierarchy_, model.labels_cluster_, par, si, model.cluster_to_label_,
+            model.tag_names_, model.nest_outer_, overlap=float(model.alike_overlap),
+            root_weight=model.root_weight)
+        model.hierarchy_, model.cluster_to_label_, model.nest_outer_ = h, c2l, outer
+        model.folded_labels_ = folded
     model.labels_ = model._node_labels(model.labels_cluster_, par)
     model.converged_ = converged
     model.fit_seconds_ = time.perf_counter() - t0

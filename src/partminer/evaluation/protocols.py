@@ -355,7 +355,9 @@ def ground_truth_evaluation(workspace, data, model, synth_root=None, gt=None) ->
     ground-truth label is defined), ``parent_recovery`` (ground-truth labels that occur in the
     data), ``parent_recovery_oracle`` (the tree step fed the ground-truth labels,
     :func:`oracle_parent_recovery`: the paper's tree at root weights ``"0.1"``, ``"1"`` and
-    the model's, and ``"conditional"``), ``per_label_parent``, ``never_named`` ({label:
+    the model's, and ``"conditional"``), ``per_label_parent``, ``wrong_parents`` ({ground-truth label with a wrong parent:
+    {matched, learned_parent, true_parent, true_parent_matched}}: the learned label matched to
+    it, that label's learned parent, and the label the true parent was matched to), ``never_named`` ({label:
     {found, learned, precision, recall}}), ``never_named_found`` (share), ``input_tag_noise`` (share of the input-tagged nodes whose
     tag is not true of them, :func:`tag_truth`). ``synth_root`` is passed to ``ground_truth``;
     ``gt``, the output of :func:`ground_truth_labels`, skips reading the sidecars again.
@@ -373,11 +375,18 @@ def ground_truth_evaluation(workspace, data, model, synth_root=None, gt=None) ->
     purity = metrics.purity(learned[m], gt_label[m]) if m.any() else float("nan")
     present = np.unique(gt_label[m])
     lp = model.hierarchy_.parent
-    ok = {}
+    ok, wrong = {}, {}
+    lnames = model.hierarchy_.labels
     for g in present.tolist():
         lg, pg = t2l.get(g), int(gt_h.parent[g])
         lpar = 0 if pg == 0 else t2l.get(pg)
         ok[gt_h.labels[g]] = bool(lg is not None and lpar is not None and int(lp[lg]) == lpar)
+        if not ok[gt_h.labels[g]]:  # what the learned tree did instead
+            wrong[gt_h.labels[g]] = {
+                "matched": None if lg is None else lnames[lg],
+                "learned_parent": None if lg is None or int(lp[lg]) < 0 else lnames[int(lp[lg])],
+                "true_parent": gt_h.labels[pg],
+                "true_parent_matched": None if lpar is None else lnames[lpar]}
     oracle = {f"{w:g}": oracle_parent_recovery(gt_label, data.parent, gt_h, w)
               for w in sorted({0.1, 1.0, float(getattr(model, "root_weight", 1.0))})}
     # the conditional tree on the nodes the fit saw (fragments out with fragments="inherit")
@@ -407,6 +416,7 @@ def ground_truth_evaluation(workspace, data, model, synth_root=None, gt=None) ->
         "parent_recovery": float(np.mean(list(ok.values()))) if ok else float("nan"),
         "parent_recovery_oracle": oracle,
         "per_label_parent": ok,
+        "wrong_parents": wrong,
         "never_named": never,
         "never_named_found": (float(np.mean([v["found"] for v in never.values()]))
                               if never else float("nan")),
