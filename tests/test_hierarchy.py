@@ -222,6 +222,23 @@ def test_conditional_rule_a_group_of_one_label_is_not_its_parent():
     assert st.groups.sum() == 0 and hierarchy_parent_conditional(st).tolist() == [-1, 2, 0, 0]
 
 
+def test_conditional_rule_pieces_held_by_a_group_do_not_count():
+    # labels 0 root, 1 body, 2 door, 3 door group. 4 shapes: body -> {group -> 3 doors, door};
+    # 4 flat shapes: two doors under the root. Counting every door, body holds 4 of the 16
+    # doors of its shapes and the root 8 of 24: the root would win. The 12 doors in groups
+    # are pieces of one door each: without them body holds 4 of 4, the root 8 of 12.
+    deep = [(0, -1), (1, 0), (3, 1), (2, 2), (2, 2), (2, 2), (2, 1)]
+    flat = [(0, -1), (2, 0), (2, 0)]
+    label, parent, si = _forest([deep] * 4 + [flat] * 4)
+    st = conditional_statistics(label, parent, si, 4)
+    assert st.C[1, 2] == 4 and st.N[1, 2] == 16 and st.C[0, 2] == 8 and st.N[0, 2] == 24
+    assert st.groups[3, 2] == 4 and st.inner[3] == 4
+    np.testing.assert_array_equal(st.held_by[:, 3], [12, 12, 12, 12])
+    assert hierarchy_parent_conditional(st).tolist() == [-1, 0, 1, 1]
+    # not a group (the guard off): nothing is held, and the group is the doors' parent
+    assert hierarchy_parent_conditional(st, group_share=1.01).tolist() == [-1, 0, 3, 1]
+
+
 @pytest.mark.parametrize("seed", range(40))
 def test_conditional_rule_equals_naive(seed):
     rng = np.random.default_rng(seed)

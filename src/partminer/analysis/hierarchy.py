@@ -287,6 +287,10 @@ class ConditionalStatistics(NamedTuple):
     groups: np.ndarray
     #: ``inner[u]``: nodes labeled ``u`` with at least one child
     inner: np.ndarray
+    #: ``held_by[w, u]``: children labeled ``top[u]`` of the nodes labeled ``u``, in the shapes
+    #: that have a node labeled ``w``, where ``top[u]`` is the label ``v`` that maximises
+    #: ``groups[u, v]`` (the first one on ties); see :func:`hierarchy_parent_conditional`
+    held_by: np.ndarray
 
 
 def conditional_statistics(label, parent, shape_index, n_labels: int) -> ConditionalStatistics:
@@ -325,7 +329,13 @@ def conditional_statistics(label, parent, shape_index, n_labels: int) -> Conditi
     inner_count = np.bincount(label[inner], minlength=L).astype(np.float64)
     grp = inner & (n_children >= 2) & (n_same == n_children)
     groups = count_pairs(label[grp], first[grp], L, L).astype(np.float64)
-    return ConditionalStatistics(C, N, groups, inner_count)
+    # children of a u node labeled u's most frequent group label, per shape
+    top = groups.argmax(axis=1)
+    pu = label[pe]
+    own = ce == top[pu]
+    held_per_shape = count_pairs(shape[pe[own]], pu[own], S, L).astype(np.float64)
+    held_by = present.T.astype(np.float64) @ held_per_shape
+    return ConditionalStatistics(C, N, groups, inner_count, held_by)
 
 
 def hierarchy_parent_conditional(stats: ConditionalStatistics, root_weight: float = 1.0,
@@ -342,7 +352,10 @@ def hierarchy_parent_conditional(stats: ConditionalStatistics, root_weight: floa
     A label of which at least ``group_share`` of the inner nodes hold two or more children,
     all labeled ``v``, is a group of ``v``'s (a "feet" node holding the feet, split from
     ``feet`` by the clustering) and is not offered as ``v``'s parent; a wheel holding one hub
-    is not such a group. The tree is the directed MST of the costs ``−ln(C/N + 1e-6)``
+    is not such a group. The ``v`` nodes such a group label holds are pieces of one ``v``
+    (a door made of door panels), not parts of their own: they are taken out of ``N[:, v]``
+    (``held_by``; since session 13), so that ``v``'s parent is decided by the ``v`` nodes that
+    are not pieces. The tree is the directed MST of the costs ``−ln(C/N + 1e-6)``
     rooted at label 0; ``root_weight`` scales the root's row as in
     :func:`hierarchy_parent_from_m`. Right parents with the ground-truth labels of the nine
     synthetic categories (500 shapes, fragments left out): 0.80 with the paper's rule, 0.98
@@ -350,13 +363,18 @@ def hierarchy_parent_conditional(stats: ConditionalStatistics, root_weight: floa
 
     Returns (L,) parent labels, ``-1`` for the root.
     """
-    C, N, groups, inner = (np.asarray(a, np.float64) for a in stats)
+    C, N, groups, inner, held_by = (np.asarray(a, np.float64) for a in stats)
     if C.shape != N.shape or C.ndim != 2 or C.shape[0] != C.shape[1]:
         raise ValueError(f"C and N must be square and of one shape, got {C.shape}, {N.shape}")
-    share = np.divide(C, N, out=np.zeros_like(C), where=N > 0) + 1e-6
     top = groups.argmax(axis=1)
     u = np.flatnonzero((inner > 0) & (groups[np.arange(len(C)), top] >= group_share * inner))
     u = u[u > 0]
+    # the v nodes held by a group of v's: pieces, not counted among the v parts
+    held = np.zeros_like(C)
+    for k in u.tolist():
+        held[:, top[k]] += held_by[:, k]
+    n = np.maximum(N - held, C)
+    share = np.divide(C, n, out=np.zeros_like(C), where=n > 0) + 1e-6
     share[u, top[u]] = 1e-6  # a group of v's is not v's parent
     return _tree_of_weights(share, root_weight)
 
@@ -367,6 +385,7 @@ def hierarchy_parent_conditional_naive(label, parent, shape_index, n_labels,
     node by node and shape by shape; returns ``(parent labels, ConditionalStatistics)``."""
     L = int(n_labels)
     C, N, groups, inner = np.zeros((L, L)), np.zeros((L, L)), np.zeros((L, L)), np.zeros(L)
+    held_by = np.zeros((L, L))
     ok = [parent[i] >= 0 and label[i] >= 0 and label[parent[i]] >= 0 for i in range(len(label))]
     for i in range(len(label)):
         if ok[i]:
@@ -376,6 +395,7 @@ def hierarchy_parent_conditional_naive(label, parent, shape_index, n_labels,
             inner[int(label[i])] += 1
             if len(kids) >= 2 and len(set(kids)) == 1:
                 groups[int(label[i]), kids[0]] += 1
+    top = [min(k for k in range(L) if groups[u, k] == groups[u].max()) for u in range(L)]
     for s in {int(x) for x in shape_index}:
         nodes = [i for i in range(len(label)) if int(shape_index[i]) == s]
         have = {0} | {int(label[i]) for i in nodes if parent[i] >= 0 and label[i] >= 0}
@@ -383,17 +403,22 @@ def hierarchy_parent_conditional_naive(label, parent, shape_index, n_labels,
             if parent[i] >= 0 and label[i] >= 0:
                 for u in have:
                     N[u, int(label[i])] += 1
+            if ok[i] and int(label[i]) == top[int(label[parent[i]])]:
+                for w in have:
+                    held_by[w, int(label[parent[i]])] += 1
+    group = [u > 0 and inner[u] > 0 and groups[u, top[u]] >= group_share * inner[u] for u in range(L)]
     W = np.full((L, L), np.inf)
     for u in range(L):
         for v in range(L):
-            share = (C[u, v] / N[u, v] if N[u, v] > 0 else 0.0) + 1e-6
-            first_max = min(k for k in range(L) if groups[u, k] == groups[u].max())
-            if u > 0 and inner[u] > 0 and v == first_max and groups[u, v] >= group_share * inner[u]:
+            held = sum(held_by[u, k] for k in range(L) if group[k] and top[k] == v)
+            n = max(N[u, v] - held, C[u, v])
+            share = (C[u, v] / n if n > 0 else 0.0) + 1e-6
+            if group[u] and v == top[u]:
                 share = 1e-6
             if u == 0:
                 share *= root_weight
             W[u, v] = -np.log(share)
-    return directed_mst(W, root=0), ConditionalStatistics(C, N, groups, inner)
+    return directed_mst(W, root=0), ConditionalStatistics(C, N, groups, inner, held_by)
 
 
 def assign_tags(counts) -> dict[int, int]:
