@@ -89,7 +89,8 @@ def run_cell(ws_path: str, synth: str, n: int, epochs: int, seed: int, overrides
             normc(m_bar, model.eps), model.labels_cluster_[keep] if cond else model.labels_cluster_,
             tags[keep] if cond else tags, model.tag_names_,
             root_weight=model.root_weight, merge_tagged=merge, m_bar=m_bar,
-            rule=model.hierarchy_rule, node_parent=fit_parent, node_shape=fit_shape)
+            rule=model.hierarchy_rule, node_parent=fit_parent, node_shape=fit_shape,
+            tree_exclude=model._tree_excluded(fit_parent) if cond else None)
         model.nest_outer_ = None  # these variants of the tree leave the nesting split out
         model.labels_ = node_labels(model.labels_cluster_, data.parent, model.cluster_to_label_)
         return P.ground_truth_evaluation(ws, data, model, gt=gt)

@@ -135,7 +135,7 @@ def test_fold_labels_by_hand():
 
 
 def test_merge_alike_takes_the_tree_again():
-    lab, par, si = _forest([1, 1, 1, 2, 2, 2])
+    lab, par, si = _forest([1] * 30 + [2] * 30)  # enough shapes against the tree's prior
     # clusters 0..4 -> labels 1..5 (roots: cluster -1)
     cluster = np.where(par >= 0, lab - 1, -1)
     flat = CanonicalHierarchy(NAMES, [-1, 0, 0, 0, 0, 0])

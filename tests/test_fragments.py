@@ -4,6 +4,7 @@ hubs labeled exactly."""
 
 from __future__ import annotations
 
+import json
 import sys
 import warnings
 from pathlib import Path
@@ -36,6 +37,18 @@ def test_fragment_nodes_exact():
     assert np.flatnonzero(fragment_nodes(par, 5)).tolist() == [3, 4, 5, 6, 7]
     assert np.flatnonzero(fragment_nodes(par, 2)).tolist() == [3, 4, 5, 6, 7, 9, 10]
     assert not fragment_nodes(par, 6).any()
+
+
+def test_fragment_nodes_of_a_soup_under_the_root():
+    # shape 2: 19 > {20 > {21, 22}, 23, 24, 25}: the root holds three leaves and a group
+    par = np.concatenate([_forest(), [-1, 19, 20, 20, 19, 19, 19]])
+    assert np.flatnonzero(fragment_nodes(par, 5)).tolist() == [3, 4, 5, 6, 7]
+    # a root with five leaf children (shape 1) or three (shape 2) holds a soup at 5 / 3
+    assert np.flatnonzero(fragment_nodes(par, 5, root_min_children=5)).tolist() == [
+        3, 4, 5, 6, 7, 14, 15, 16, 17, 18]
+    assert np.flatnonzero(fragment_nodes(par, 5, root_min_children=3)).tolist() == [
+        3, 4, 5, 6, 7, 14, 15, 16, 17, 18, 23, 24, 25]
+    assert np.flatnonzero(fragment_nodes(par, 5, root_min_children=6)).tolist() == [3, 4, 5, 6, 7]
 
 
 def _hierarchy():
@@ -71,6 +84,11 @@ def test_fragment_proba_equals_loop():
     assert set(np.flatnonzero(fast[1] > 0)) == {3, 4}
     # a container in a pruned cluster: any labeled cluster, never the pruned one
     assert fast[2, 6] == 0 and (fast[2, :6] > 0).all()
+    # a soup under the root (container -1): the same
+    cont[3] = -1
+    fast = fragment_proba(dist, cont, c2l, h, 0.1)
+    np.testing.assert_allclose(fast, fragment_proba_naive(dist, cont, c2l, h, 0.1), atol=1e-12)
+    assert fast[3, 6] == 0 and (fast[3, :6] > 0).all()
 
 
 def _exploded_toy(n_shapes=40, seed=0, n_frag=8):
@@ -125,9 +143,78 @@ def test_exploded_toy_fragments_take_their_container_label():
     assert all(pred[i] == expect[t] for i, t in enumerate(ty2))
 
 
+def _soup_toy(n_shapes=40, seed=0, n_patches=100):
+    """The toy repository with, in every fifth shape, ``n_patches`` leaf patches under the
+    root: noisy copies of that shape's body (even patches) and of a wheel (odd ones)."""
+    feats, si, par, tg, typ = toy_repository(n_shapes, seed=seed)
+    rng = np.random.default_rng(seed + 200)
+    rows = {g: [v] for g, v in feats.items()}
+    si_l, par_l, tg_l, typ_l = [si], [par], [tg], [typ]
+    for s in range(0, n_shapes, 5):
+        root = int(np.flatnonzero((si == s) & (par < 0))[0])
+        src = {1: int(np.flatnonzero((si == s) & (typ == 1))[0]),
+               3: int(np.flatnonzero((si == s) & (typ == 3))[0])}
+        for k in range(n_patches):
+            t = 1 if k % 2 == 0 else 3
+            for g in DIMS:
+                rows[g].append((feats[g][src[t]] + rng.normal(0, 0.05, DIMS[g])).astype(np.float32)[None])
+            si_l.append([s])
+            par_l.append([root])
+            tg_l.append([-1])
+            typ_l.append([t])
+    feats = {g: np.concatenate(v) for g, v in rows.items()}
+    si, par, tg, typ = (np.concatenate(a) for a in (si_l, par_l, tg_l, typ_l))
+    order = np.argsort(si, kind="stable")
+    pos = np.empty_like(order)
+    pos[order] = np.arange(len(order))
+    par = np.where(par >= 0, pos[np.maximum(par, 0)], -1)[order]
+    return {g: v[order] for g, v in feats.items()}, si[order], par, tg[order], typ[order]
+
+
+def test_a_soup_under_the_root_left_out_of_the_em_takes_the_nearest_centre(tmp_path):
+    feats, si, par, tg, typ = _soup_toy()
+    a = PartAnalyzer(n_clusters=4, random_state=0, n_epochs=20, n_pairs=4000, m_steps=3,
+                     root_soup="inherit")
+    assert a.root_soup_min_children == 100
+    frag = a._fragments(par)
+    assert frag.sum() == 8 * 100 and (par[frag] >= 0).all()
+    assert (par[par[frag]] < 0).all()  # all of them children of a root
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        a.fit(feats, si, par, tg, TOY_TAGS)
+    assert a.n_fragments_ == 800
+    names = np.array(a.hierarchy_.labels)
+    spoiler = [n for n in names if n.startswith("cluster_")]
+    assert len(spoiler) == 1
+    expect = {0: "root", 1: "body", 2: spoiler[0], 3: "wheel", 4: "hub"}
+    got = names[a.labels_]
+    assert all(got[i] == expect[t] for i, t in enumerate(typ))
+    f2, s2, p2, _, ty2 = _soup_toy(6, seed=5)
+    pred = names[a.predict(f2, s2, p2)]
+    assert all(pred[i] == expect[t] for i, t in enumerate(ty2))
+    # by default the soups are in the EM, and out of the tree's counts only
+    assert not PartAnalyzer()._fragments(par).any()
+    np.testing.assert_array_equal(PartAnalyzer()._tree_excluded(par), frag)
+    assert PartAnalyzer(root_soup="keep")._tree_excluded(par) is None
+    # saved and loaded: the same; a model saved before session 13 (no such key) counts the
+    # soups in the tree, as it did
+    a.save(tmp_path / "m")
+    np.testing.assert_array_equal(PartAnalyzer.load(tmp_path / "m").predict(f2, s2, p2),
+                                  a.predict(f2, s2, p2))
+    doc = json.loads((tmp_path / "m" / "model.json").read_text())
+    del doc["config"]["root_soup"], doc["folded_labels"]
+    (tmp_path / "m" / "model.json").write_text(json.dumps(doc))
+    old = PartAnalyzer.load(tmp_path / "m")
+    assert old.root_soup == "keep" and old.folded_labels_ == {}
+
+
 def test_fragments_parameter_is_checked():
     feats, si, par, tg, _ = toy_repository(4, seed=1)
     with pytest.raises(ConfigError, match="fragments"):
         PartAnalyzer(fragments="drop").fit(feats, si, par, tg, TOY_TAGS)
     with pytest.raises(ConfigError, match="fragment_min_children"):
         PartAnalyzer(fragments="inherit", fragment_min_children=1).fit(feats, si, par, tg, TOY_TAGS)
+    with pytest.raises(ConfigError, match="root_soup"):
+        PartAnalyzer(root_soup="drop").fit(feats, si, par, tg, TOY_TAGS)
+    with pytest.raises(ConfigError, match="root_soup_min_children"):
+        PartAnalyzer(root_soup_min_children=1.5).fit(feats, si, par, tg, TOY_TAGS)

@@ -200,7 +200,10 @@ def test_conditional_rule_counts_only_shapes_that_have_the_parent():
                                          [0, 4, 10, 10]])
     np.testing.assert_array_equal(st.inner, [10, 4, 0, 0])
     np.testing.assert_array_equal(st.groups, np.zeros((4, 4)))  # body holds roof and door
-    assert hierarchy_parent_conditional(st).tolist() == [-1, 0, 1, 1]
+    assert hierarchy_parent_conditional(st, prior=0).tolist() == [-1, 0, 1, 1]
+    assert hierarchy_parent_conditional(st).tolist() == [-1, 0, 1, 1]  # 0.4 prior parts
+    # with a prior of 10 root-hung roofs and doors (1 per shape) body's 4 shapes are too few
+    assert hierarchy_parent_conditional(st, prior=1.0).tolist() == [-1, 0, 0, 0]
     from partminer.analysis.estep import normc
     assert hierarchy_parent_from_m(normc(st.C)).tolist() == [-1, 0, 0, 0]  # the paper's rule
 
@@ -214,12 +217,12 @@ def test_conditional_rule_a_group_of_one_label_is_not_its_parent():
     label, parent, si = _forest([grouped] * 5 + [flat] * 5)
     st = conditional_statistics(label, parent, si, 4)
     assert st.groups[2, 1] == 5 and st.inner[2] == 5 and st.groups.sum() == 5
-    assert hierarchy_parent_conditional(st).tolist() == [-1, 0, 0, 0]
-    assert hierarchy_parent_conditional(st, group_share=1.01).tolist() == [-1, 2, 0, 0]
+    assert hierarchy_parent_conditional(st, prior=0).tolist() == [-1, 0, 0, 0]
+    assert hierarchy_parent_conditional(st, group_share=1.01, prior=0).tolist() == [-1, 2, 0, 0]
     # a wheel (2) holding one hub (1) in every shape is the hub's parent, not a group of hubs
     label, parent, si = _forest([[(0, -1), (2, 0), (1, 1), (3, 0)]] * 4 + [flat] * 2)
     st = conditional_statistics(label, parent, si, 4)
-    assert st.groups.sum() == 0 and hierarchy_parent_conditional(st).tolist() == [-1, 2, 0, 0]
+    assert st.groups.sum() == 0 and hierarchy_parent_conditional(st, prior=0).tolist() == [-1, 2, 0, 0]
 
 
 def test_conditional_rule_pieces_held_by_a_group_do_not_count():
@@ -234,9 +237,28 @@ def test_conditional_rule_pieces_held_by_a_group_do_not_count():
     assert st.C[1, 2] == 4 and st.N[1, 2] == 16 and st.C[0, 2] == 8 and st.N[0, 2] == 24
     assert st.groups[3, 2] == 4 and st.inner[3] == 4
     np.testing.assert_array_equal(st.held_by[:, 3], [12, 12, 12, 12])
-    assert hierarchy_parent_conditional(st).tolist() == [-1, 0, 1, 1]
+    assert hierarchy_parent_conditional(st, prior=0).tolist() == [-1, 0, 1, 1]
     # not a group (the guard off): nothing is held, and the group is the doors' parent
-    assert hierarchy_parent_conditional(st, group_share=1.01).tolist() == [-1, 0, 3, 1]
+    assert hierarchy_parent_conditional(st, group_share=1.01, prior=0).tolist() == [-1, 0, 3, 1]
+
+
+def test_conditional_rule_prior_hangs_thin_evidence_from_the_root():
+    # 41 shapes body -> roof, 60 flat: the prior is 0.04 x 101 = 4.04 root-hung roofs, body's
+    # share 41 / 45.04 = 0.91, the root's 64.04 / 105.04 = 0.61; at a prior of 1 per shape
+    # (101 roofs) 41 / 142 against 161 / 202.
+    deep = [(0, -1), (1, 0), (2, 1)]
+    flat = [(0, -1), (2, 0)]
+    label, parent, si = _forest([deep] * 41 + [flat] * 60)
+    st = conditional_statistics(label, parent, si, 3)
+    assert st.n_shapes == 101
+    assert hierarchy_parent_conditional(st).tolist() == [-1, 0, 1]
+    assert hierarchy_parent_conditional(st, prior=1.0).tolist() == [-1, 0, 0]
+    # 2 of 100 shapes with a body: without the prior its share is 1 against the root's 0.98;
+    # with it 2 / 6 against 102 / 104
+    label, parent, si = _forest([deep] * 2 + [flat] * 98)
+    st = conditional_statistics(label, parent, si, 3)
+    assert hierarchy_parent_conditional(st).tolist() == [-1, 0, 0]
+    assert hierarchy_parent_conditional(st, prior=0).tolist() == [-1, 0, 1]
 
 
 @pytest.mark.parametrize("seed", range(40))
@@ -254,17 +276,19 @@ def test_conditional_rule_equals_naive(seed):
     si = si * 7 + 3  # any shape ids
     rw = [1.0, 0.5][seed % 2]
     st = conditional_statistics(label, parent, si, L)
-    want, ref = hierarchy_parent_conditional_naive(label, parent, si, L, rw)
+    prior = [None, 0.0, 0.5][seed % 3]
+    want, ref = hierarchy_parent_conditional_naive(label, parent, si, L, rw, prior=prior)
     for a, b in zip(st, ref):
         np.testing.assert_array_equal(a, b)
-    np.testing.assert_array_equal(hierarchy_parent_conditional(st, rw), want)
+    np.testing.assert_array_equal(hierarchy_parent_conditional(st, rw, prior=prior), want)
 
 
 def test_build_hierarchy_conditional_rule():
-    # clusters 0 body, 1 roof, 2 door: the deep/flat collection of the test above
+    # clusters 0 body, 1 roof, 2 door: the deep/flat collection of the test above, 50 + 50
+    # shapes (body holds 50 of 50 roofs, the root 50 of 100)
     deep = [(0, -1), (1, 0), (2, 1), (3, 1)]
     flat = [(0, -1), (2, 0), (3, 0)]
-    label, parent, si = _forest([deep] * 4 + [flat] * 6)
+    label, parent, si = _forest([deep] * 50 + [flat] * 50)
     node_cluster = np.where(parent >= 0, label - 1, -1)
     node_tag = np.where(label == 2, 1, -1)
     M = np.full((4, 4), 1e-6)
@@ -273,6 +297,21 @@ def test_build_hierarchy_conditional_rule():
     assert h.labels == ["root", "cluster_0", "roof", "cluster_2"]
     assert h.parent.tolist() == [-1, 0, 1, 1]
     np.testing.assert_array_equal(c2l, [1, 2, 3])
+    # 350 more flat shapes: the root holds 400 of 450 roofs, with the prior of 0.04 x 450 = 18
+    # roofs (400 + 18) / 468 = 0.89 > 50 / 68 ...
+    label2, parent2, si2 = _forest([deep] * 50 + [flat] * 400)
+    nc2 = np.where(parent2 >= 0, label2 - 1, -1)
+    tg2 = np.where(label2 == 2, 1, -1)
+    h2, _, _ = build_hierarchy(M, nc2, tg2, ["body", "roof"], rule="conditional",
+                               node_parent=parent2, node_shape=si2)
+    assert h2.parent.tolist() == [-1, 0, 0, 0]
+    # ... unless their roofs and doors are left out of the tree's counts (a soup's leaves):
+    # the naming still counts them (the roof tag names cluster 1)
+    out = (parent2 >= 0) & (si2 >= 50)
+    h3, _, _ = build_hierarchy(M, nc2, tg2, ["body", "roof"],
+                               rule="conditional", node_parent=parent2, node_shape=si2,
+                               tree_exclude=out)
+    assert h3.parent.tolist() == [-1, 0, 1, 1] and h3.labels == h2.labels
     with pytest.raises(ValueError, match="node_parent"):
         build_hierarchy(M, node_cluster, node_tag, ["body", "roof"], rule="conditional")
     with pytest.raises(ValueError, match="rule"):

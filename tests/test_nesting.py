@@ -104,12 +104,13 @@ def test_nested_share_equals_loop(seed):
 
 
 def test_nest_hierarchy_puts_the_outer_label_above_its_parts():
-    # three shapes with a seat group (seat surface + frame), one with a plain seat
-    par = np.array([-1, 0, 1, 1, 0] * 3 + [-1, 0, 0])
-    par[5:15] += np.repeat([5, 10], 5) * (par[5:15] >= 0)
-    par[15:] += 15 * (par[15:] >= 0)
-    lab = np.array([0, 1, 1, 2, 3] * 3 + [0, 1, 3])
-    si = np.repeat([0, 1, 2, 3], [5, 5, 5, 3])
+    # 30 shapes with a seat group (seat surface + frame), 10 with a plain seat (enough
+    # shapes against the prior of the conditional tree)
+    grouped, plain = np.array([-1, 0, 1, 1, 0]), np.array([-1, 0, 0])
+    par = np.concatenate([np.where(grouped >= 0, grouped + 5 * s, -1) for s in range(30)]
+                         + [np.where(plain >= 0, plain + 150 + 3 * s, -1) for s in range(10)])
+    lab = np.array([0, 1, 1, 2, 3] * 30 + [0, 1, 3] * 10)
+    si = np.repeat(np.arange(40), [5] * 30 + [3] * 10)
     flat = CanonicalHierarchy(["root", "seat", "cluster_1", "leg"], [-1, 0, 0, 0])
     h, outer = nest_hierarchy(flat, lab, par, si, share=0.25, min_shapes=3)
     np.testing.assert_array_equal(outer, [-1, 4, -1, -1])

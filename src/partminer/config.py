@@ -395,6 +395,11 @@ class AnalysisConfig(StageConfig):
     #: afterwards ("fit" = every node in the EM, the paper)
     fragments: str = "inherit"
     fragment_min_children: int = 8
+    #: beyond the paper: the leaves of a root with at least root_soup_min_children leaf children
+    #: (a polygon soup exported flat) are left out of the tree's counts ("tree"), counted
+    #: ("keep", until session 13) or also left out of the EM ("inherit"; analysis/fragments.py)
+    root_soup: str = "tree"
+    root_soup_min_children: int = 100
     #: relative change of the per-epoch objective below which the fit counts as converged
     tol: float = 1e-2
     #: torch threads during the fit (None = torch's default; 1 is fastest on a shared 2-core box)

@@ -82,6 +82,11 @@ def _padded(outer, n: int) -> np.ndarray:
     return out
 
 
+def _two_tags(tags_of, a: int, b: int) -> bool:
+    """Whether labels ``a`` and ``b`` stand for two different tags."""
+    return tags_of[a] is not None and tags_of[b] is not None and tags_of[a] != tags_of[b]
+
+
 def _survivor_order(names, tags_of, nodes):
     """Sort key of a label as a survivor: named after a tag, standing for one, larger."""
     return lambda u: (tags_of[u] is not None and names[u] == tags_of[u],
@@ -128,7 +133,7 @@ def alike_merges(label, parent, shape_index, names, tags_of, outer=None,
     key = _survivor_order(names, tags_of, nodes)
     for _, u, w in pairs:
         a, b = int(root[u]), int(root[w])
-        if a == b or (tags_of[a] is not None and tags_of[b] is not None and tags_of[a] != tags_of[b]):
+        if a == b or _two_tags(tags_of, a, b):
             continue
         keep, drop = (a, b) if key(a) >= key(b) else (b, a)
         if split[drop]:
@@ -155,7 +160,8 @@ def alike_merges_naive(label, parent, shape_index, names, tags_of, outer=None,
             shapes[label[i]].add(int(shape_index[i]))
         if parent[i] >= 0 and label[parent[i]] >= 0:
             kids[label[parent[i]]].append(int(label[i]))
-    prof = {u: {v: kids[u].count(v) / len(kids[u]) for v in set(kids[u])} for u in range(L) if kids[u]}
+    prof = {u: {v: kids[u].count(v) / len(kids[u]) for v in set(kids[u])}
+            for u in range(L) if kids[u]}
     group = [u for u in range(1, L) if count[u] and len(kids[u]) >= min_children * count[u]
              and len(shapes[u]) >= max(1, min_shapes)]
     pairs = []
@@ -171,7 +177,7 @@ def alike_merges_naive(label, parent, shape_index, names, tags_of, outer=None,
     key = _survivor_order(names, tags_of, count)
     for _, u, w in sorted(pairs):
         a, b = rep[u], rep[w]
-        if a == b or (tags_of[a] is not None and tags_of[b] is not None and tags_of[a] != tags_of[b]):
+        if a == b or _two_tags(tags_of, a, b):
             continue
         keep, drop = (a, b) if key(a) >= key(b) else (b, a)
         if split[drop]:
@@ -207,7 +213,8 @@ def fold_labels(hierarchy, into, cluster_to_label, outer=None):
 
 
 def merge_alike(hierarchy, node_cluster, parent, shape_index, cluster_to_label, tag_names,
-                outer=None, overlap: float = ALIKE_OVERLAP, root_weight: float = 1.0):
+                outer=None, overlap: float = ALIKE_OVERLAP, root_weight: float = 1.0,
+                exclude=None):
     """The hierarchy with the group labels of one role folded together
     (:func:`alike_merges`) and the tree taken again by the conditional rule.
 
@@ -222,6 +229,8 @@ def merge_alike(hierarchy, node_cluster, parent, shape_index, cluster_to_label, 
     tag_names : sequence of str
     outer : (L,) int, optional
         The nest split's outer labels.
+    exclude : (N,) bool, optional
+        Nodes left out of the counts (as ``-1`` labels: the soups under the root).
 
     Returns
     -------
@@ -233,14 +242,18 @@ def merge_alike(hierarchy, node_cluster, parent, shape_index, cluster_to_label, 
     from .nesting import label_tags, node_labels
 
     names = hierarchy.labels
-    label = node_labels(node_cluster, parent, cluster_to_label, outer)
+    def labels(c2l, out):
+        lab = node_labels(node_cluster, parent, c2l, out)
+        return lab if exclude is None else np.where(exclude, -1, lab)
+
+    label = labels(cluster_to_label, outer)
     into = alike_merges(label, parent, shape_index, names, label_tags(names, tag_names, outer),
                         outer, overlap=overlap)
     folded = {names[u]: names[int(into[u])] for u in np.flatnonzero(into != np.arange(len(into)))}
     if not folded:
         return hierarchy, cluster_to_label, outer, folded
     new_names, cluster, c2l, out, _ = fold_labels(hierarchy, into, cluster_to_label, outer)
-    lab = node_labels(node_cluster, parent, c2l, out)
+    lab = labels(c2l, out)
     tree = hierarchy_parent_conditional(
         conditional_statistics(lab, parent, shape_index, len(new_names)), root_weight)
     return CanonicalHierarchy(new_names, tree, cluster), c2l, out, folded

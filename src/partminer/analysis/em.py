@@ -53,7 +53,9 @@ from .estep import (  # noqa: F401  (re-exported: public kernels of this module)
     _depth_of, e_objective, e_step, e_step_naive, e_terms, edge_weight_arg, edge_weights,
     m_statistics, median_centers, normc, optimal_m, tree_levels,
 )
-from .fragments import FRAGMENT_MIN_CHILDREN, fragment_nodes, fragment_proba
+from .fragments import (
+    FRAGMENT_MIN_CHILDREN, ROOT_SOUP_MIN_CHILDREN, fragment_nodes, fragment_proba, root_soup_leaves,
+)
 from .hierarchy import ROOT
 from .inputs import check_part_inputs  # noqa: F401  (re-exported)
 from .inputs import column_mean_std as _column_mean_std  # noqa: F401
@@ -306,6 +308,18 @@ class PartAnalyzer:
         every node in the EM (the paper).
     fragment_min_children : int
         The smallest number of leaf children that makes a node an exploded part (default 8).
+    root_soup : "tree", "keep" or "inherit"
+        Beyond the paper: what becomes of the leaves of a *soup under the root* (a root with
+        at least ``root_soup_min_children`` leaf children: a polygon soup exported flat, one
+        node per patch; 2-4% of the synthetic shapes, 10-25% of their nodes). ``"tree"``
+        (default since session 13): fitted and labeled like any node, but left out of the
+        counts of the conditional tree, the nest split and the fold, where a rim's patches
+        under the root would count as rims without a wheel. ``"keep"``: counted (until
+        session 13). ``"inherit"``: also left out of the EM, as fragments that take the
+        nearest centre among all labeled clusters (with ``fragments="inherit"``; measured
+        worse: docs/analysis.md, "Soups under the root").
+    root_soup_min_children : int
+        The smallest number of leaf children that makes a root hold a soup (default 100).
     n_threads : int or None
         ``torch.set_num_threads`` and numpy's BLAS threads (threadpoolctl) during fit (default 1: fastest on a shared 2-core machine;
         None: leave torch's setting).
@@ -362,6 +376,8 @@ class PartAnalyzer:
         edge_weight: str = "one",
         fragments: str = "inherit",
         fragment_min_children: int = FRAGMENT_MIN_CHILDREN,
+        root_soup: str = "tree",
+        root_soup_min_children: int = ROOT_SOUP_MIN_CHILDREN,
         tol: float = 1e-2,
         n_threads: int | None = 1,
         random_state: int | None = 0,
@@ -412,6 +428,8 @@ class PartAnalyzer:
         self.alike_overlap = alike_overlap
         self.fragments = fragments
         self.fragment_min_children = fragment_min_children
+        self.root_soup = root_soup
+        self.root_soup_min_children = root_soup_min_children
         self.tol = tol
         self.n_threads = n_threads
         self.random_state = random_state
@@ -430,7 +448,7 @@ class PartAnalyzer:
         "d_sibling_leaves", "d_sampling", "d_margin", "merge_tagged", "embedding_norm",
         "linear_skip", "skip_trainable", "skip_init", "standardize", "root_weight", "hierarchy_rule", "nest_share",
         "alike_overlap", "edge_weight",
-        "fragments", "fragment_min_children", "tol", "n_threads", "random_state",
+        "fragments", "fragment_min_children", "root_soup", "root_soup_min_children", "tol", "n_threads", "random_state",
     )
 
     def get_params(self, deep: bool = True) -> dict[str, Any]:
@@ -486,6 +504,11 @@ class PartAnalyzer:
                 and self.fragment_min_children >= 2):
             raise ConfigError(f"fragment_min_children must be an integer >= 2, "
                               f"got {self.fragment_min_children!r}")
+        if self.root_soup not in ("tree", "keep", "inherit"):
+            raise ConfigError(f"root_soup must be 'tree', 'keep' or 'inherit', got {self.root_soup!r}")
+        rm = self.root_soup_min_children
+        if not (isinstance(rm, (int, np.integer)) and rm >= 2):
+            raise ConfigError(f"root_soup_min_children must be an integer >= 2, got {rm!r}")
         if self.hierarchy_rule not in ("paper", "conditional"):
             raise ConfigError(f"hierarchy_rule must be 'paper' or 'conditional', "
                               f"got {self.hierarchy_rule!r}")
@@ -676,7 +699,16 @@ class PartAnalyzer:
         """(N,) bool: the nodes left out of the EM (``fragments="inherit"``), else all False."""
         if self.fragments != "inherit":
             return np.zeros(len(par), bool)
-        return fragment_nodes(par, self.fragment_min_children)
+        soup = getattr(self, "root_soup", "keep") == "inherit"
+        return fragment_nodes(par, self.fragment_min_children,
+                              self.root_soup_min_children if soup else None)
+
+    def _tree_excluded(self, par) -> np.ndarray | None:
+        """(N,) bool: the nodes left out of the tree's counts (``root_soup="tree"``), or None."""
+        if getattr(self, "root_soup", "keep") != "tree":
+            return None
+        out = root_soup_leaves(par, self.root_soup_min_children)
+        return out if out.any() else None
 
     def _label_fragments(self, feats, par, keep, frag):
         """Extend ``proba_``, ``labels_cluster_`` and ``labels_`` of a fit on the rows ``keep``
@@ -699,7 +731,8 @@ class PartAnalyzer:
         fx = self._embed(feats, rows)  # in chunks: no copy of the fragments' features
         centers = torch.from_numpy(np.asarray(self.cluster_centers_, np.float32))
         dist = self._dist(fx, centers)[:, 1:]
-        P[rows] = fragment_proba(dist, P[par[rows]].argmax(1), self.cluster_to_label_,
+        container = np.where(par[par[rows]] >= 0, P[par[rows]].argmax(1), -1)  # -1: a root
+        P[rows] = fragment_proba(dist, container, self.cluster_to_label_,
                                  self.hierarchy_, self.lambda_c)
         return P
 

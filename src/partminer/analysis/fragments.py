@@ -9,7 +9,15 @@ is then labeled from its container: the container's own label, or, when that lab
 children in the learned canonical hierarchy (a wheel exploded into tire and rim patches),
 the nearest centre among that label and its children.
 
+A root with hundreds of leaf children is a polygon soup exported flat (one node per patch
+under the root; 2-4% of the synthetic shapes, but 10-25% of their nodes). Such patches hang
+from the root whatever part they belong to, so ``PartAnalyzer(root_soup="tree")`` (the
+default) leaves them out of the counts of the canonical tree (:func:`root_soup_leaves`);
+``root_soup="inherit"`` leaves them out of the EM as well, as fragments that, having no
+container part, each take the nearest centre among all labeled clusters (measured worse).
+
 * :func:`fragment_nodes`: which nodes are fragments;
+* :func:`root_soup_leaves`: the leaves of a soup under the root;
 * :func:`fragment_proba`: their label probabilities from their containers' clusters.
 """
 
@@ -20,12 +28,18 @@ import numpy as np
 #: an inner, non-root node with at least this many children, all of them leaves, is an
 #: exploded part and its children are its fragments
 FRAGMENT_MIN_CHILDREN = 8
+#: a root with at least this many leaf children holds a polygon soup (one node per patch):
+#: those leaves are fragments too (a flat export of a car puts at most ~90 parts under the
+#: root in the synthetic repositories, a soup hundreds of patches)
+ROOT_SOUP_MIN_CHILDREN = 100
 
 
-def fragment_nodes(parent, min_children: int = FRAGMENT_MIN_CHILDREN) -> np.ndarray:
+def fragment_nodes(parent, min_children: int = FRAGMENT_MIN_CHILDREN,
+                   root_min_children: int | None = None) -> np.ndarray:
     """(n,) bool: the leaf children of every non-root node that has ``min_children`` or more
-    children, all of them leaves. A root's children are never fragments (a flat export puts
-    every part under the root)."""
+    children, all of them leaves. A root's children are fragments only when it has
+    ``root_min_children`` or more *leaf* children (a polygon soup exported flat; None: never,
+    since a flat export puts every part under the root); then all its leaf children are."""
     parent = np.asarray(parent, np.int64)
     n = len(parent)
     nr = parent >= 0
@@ -33,7 +47,23 @@ def fragment_nodes(parent, min_children: int = FRAGMENT_MIN_CHILDREN) -> np.ndar
     leaf = n_children == 0
     n_inner_children = np.bincount(parent[nr & ~leaf], minlength=n)
     container = nr & (n_children >= min_children) & (n_inner_children == 0)
-    return nr & container[np.maximum(parent, 0)]
+    out = nr & container[np.maximum(parent, 0)]
+    if root_min_children is not None:
+        out |= root_soup_leaves(parent, root_min_children)
+    return out
+
+
+def root_soup_leaves(parent, min_children: int = ROOT_SOUP_MIN_CHILDREN) -> np.ndarray:
+    """(n,) bool: the leaf children of every root with ``min_children`` or more leaf
+    children (a polygon soup exported flat)."""
+    parent = np.asarray(parent, np.int64)
+    n = len(parent)
+    nr = parent >= 0
+    n_children = np.bincount(parent[nr], minlength=n)
+    leaf = n_children == 0
+    n_leaf_children = np.bincount(parent[nr & leaf], minlength=n)
+    soup = ~nr & (n_leaf_children >= min_children)
+    return nr & leaf & soup[np.maximum(parent, 0)]
 
 
 def candidate_clusters(cluster_to_label, hierarchy) -> np.ndarray:
@@ -56,16 +86,18 @@ def fragment_proba(dist, container_cluster, cluster_to_label, hierarchy, lam_c) 
     """(m, D) label probabilities of m fragments: ``softmax(−λc ||f(x) − c_k||₁)`` over the
     candidate clusters of each fragment's container (:func:`candidate_clusters`), zero
     elsewhere. ``dist`` (m, D): L1 distances to the centres; ``container_cluster`` (m,): the
-    argmax cluster of each fragment's container."""
+    argmax cluster of each fragment's container, ``-1`` for a root (a soup under the root:
+    any labeled cluster)."""
     dist = np.asarray(dist, np.float64)
     c2l = np.asarray(cluster_to_label, np.int64)
     cand = candidate_clusters(c2l, hierarchy)
     cc = np.asarray(container_cluster, np.int64)
-    lab = c2l[cc]
+    lab = np.where(cc >= 0, c2l[np.maximum(cc, 0)], -1)
     mask = np.zeros_like(dist, dtype=bool)
     good = lab >= 0
     mask[good] = cand[lab[good]]
-    # a container in a pruned cluster (no label, new data only): any labeled cluster
+    # a container under the root, or in a pruned cluster (no label, new data only): any
+    # labeled cluster
     mask[~good] = c2l >= 0
     logit = np.where(mask, -lam_c * dist, -np.inf)
     logit -= logit.max(axis=1, keepdims=True)
@@ -79,7 +111,7 @@ def fragment_proba_naive(dist, container_cluster, cluster_to_label, hierarchy, l
     out = np.zeros((m, D))
     for i in range(m):
         cc = int(container_cluster[i])
-        lab = int(cluster_to_label[cc])
+        lab = int(cluster_to_label[cc]) if cc >= 0 else -1
         if lab < 0:
             ks = [k for k in range(D) if int(cluster_to_label[k]) >= 0]
         else:

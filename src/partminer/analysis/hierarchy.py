@@ -272,6 +272,11 @@ def _tree_of_weights(W, root_weight: float) -> np.ndarray:
 #: children, all of one label ``v``, is a group of ``v``'s (a "feet" node holding four feet)
 #: and never ``v``'s parent
 GROUP_OF_ONE_SHARE = 0.5
+#: ``rule="conditional"``: every share counts ``prior`` = this share of the number of shapes
+#: more ``v`` parts, all of them under the root: ``(C + prior·[u = root]) / (N + prior)``, so
+#: that a label seen in few parts hangs from the root unless its parts say otherwise (20 parts
+#: in 500 shapes)
+SHARE_PRIOR = 0.04
 
 
 class ConditionalStatistics(NamedTuple):
@@ -291,6 +296,8 @@ class ConditionalStatistics(NamedTuple):
     #: that have a node labeled ``w``, where ``top[u]`` is the label ``v`` that maximises
     #: ``groups[u, v]`` (the first one on ties); see :func:`hierarchy_parent_conditional`
     held_by: np.ndarray
+    #: the number of shapes
+    n_shapes: int
 
 
 def conditional_statistics(label, parent, shape_index, n_labels: int) -> ConditionalStatistics:
@@ -335,11 +342,12 @@ def conditional_statistics(label, parent, shape_index, n_labels: int) -> Conditi
     own = ce == top[pu]
     held_per_shape = count_pairs(shape[pe[own]], pu[own], S, L).astype(np.float64)
     held_by = present.T.astype(np.float64) @ held_per_shape
-    return ConditionalStatistics(C, N, groups, inner_count, held_by)
+    return ConditionalStatistics(C, N, groups, inner_count, held_by, S)
 
 
 def hierarchy_parent_conditional(stats: ConditionalStatistics, root_weight: float = 1.0,
-                                 group_share: float = GROUP_OF_ONE_SHARE) -> np.ndarray:
+                                 group_share: float = GROUP_OF_ONE_SHARE,
+                                 prior: float | None = None) -> np.ndarray:
     """Parents of the labels by the *conditional* rule (beyond the paper; ``rule=
     "conditional"``).
 
@@ -355,15 +363,18 @@ def hierarchy_parent_conditional(stats: ConditionalStatistics, root_weight: floa
     is not such a group. The ``v`` nodes such a group label holds are pieces of one ``v``
     (a door made of door panels), not parts of their own: they are taken out of ``N[:, v]``
     (``held_by``; since session 13), so that ``v``'s parent is decided by the ``v`` nodes that
-    are not pieces. The tree is the directed MST of the costs ``−ln(C/N + 1e-6)``
-    rooted at label 0; ``root_weight`` scales the root's row as in
-    :func:`hierarchy_parent_from_m`. Right parents with the ground-truth labels of the nine
+    are not pieces. Every share then counts ``k = prior · n_shapes`` more ``v`` parts
+    (``prior``: :data:`SHARE_PRIOR` when None), all under the root,
+    ``(C + k·[u = 0]) / (N + k)``: a label seen in a handful of parts, most of them
+    elsewhere, hangs from the root (since session 13). The
+    tree is the directed MST of the costs ``−ln(share + 1e-6)`` rooted at label 0;
+    ``root_weight`` scales the root's row as in :func:`hierarchy_parent_from_m`. Right parents with the ground-truth labels of the nine
     synthetic categories (500 shapes, fragments left out): 0.80 with the paper's rule, 0.98
     with this one (docs/analysis.md, "The conditional tree").
 
     Returns (L,) parent labels, ``-1`` for the root.
     """
-    C, N, groups, inner, held_by = (np.asarray(a, np.float64) for a in stats)
+    C, N, groups, inner, held_by = (np.asarray(a, np.float64) for a in stats[:5])
     if C.shape != N.shape or C.ndim != 2 or C.shape[0] != C.shape[1]:
         raise ValueError(f"C and N must be square and of one shape, got {C.shape}, {N.shape}")
     top = groups.argmax(axis=1)
@@ -373,14 +384,18 @@ def hierarchy_parent_conditional(stats: ConditionalStatistics, root_weight: floa
     held = np.zeros_like(C)
     for k in u.tolist():
         held[:, top[k]] += held_by[:, k]
-    n = np.maximum(N - held, C)
-    share = np.divide(C, n, out=np.zeros_like(C), where=n > 0) + 1e-6
+    k = (SHARE_PRIOR if prior is None else float(prior)) * float(stats.n_shapes)
+    n = np.maximum(N - held, C) + k
+    c = C.copy()
+    c[0] += k  # the prior parts hang from the root
+    share = np.divide(c, n, out=np.zeros_like(C), where=n > 0) + 1e-6
     share[u, top[u]] = 1e-6  # a group of v's is not v's parent
     return _tree_of_weights(share, root_weight)
 
 
 def hierarchy_parent_conditional_naive(label, parent, shape_index, n_labels,
-                                       root_weight=1.0, group_share=GROUP_OF_ONE_SHARE):
+                                       root_weight=1.0, group_share=GROUP_OF_ONE_SHARE,
+                                       prior=None):
     """Reference for :func:`conditional_statistics` + :func:`hierarchy_parent_conditional`,
     node by node and shape by shape; returns ``(parent labels, ConditionalStatistics)``."""
     L = int(n_labels)
@@ -411,14 +426,16 @@ def hierarchy_parent_conditional_naive(label, parent, shape_index, n_labels,
     for u in range(L):
         for v in range(L):
             held = sum(held_by[u, k] for k in range(L) if group[k] and top[k] == v)
-            n = max(N[u, v] - held, C[u, v])
-            share = (C[u, v] / n if n > 0 else 0.0) + 1e-6
+            k = (SHARE_PRIOR if prior is None else prior) * len({int(x) for x in shape_index})
+            n = max(N[u, v] - held, C[u, v]) + k
+            share = ((C[u, v] + (k if u == 0 else 0.0)) / n if n > 0 else 0.0) + 1e-6
             if group[u] and v == top[u]:
                 share = 1e-6
             if u == 0:
                 share *= root_weight
             W[u, v] = -np.log(share)
-    return directed_mst(W, root=0), ConditionalStatistics(C, N, groups, inner, held_by)
+    return directed_mst(W, root=0), ConditionalStatistics(C, N, groups, inner, held_by,
+                                                          len({int(x) for x in shape_index}))
 
 
 def assign_tags(counts) -> dict[int, int]:
@@ -462,7 +479,7 @@ def _same_kind(k, j, stats, sizes) -> bool:
 
 def build_hierarchy(M, node_cluster, node_tag, tag_names, min_parts: int = 1,
                     root_weight: float = 1.0, merge_tagged: bool = False, m_bar=None,
-                    rule: str = "paper", node_parent=None, node_shape=None):
+                    rule: str = "paper", node_parent=None, node_shape=None, tree_exclude=None):
     """The outputs of Sec. 4.3 from a fitted model.
 
     Parameters
@@ -495,6 +512,9 @@ def build_hierarchy(M, node_cluster, node_tag, tag_names, min_parts: int = 1,
         which needs ``node_parent`` and ``node_shape``.
     node_parent, node_shape : (N,) int, optional
         Parent and shape of every node (``rule="conditional"``).
+    tree_exclude : (N,) bool, optional
+        Nodes left out of the counts of the conditional tree (not of the naming): the
+        leaves of soups under the root (``PartAnalyzer(root_soup="tree")``).
 
     Returns
     -------
@@ -543,6 +563,8 @@ def build_hierarchy(M, node_cluster, node_tag, tag_names, min_parts: int = 1,
         if node_parent is None or node_shape is None:
             raise ValueError('rule="conditional" needs node_parent and node_shape')
         lab = np.where(nr, cluster_to_label[np.maximum(node_cluster, 0)], 0)
+        if tree_exclude is not None:
+            lab = np.where(tree_exclude, -1, lab)
         parent = hierarchy_parent_conditional(
             conditional_statistics(lab, node_parent, node_shape, len(own) + 1), root_weight)
     elif rule != "paper":

@@ -67,7 +67,10 @@ def load_analyzer(cls, folder: str | Path):
         raise WorkspaceError(f"{mj}: corrupt JSON ({e})") from None
     if meta.get("model") != "PartAnalyzer":
         raise WorkspaceError(f"{mj}: not a PartAnalyzer model (model={meta.get('model')!r})")
-    model = cls(**dict(meta["config"]))
+    config = dict(meta["config"])
+    # models saved before session 13 counted the soups under the root in the tree
+    config.setdefault("root_soup", "keep")
+    model = cls(**config)
     w = torch.load(wp, map_location="cpu", weights_only=True)
     model.feature_groups_ = list(meta["feature_groups"])
     model.feature_dims_ = {k: int(v) for k, v in meta["feature_dims"].items()}

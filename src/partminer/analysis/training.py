@@ -322,22 +322,25 @@ def fit_em(model, feats, si, par, tg, depth, tag_names, D, category):
     # final E-step over all shapes with the final parameters
     model.proba_ = model._predict_proba_arrays(feats, si, par, depth, P, fixed)[:, 1:]
     model.labels_cluster_ = np.where(nonroot, model.proba_.argmax(1), -1)
+    # the soups under the root are left out of the tree's counts (root_soup="tree")
+    soup = model._tree_excluded(par)
     model.hierarchy_, model.cluster_to_label_, model.tag_map_ = build_hierarchy(
         model.M_, model.labels_cluster_, tg, model.tag_names_, root_weight=model.root_weight,
         merge_tagged=model.merge_tagged, m_bar=m_bar, rule=model.hierarchy_rule,
-        node_parent=par, node_shape=si)
+        node_parent=par, node_shape=si, tree_exclude=soup)
     model.nest_outer_ = None
     model.folded_labels_ = {}
     if model.nest_share and model.hierarchy_rule == "conditional":
+        lab = node_labels(model.labels_cluster_, par, model.cluster_to_label_)
         model.hierarchy_, model.nest_outer_ = nest_hierarchy(
-            model.hierarchy_, node_labels(model.labels_cluster_, par, model.cluster_to_label_),
+            model.hierarchy_, lab if soup is None else np.where(soup, -1, lab),
             par, si, float(model.nest_share), root_weight=model.root_weight,
             tag_names=model.tag_names_)
     if model.alike_overlap and model.hierarchy_rule == "conditional":
         h, c2l, outer, folded = merge_alike(
             model.hierarchy_, model.labels_cluster_, par, si, model.cluster_to_label_,
             model.tag_names_, model.nest_outer_, overlap=float(model.alike_overlap),
-            root_weight=model.root_weight)
+            root_weight=model.root_weight, exclude=soup)
         model.hierarchy_, model.cluster_to_label_, model.nest_outer_ = h, c2l, outer
         model.folded_labels_ = folded
     model.labels_ = model._node_labels(model.labels_cluster_, par)
