@@ -48,3 +48,49 @@ def toy_repository(n_shapes=40, tag_rate=0.5, noise=0.03, seed=0):
             add(s, 4, wi, shift)
     feats = {g: np.asarray(v, np.float32) for g, v in rows.items()}
     return feats, np.array(si), np.array(par), np.array(tags), np.array(typ)
+
+
+class PrototypeRepository:
+    """Nodes whose features are a prototype of their kind (one normal draw per kind and
+    feature group) plus normal noise: the toy repositories of the post-fit rules' tests."""
+
+    def __init__(self, kinds, seed=0, proto_seed=50, noise=0.02):
+        self.rng = np.random.default_rng(seed)
+        proto_rng = np.random.default_rng(proto_seed)
+        self.proto = {t: {g: proto_rng.normal(0, 1, d) for g, d in DIMS.items()} for t in kinds}
+        self.noise = noise
+        self.rows = {g: [] for g in DIMS}
+        self.si, self.par, self.tags, self.kind = [], [], [], []
+
+    def add(self, shape, kind, parent, tag, proto=None):
+        """Append a node of ``kind`` (features of ``proto``, default ``kind``); its index."""
+        for g, d in DIMS.items():
+            self.rows[g].append(self.proto[proto or kind][g] + self.rng.normal(0, self.noise, d))
+        self.si.append(shape)
+        self.par.append(parent)
+        self.tags.append(tag)
+        self.kind.append(kind)
+        return len(self.si) - 1
+
+    def arrays(self):
+        """(features, shape_index, parent, tags, kind)."""
+        feats = {g: np.asarray(v, np.float32) for g, v in self.rows.items()}
+        return (feats, np.array(self.si), np.array(self.par), np.array(self.tags),
+                np.array(self.kind))
+
+
+def random_labeled_forest(rng, n_shapes=6, n_labels=4, sizes=(2, 12)):
+    """``(label, parent, shape)`` of random trees, one per shape: every non-root node hangs
+    from an earlier node of its shape and has a label in 1..n_labels-1 or -1 (a left-out
+    node); roots have label 0. ``sizes``: the range of nodes per shape."""
+    par, lab, si = [], [], []
+    for s in range(n_shapes):
+        base = len(par)
+        par.append(-1)
+        lab.append(0)
+        si.append(s)
+        for j in range(1, int(rng.integers(*sizes))):
+            par.append(base + int(rng.integers(0, j)))
+            lab.append(int(rng.integers(-1, n_labels)) or 1)
+            si.append(s)
+    return np.array(lab), np.array(par), np.array(si)

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import sys
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -17,6 +19,9 @@ from partminer.analysis.alike import (
 from partminer.analysis.em import PartAnalyzer
 from partminer.analysis.hierarchy import CanonicalHierarchy
 from partminer.errors import ConvergenceWarning
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _analysis_toy import PrototypeRepository, random_labeled_forest
 
 NAMES = ["root", "body", "cluster_1", "knob", "bridge", "neck"]
 TAGS_OF = [None, "body", None, "knob", None, None]
@@ -95,24 +100,10 @@ def test_a_split_label_is_not_folded_away():
         alike_merges(lab, par, si, NAMES, TAGS_OF, outer=[-1, 6, 7]), np.arange(6))
 
 
-def _random_forest(rng, n_shapes=12, L=6):
-    lab, par, si = [], [], []
-    for s in range(n_shapes):
-        base = len(par)
-        par.append(-1)
-        lab.append(0)
-        si.append(s)
-        for j in range(1, int(rng.integers(3, 14))):
-            par.append(base + int(rng.integers(0, j)))
-            lab.append(int(rng.integers(-1, L)) or 1)
-            si.append(s)
-    return np.array(lab), np.array(par), np.array(si)
-
-
 @pytest.mark.parametrize("seed", range(8))
 def test_alike_merges_equals_loop(seed):
     rng = np.random.default_rng(seed)
-    lab, par, si = _random_forest(rng)
+    lab, par, si = random_labeled_forest(rng, 12, 6, (3, 14))
     names = ["root", "a", "b", "c", "d", "e"]
     tags_of = [None, "a", None, None, "d", None]
     outer = [-1, -1, -1, 6, -1, -1] if seed % 2 else None
@@ -156,31 +147,15 @@ def _body_repository(n_shapes=24, seed=0):
     """Every shape: a body group of one of two very different geometries (``body_a`` in the
     even shapes, ``body_b`` in the odd ones; only some ``body_a`` tagged `body`) holding a
     knob (tagged `knob`) and a bridge; a neck (tagged `neck`) under the root."""
-    rng = np.random.default_rng(seed)
-    dims = {"lfd": 12, "pca": 9, "com": 3, "diameter": 1, "area": 1}
-    proto_rng = np.random.default_rng(51)
-    proto = {t: {g: proto_rng.normal(0, 1, d) for g, d in dims.items()}
-             for t in ("root", "body_a", "body_b", "knob", "bridge", "neck")}
-    rows = {g: [] for g in dims}
-    si, par, tags, kind = [], [], [], []
-
-    def add(s, t, p, tag):
-        for g, d in dims.items():
-            rows[g].append(proto[t][g] + rng.normal(0, 0.02, d))
-        si.append(s)
-        par.append(p)
-        tags.append(tag)
-        kind.append(t)
-        return len(si) - 1
-
+    b = PrototypeRepository(("root", "body_a", "body_b", "knob", "bridge", "neck"), seed=seed,
+                            proto_seed=51)
     for s in range(n_shapes):
-        r = add(s, "root", -1, -1)
-        b = add(s, "body_b" if s % 2 else "body_a", r, -1 if s % 2 or s % 4 == 2 else 0)
-        add(s, "knob", b, 1 if s % 3 else -1)
-        add(s, "bridge", b, -1)
-        add(s, "neck", r, 2 if s % 2 else -1)
-    feats = {g: np.asarray(v, np.float32) for g, v in rows.items()}
-    return feats, np.array(si), np.array(par), np.array(tags), np.array(kind)
+        r = b.add(s, "root", -1, -1)
+        g = b.add(s, "body_b" if s % 2 else "body_a", r, -1 if s % 2 or s % 4 == 2 else 0)
+        b.add(s, "knob", g, 1 if s % 3 else -1)
+        b.add(s, "bridge", g, -1)
+        b.add(s, "neck", r, 2 if s % 2 else -1)
+    return b.arrays()
 
 
 def _fit(alike_overlap, data):

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import sys
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -21,6 +23,9 @@ from partminer.analysis.nesting import (
     split_names,
 )
 from partminer.errors import ConvergenceWarning
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _analysis_toy import PrototypeRepository, random_labeled_forest
 
 # two shapes: 0 root; 1 seat group (label 1) holding 2 seat surface (label 1) and 3 frame (2);
 # 4 leg (3) under the root. Shape 2 has its seat as one node (5 root, 6 seat, 7 leg).
@@ -80,23 +85,9 @@ def test_node_labels_with_fragments_and_label_tags_by_hand():
     assert label_tags(["root", "seat", "x", "leg"], ["seat", "leg"]) == [None, "seat", None, "leg"]
 
 
-def _random_forest(rng, n_shapes=6, L=4):
-    par, lab, si = [], [], []
-    for s in range(n_shapes):
-        base = len(par)
-        par.append(-1)
-        lab.append(0)
-        si.append(s)
-        for j in range(1, int(rng.integers(2, 12))):
-            par.append(base + int(rng.integers(0, j)))
-            lab.append(int(rng.integers(-1, L)) or 1)  # -1: a left-out node
-            si.append(s)
-    return np.array(lab), np.array(par), np.array(si)
-
-
 @pytest.mark.parametrize("seed", range(5))
 def test_nested_share_equals_loop(seed):
-    lab, par, si = _random_forest(np.random.default_rng(seed))
+    lab, par, si = random_labeled_forest(np.random.default_rng(seed))
     got = nested_share(lab, par, si, 4)
     want = nested_share_naive(lab, par, si, 4)
     np.testing.assert_array_equal(got[0], want[0])
@@ -131,33 +122,15 @@ def _seat_repository(n_shapes=24, seed=0):
     """Every shape: a seat group (tagged `seat`) holding a seat surface of nearly the same
     geometry (also tagged `seat`) and an untagged frame; four legs (tagged `leg`) under the
     root."""
-    rng = np.random.default_rng(seed)
-    dims = {"lfd": 12, "pca": 9, "com": 3, "diameter": 1, "area": 1}
-    proto_rng = np.random.default_rng(50)
-    proto = {t: {g: proto_rng.normal(0, 1, d) for g, d in dims.items()}
-             for t in ("root", "seat", "frame", "leg")}
-    rows = {g: [] for g in dims}
-    si, par, tags, kind = [], [], [], []
-
-    def add(s, t, p, tag):
-        for g, d in dims.items():
-            rows[g].append(proto[t][g] + rng.normal(0, 0.02, d))
-        si.append(s)
-        par.append(p)
-        tags.append(tag)
-        kind.append(t)
-        return len(si) - 1
-
+    b = PrototypeRepository(("root", "seat", "frame", "leg"), seed=seed, proto_seed=50)
     for s in range(n_shapes):
-        r = add(s, "root", -1, -1)
-        g = add(s, "seat", r, 0)
-        kind[g] = "seat_group"
-        add(s, "seat", g, 0 if s % 2 else -1)
-        add(s, "frame", g, -1)
+        r = b.add(s, "root", -1, -1)
+        g = b.add(s, "seat_group", r, 0, proto="seat")
+        b.add(s, "seat", g, 0 if s % 2 else -1)
+        b.add(s, "frame", g, -1)
         for _ in range(4):
-            add(s, "leg", r, 1 if s % 3 else -1)
-    feats = {g: np.asarray(v, np.float32) for g, v in rows.items()}
-    return feats, np.array(si), np.array(par), np.array(tags), np.array(kind)
+            b.add(s, "leg", r, 1 if s % 3 else -1)
+    return b.arrays()
 
 
 def _fit(nest_share, data):

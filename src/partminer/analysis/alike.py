@@ -93,6 +93,24 @@ def _survivor_order(names, tags_of, nodes):
                       tags_of[u] is not None, nodes[u], -u)
 
 
+def _fold_pairs(pairs, names, tags_of, nodes, split) -> np.ndarray:
+    """The union step of :func:`alike_merges` (shared with its reference, which checks the
+    counts): ``pairs`` of ``(-overlap, u, w)`` taken in sorted order; (L,) survivors."""
+    root = np.arange(len(names))
+    key = _survivor_order(names, tags_of, nodes)
+    for _, u, w in sorted(pairs):
+        a, b = int(root[u]), int(root[w])
+        if a == b or _two_tags(tags_of, a, b):
+            continue
+        keep, drop = (a, b) if key(a) >= key(b) else (b, a)
+        if split[drop]:
+            if split[keep]:
+                continue
+            keep, drop = drop, keep
+        root[root == drop] = keep
+    return root
+
+
 def alike_merges(label, parent, shape_index, names, tags_of, outer=None,
                  overlap: float = ALIKE_OVERLAP, cooccur: float = ALIKE_COOCCUR,
                  min_children: float = GROUP_MIN_CHILDREN,
@@ -128,20 +146,7 @@ def alike_merges(label, parent, shape_index, names, tags_of, outer=None,
             both = int((pres[:, u] & pres[:, w]).sum())
             if ov >= overlap and both <= cooccur * min(n_shapes[u], n_shapes[w]):
                 pairs.append((-ov, u, w))
-    pairs.sort()
-    root = np.arange(L)
-    key = _survivor_order(names, tags_of, nodes)
-    for _, u, w in pairs:
-        a, b = int(root[u]), int(root[w])
-        if a == b or _two_tags(tags_of, a, b):
-            continue
-        keep, drop = (a, b) if key(a) >= key(b) else (b, a)
-        if split[drop]:
-            if split[keep]:
-                continue
-            keep, drop = drop, keep
-        root[root == drop] = keep
-    return root
+    return _fold_pairs(pairs, names, tags_of, nodes, split)
 
 
 def alike_merges_naive(label, parent, shape_index, names, tags_of, outer=None,
@@ -173,19 +178,7 @@ def alike_merges_naive(label, parent, shape_index, names, tags_of, outer=None,
                 if ov >= overlap and both <= cooccur * min(len(shapes[u]), len(shapes[w])):
                     pairs.append((-ov, u, w))
     split = [outer is not None and u < len(outer) and outer[u] >= 0 for u in range(L)]
-    rep = list(range(L))
-    key = _survivor_order(names, tags_of, count)
-    for _, u, w in sorted(pairs):
-        a, b = rep[u], rep[w]
-        if a == b or _two_tags(tags_of, a, b):
-            continue
-        keep, drop = (a, b) if key(a) >= key(b) else (b, a)
-        if split[drop]:
-            if split[keep]:
-                continue
-            keep, drop = drop, keep
-        rep = [keep if r == drop else r for r in rep]
-    return np.array(rep, np.int64)
+    return _fold_pairs(pairs, names, tags_of, count, split)
 
 
 def fold_labels(hierarchy, into, cluster_to_label, outer=None):
