@@ -60,12 +60,12 @@ def child_profiles(label, parent, n_labels: int):
     are labeled ``v`` (rows of labels without children are 0); ``children[u]`` and
     ``nodes[u]`` the number of children of, and of, the ``u`` nodes. Nodes labeled ``-1``
     (left out, e.g. fragments) count neither as parents nor as children."""
+    from .hierarchy import conditional_statistics
+
     label = np.asarray(label, np.int64)
-    parent = np.asarray(parent, np.int64)
     L = int(n_labels)
-    edge = (parent >= 0) & (label >= 0)
-    edge[edge] = label[parent[edge]] >= 0
-    C = count_pairs(label[parent[edge]], label[edge], L, L).astype(np.float64)
+    # the parent-child label counts of the conditional tree (one shape: only C is used)
+    C = conditional_statistics(label, parent, np.zeros(len(label), np.int64), L).C
     children = C.sum(1)
     nodes = np.bincount(label[label >= 0], minlength=L).astype(np.float64)
     P = np.divide(C, children[:, None], out=np.zeros_like(C), where=children[:, None] > 0)

@@ -49,6 +49,7 @@ import torch
 
 from ..errors import ConfigError, NotFittedError, ValidationError
 from .embedding import PART_TOWERS
+from .alike import ALIKE_OVERLAP
 from .estep import (  # noqa: F401  (re-exported: public kernels of this module)
     _depth_of, e_objective, e_step, e_step_naive, e_terms, edge_weight_arg, edge_weights,
     m_statistics, median_centers, normc, optimal_m, tree_levels,
@@ -60,7 +61,6 @@ from .hierarchy import ROOT
 from .inputs import check_part_inputs  # noqa: F401  (re-exported)
 from .inputs import column_mean_std as _column_mean_std  # noqa: F401
 from .inputs import subset_shapes as _subset
-from .alike import ALIKE_OVERLAP
 from .nesting import NEST_SHARE, label_tags, node_labels
 from .pairs import (  # noqa: F401  (re-exported)
     NearRelation, _unique_pairs, d_pairs, lineage_pairs, near_pairs, projection_basis,

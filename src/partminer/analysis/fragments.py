@@ -34,18 +34,22 @@ FRAGMENT_MIN_CHILDREN = 8
 ROOT_SOUP_MIN_CHILDREN = 100
 
 
+def _children(parent):
+    """``(parent, non-root, number of children, leaf)`` of every node."""
+    parent = np.asarray(parent, np.int64)
+    nr = parent >= 0
+    n_children = np.bincount(parent[nr], minlength=len(parent))
+    return parent, nr, n_children, n_children == 0
+
+
 def fragment_nodes(parent, min_children: int = FRAGMENT_MIN_CHILDREN,
                    root_min_children: int | None = None) -> np.ndarray:
     """(n,) bool: the leaf children of every non-root node that has ``min_children`` or more
     children, all of them leaves. A root's children are fragments only when it has
     ``root_min_children`` or more *leaf* children (a polygon soup exported flat; None: never,
     since a flat export puts every part under the root); then all its leaf children are."""
-    parent = np.asarray(parent, np.int64)
-    n = len(parent)
-    nr = parent >= 0
-    n_children = np.bincount(parent[nr], minlength=n)
-    leaf = n_children == 0
-    n_inner_children = np.bincount(parent[nr & ~leaf], minlength=n)
+    parent, nr, n_children, leaf = _children(parent)
+    n_inner_children = np.bincount(parent[nr & ~leaf], minlength=len(parent))
     container = nr & (n_children >= min_children) & (n_inner_children == 0)
     out = nr & container[np.maximum(parent, 0)]
     if root_min_children is not None:
@@ -56,12 +60,8 @@ def fragment_nodes(parent, min_children: int = FRAGMENT_MIN_CHILDREN,
 def root_soup_leaves(parent, min_children: int = ROOT_SOUP_MIN_CHILDREN) -> np.ndarray:
     """(n,) bool: the leaf children of every root with ``min_children`` or more leaf
     children (a polygon soup exported flat)."""
-    parent = np.asarray(parent, np.int64)
-    n = len(parent)
-    nr = parent >= 0
-    n_children = np.bincount(parent[nr], minlength=n)
-    leaf = n_children == 0
-    n_leaf_children = np.bincount(parent[nr & leaf], minlength=n)
+    parent, nr, _, leaf = _children(parent)
+    n_leaf_children = np.bincount(parent[nr & leaf], minlength=len(parent))
     soup = ~nr & (n_leaf_children >= min_children)
     return nr & leaf & soup[np.maximum(parent, 0)]
 

@@ -381,13 +381,13 @@ def hierarchy_parent_conditional(stats: ConditionalStatistics, root_weight: floa
     u = np.flatnonzero((inner > 0) & (groups[np.arange(len(C)), top] >= group_share * inner))
     u = u[u > 0]
     # the v nodes held by a group of v's: pieces, not counted among the v parts
-    held = np.zeros_like(C)
-    for k in u.tolist():
-        held[:, top[k]] += held_by[:, k]
-    k = (SHARE_PRIOR if prior is None else float(prior)) * float(stats.n_shapes)
-    n = np.maximum(N - held, C) + k
+    group_of = np.zeros_like(C)
+    group_of[u, top[u]] = 1.0
+    held = held_by @ group_of
+    pseudo = (SHARE_PRIOR if prior is None else float(prior)) * float(stats.n_shapes)
+    n = np.maximum(N - held, C) + pseudo
     c = C.copy()
-    c[0] += k  # the prior parts hang from the root
+    c[0] += pseudo  # the prior parts hang from the root
     share = np.divide(c, n, out=np.zeros_like(C), where=n > 0) + 1e-6
     share[u, top[u]] = 1e-6  # a group of v's is not v's parent
     return _tree_of_weights(share, root_weight)
@@ -422,20 +422,20 @@ def hierarchy_parent_conditional_naive(label, parent, shape_index, n_labels,
                 for w in have:
                     held_by[w, int(label[parent[i]])] += 1
     group = [u > 0 and inner[u] > 0 and groups[u, top[u]] >= group_share * inner[u] for u in range(L)]
+    n_shapes = len({int(x) for x in shape_index})
+    pseudo = (SHARE_PRIOR if prior is None else prior) * n_shapes
     W = np.full((L, L), np.inf)
     for u in range(L):
         for v in range(L):
             held = sum(held_by[u, k] for k in range(L) if group[k] and top[k] == v)
-            k = (SHARE_PRIOR if prior is None else prior) * len({int(x) for x in shape_index})
-            n = max(N[u, v] - held, C[u, v]) + k
-            share = ((C[u, v] + (k if u == 0 else 0.0)) / n if n > 0 else 0.0) + 1e-6
+            n = max(N[u, v] - held, C[u, v]) + pseudo
+            share = ((C[u, v] + (pseudo if u == 0 else 0.0)) / n if n > 0 else 0.0) + 1e-6
             if group[u] and v == top[u]:
                 share = 1e-6
             if u == 0:
                 share *= root_weight
             W[u, v] = -np.log(share)
-    return directed_mst(W, root=0), ConditionalStatistics(C, N, groups, inner, held_by,
-                                                          len({int(x) for x in shape_index}))
+    return directed_mst(W, root=0), ConditionalStatistics(C, N, groups, inner, held_by, n_shapes)
 
 
 def assign_tags(counts) -> dict[int, int]:
