@@ -63,6 +63,13 @@ def run_cell(ws_path: str, synth: str, n: int, epochs: int, seed: int, overrides
     data_opts = {k[1:]: v for k, v in overrides.items() if k.startswith("_")}
     overrides = {k: v for k, v in overrides.items() if not k.startswith("_")}
     data = collect_part_data(ws, shape_ids=ws.shape_ids()[:n], **data_opts)
+    # "d_scale": D = round(d_scale x the default rule of this category's tag count)
+    if "d_scale" in overrides:
+        from partminer.analysis.em import MIN_DEFAULT_CLUSTERS, default_n_clusters
+
+        scale = float(overrides.pop("d_scale"))
+        d0 = default_n_clusters(len(data.tag_names), overrides.get("min_clusters", MIN_DEFAULT_CLUSTERS))
+        overrides["n_clusters"] = max(2, int(round(scale * d0)))
     train, held = P.holdout_split(data.tags, seed)
     tags = data.tags.copy()
     tags[held] = -1
@@ -121,6 +128,8 @@ def run_cell(ws_path: str, synth: str, n: int, epochs: int, seed: int, overrides
         "parents_oracle_conditional": g["parent_recovery_oracle"]["conditional"],
         "n_labels": g["n_learned_labels"],
         "n_gt_labels": g["n_gt_labels"], "wrong_parents": g["wrong_parents"], "fit_s": fit_s,
+        "n_clusters": int(model.n_clusters_),
+        "n_clusters_scores": getattr(model, "n_clusters_scores_", None),
         "version": __version__, **extra,
     }
 
@@ -166,7 +175,8 @@ def main(argv=None) -> int:
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     ap.add_argument("--configs", default='{"default": {}}',
                     help="JSON {name: AnalysisConfig overrides}; a key with a leading '_' "
-                         "is an option of collect_part_data, e.g. {\"_whole_as_root\": true}")
+                         "is an option of collect_part_data, e.g. {\"_whole_as_root\": true}; "
+                         "\"d_scale\": S sets D to S times the default rule of each category")
     ap.add_argument("--nmi", action="store_true",
                     help="also the NMI experiment (x and ours; three more fits per cell)")
     ap.add_argument("--jobs", type=int, default=1)

@@ -826,6 +826,16 @@ def test_objective_terms_against_a_loop(toy_fit):
     assert res["total"] == pytest.approx(want, rel=1e-5)
 
 
+def test_default_candidates_are_multiples_of_the_default_rule():
+    from partminer.analysis.selection import default_candidates
+
+    assert default_candidates(3, 16) == [8, 12, 16, 24, 32]  # the rule's floor: D = 16
+    assert default_candidates(15, 16) == [18, 26, 35, 52, 70]  # 2 x 15 + 5 = 35
+    # at least one cluster per tag and one more: 0.5 x 7 = 3.5 -> 4 >= T + 1 = 2
+    assert default_candidates(1, 2) == [4, 5, 7, 10, 14]
+    assert default_candidates(6, 4) == [8, 13, 17, 26, 34]  # 0.5 x 17 = 8.5 -> 8 (half to even)
+
+
 def test_select_n_clusters_and_auto():
     feats, si, par, tg, _ = toy_repository(10, seed=3)
     a = PartAnalyzer(n_epochs=2, warmup_steps=20, random_state=0)
@@ -835,8 +845,8 @@ def test_select_n_clusters_and_auto():
     assert res["n_clusters"] == min(res["scores"], key=res["scores"].get)
     assert a.n_clusters_scores_ == res["scores"]
     with _nowarn():
-        b = PartAnalyzer(n_clusters="auto", n_epochs=1, warmup_steps=20, random_state=0).fit(
-            feats, si, par, tg, TOY_TAGS)
-    # the default candidates for T = 3 tags: T, T+1, T+2, 1.5T+2, 2T+5, 3T+5
-    assert set(b.n_clusters_scores_) == {3, 4, 5, 6, 11, 14}
+        b = PartAnalyzer(n_clusters="auto", n_epochs=1, warmup_steps=20, random_state=0,
+                         min_clusters=4).fit(feats, si, par, tg, TOY_TAGS)
+    # the default candidates for T = 3 tags: 0.5, 0.75, 1, 1.5, 2 x max(2T + 5, 4) = 11
+    assert set(b.n_clusters_scores_) == {6, 8, 11, 16, 22}
     assert b.n_clusters_ == min(b.n_clusters_scores_, key=b.n_clusters_scores_.get)

@@ -18,6 +18,19 @@ from .inputs import subset_shapes as _subset
 
 logger = logging.getLogger(__name__)
 
+#: the default candidates of ``n_clusters="auto"``: these multiples of the default rule
+AUTO_SCALES = (0.5, 0.75, 1.0, 1.5, 2.0)
+
+
+def default_candidates(n_tags: int, floor: int) -> list[int]:
+    """The candidate D of ``n_clusters="auto"``: :data:`AUTO_SCALES` times the default rule
+    ``max(2·|T| + 5, floor)`` (:func:`~.em.default_n_clusters`), rounded, each at least
+    ``|T| + 1`` (a cluster per tag and one more), without repeats, ascending."""
+    from .em import default_n_clusters
+
+    d0 = default_n_clusters(n_tags, floor)
+    return sorted({max(n_tags + 1, 2, int(round(s * d0))) for s in AUTO_SCALES})
+
 
 def select_n_clusters(model, features, shape_index, parent, tags, tag_names,
                       candidates: Sequence[int] | None = None, n_epochs: int = 8,
@@ -25,11 +38,8 @@ def select_n_clusters(model, features, shape_index, parent, tags, tag_names,
     """:meth:`~partminer.analysis.em.PartAnalyzer.select_n_clusters` for ``model``'s
     hyperparameters (each candidate is a fresh fit with them)."""
     feats, si, par, tg, _ = check_part_inputs(features, shape_index, parent, tags)
-    T = len(tag_names)
     if candidates is None:
-        base = max(T, 2)
-        candidates = sorted({max(1, T), base + 1, base + 2, int(1.5 * base) + 2, 2 * base + 5,
-                             3 * base + 5})
+        candidates = default_candidates(len(tag_names), model.min_clusters)
     rng = np.random.default_rng(model.random_state)
     us = np.unique(si)
     test_shapes = rng.choice(us, max(1, int(round(holdout * len(us)))), replace=False)

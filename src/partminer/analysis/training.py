@@ -322,6 +322,25 @@ def fit_em(model, feats, si, par, tg, depth, tag_names, D, category):
     # final E-step over all shapes with the final parameters
     model.proba_ = model._predict_proba_arrays(feats, si, par, depth, P, fixed)[:, 1:]
     model.labels_cluster_ = np.where(nonroot, model.proba_.argmax(1), -1)
+    take_hierarchy(model, tg, par, si)
+    model.converged_ = converged
+    model.fit_seconds_ = time.perf_counter() - t0
+    if not converged:
+        warnings.warn(
+            f"PartAnalyzer did not converge in {model.n_epochs} epochs (relative change of the "
+            f"objective above tol={model.tol}); increase n_epochs", ConvergenceWarning, stacklevel=3)
+
+
+def take_hierarchy(model, tg, par, si) -> None:
+    """The outputs of Sec. 4.3 from a fitted model's ``M_``, ``m_bar_`` and final cluster
+    labels ``labels_cluster_``: the canonical hierarchy, the naming, then the rules after the
+    fit (the nest split, the fold of group labels of one role), and ``labels_`` of every node.
+    ``tg``: the input tags the fit saw; ``par``, ``si``: parents and shape indices.
+
+    Only the hard labels, M and the scene graphs are used, so the outputs can be taken again
+    with other post-fit settings without fitting again (the benchmarks do).
+    """
+    m_bar = model.m_bar_
     # the soups under the root are left out of the tree's counts (root_soup="tree")
     soup = model._tree_excluded(par)
     model.hierarchy_, model.cluster_to_label_, model.tag_map_ = build_hierarchy(
@@ -344,12 +363,7 @@ def fit_em(model, feats, si, par, tg, depth, tag_names, D, category):
         model.hierarchy_, model.cluster_to_label_, model.nest_outer_ = h, c2l, outer
         model.folded_labels_ = folded
     model.labels_ = model._node_labels(model.labels_cluster_, par)
-    model.converged_ = converged
-    model.fit_seconds_ = time.perf_counter() - t0
-    if not converged:
-        warnings.warn(
-            f"PartAnalyzer did not converge in {model.n_epochs} epochs (relative change of the "
-            f"objective above tol={model.tol}); increase n_epochs", ConvergenceWarning, stacklevel=3)
+
 
 def warmup(model, feats, tg, par, shape_local, shape_nodes, N, rng):
     """Beyond the paper: ``warmup_steps`` Adam steps on ``λs Es + λd Ed`` alone (cycling
