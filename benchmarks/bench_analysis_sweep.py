@@ -69,15 +69,17 @@ def run_cell(ws_path: str, synth: str, n: int, epochs: int, seed: int, overrides
 
         scale = float(overrides.pop("d_scale"))
         d0 = default_n_clusters(len(data.tag_names), overrides.get("min_clusters", MIN_DEFAULT_CLUSTERS))
-        overrides["n_clusters"] = max(2, int(round(scale * d0)))
+        overrides["n_clusters"] = max(2, round(scale * d0))
     train, held = P.holdout_split(data.tags, seed)
     tags = data.tags.copy()
     tags[held] = -1
     truth, names = data.tags[held], list(data.tag_names)
+    # "fit_seed": the fit's random_state, when it is to differ from the split's seed (restarts)
+    fit_seed = int(overrides.pop("fit_seed", seed))
     t0 = time.perf_counter()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        model = P._fit(data, tags, names, AnalysisConfig(n_epochs=epochs).replace(**overrides), seed)
+        model = P._fit(data, tags, names, AnalysisConfig(n_epochs=epochs).replace(**overrides), fit_seed)
     fit_s = time.perf_counter() - t0
     gt = P.ground_truth_labels(ws, data, synth)
     g = P.ground_truth_evaluation(ws, data, model, gt=gt)
@@ -128,7 +130,12 @@ def run_cell(ws_path: str, synth: str, n: int, epochs: int, seed: int, overrides
         "parents_oracle_conditional": g["parent_recovery_oracle"]["conditional"],
         "n_labels": g["n_learned_labels"],
         "n_gt_labels": g["n_gt_labels"], "wrong_parents": g["wrong_parents"], "fit_s": fit_s,
-        "n_clusters": int(model.n_clusters_),
+        "n_clusters": int(model.n_clusters_), "fit_seed": fit_seed,
+        # the last epoch's terms, and Eq. eq:EMobj at the final parameters and p on all nodes
+        # with S pairs drawn by one fixed seed (comparable between fits of one cell's data)
+        "objective": {k: model.history_[-1][k] for k in ("total", "Ec", "Es", "Ed", "Em", "H")},
+        "objective_final": model.objective(data.features, data.shape_index, data.parent, tags,
+                                           proba=model.proba_, seed=0),
         "n_clusters_scores": getattr(model, "n_clusters_scores_", None),
         "version": __version__, **extra,
     }
@@ -176,7 +183,8 @@ def main(argv=None) -> int:
     ap.add_argument("--configs", default='{"default": {}}',
                     help="JSON {name: AnalysisConfig overrides}; a key with a leading '_' "
                          "is an option of collect_part_data, e.g. {\"_whole_as_root\": true}; "
-                         "\"d_scale\": S sets D to S times the default rule of each category")
+                         "\"d_scale\": S sets D to S times the default rule of each category; "
+                         "\"fit_seed\": K fits with random_state K on seed's split")
     ap.add_argument("--nmi", action="store_true",
                     help="also the NMI experiment (x and ours; three more fits per cell)")
     ap.add_argument("--jobs", type=int, default=1)

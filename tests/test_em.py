@@ -371,6 +371,23 @@ def test_toy_repository_recovers_hierarchy_and_tags_exactly(toy_fit):
     assert a.cluster_centers_.shape == (4, 64) and a.M_.shape == (5, 5)
 
 
+def test_take_hierarchy_again_gives_the_fits_outputs(toy_fit):
+    # the outputs after the fit depend only on M, m_bar, the hard labels and the scene graphs:
+    # taken again on a copy (no fragments in the toy), they are the fit's
+    import copy
+
+    from partminer.analysis.training import take_hierarchy
+
+    a, (_, si, par, tg, _) = toy_fit
+    b = copy.deepcopy(a)
+    b.hierarchy_ = b.labels_ = b.cluster_to_label_ = None
+    take_hierarchy(b, tg, par, si)
+    assert b.hierarchy_.labels == a.hierarchy_.labels
+    np.testing.assert_array_equal(b.hierarchy_.parent, a.hierarchy_.parent)
+    np.testing.assert_array_equal(b.cluster_to_label_, a.cluster_to_label_)
+    np.testing.assert_array_equal(b.labels_, a.labels_)
+
+
 def test_predict_save_load_roundtrip(toy_fit, tmp_path):
     a, (feats, si, par, tg, typ) = toy_fit
     f2, s2, p2, t2, ty2 = toy_repository(5, seed=7)

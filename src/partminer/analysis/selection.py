@@ -29,7 +29,7 @@ def default_candidates(n_tags: int, floor: int) -> list[int]:
     from .em import default_n_clusters
 
     d0 = default_n_clusters(n_tags, floor)
-    return sorted({max(n_tags + 1, 2, int(round(s * d0))) for s in AUTO_SCALES})
+    return sorted({max(n_tags + 1, 2, round(s * d0)) for s in AUTO_SCALES})
 
 
 def select_n_clusters(model, features, shape_index, parent, tags, tag_names,
