@@ -848,7 +848,8 @@ class PartAnalyzer:
 
         Candidates (default, since session 14): 0.5, 0.75, 1, 1.5 and 2 times the default
         rule ``max(2·|T| + 5, min_clusters)`` (:func:`~.selection.default_candidates`; until
-        session 13: T, T+1, T+2, 1.5T+2, 2T+5, 3T+5, all below the rule's floor). For every candidate D, fit on 70% of the shapes (``n_epochs`` epochs) and score the
+        session 13: T, T+1, T+2, 1.5T+2, 2T+5, 3T+5, mostly below the rule's floor of 16).
+        For every candidate D, fit on 70% of the shapes (``n_epochs`` epochs) and score the
         held-out 30% by the E-step free energy per node, ``(λc Ec + λm Em − H) / n`` at the
         E-step optimum (lower is better) plus a BIC-like penalty ``(F·D + D²)·ln(n) / (2n)·λc``
         for the centres and M. Returns ``{"n_clusters": D, "scores": {D: score}}``.
