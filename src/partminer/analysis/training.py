@@ -338,7 +338,7 @@ def take_hierarchy(model, tg, par, si) -> None:
     ``tg``: the input tags the fit saw; ``par``, ``si``: parents and shape indices.
 
     Only the hard labels, M and the scene graphs are used, so the outputs can be taken again
-    with other post-fit settings without fitting again (the benchmarks do).
+    with other post-fit settings without fitting again (``benchmarks/bench_retake.py``).
     """
     m_bar = model.m_bar_
     # the soups under the root are left out of the tree's counts (root_soup="tree")

@@ -1,0 +1,260 @@
+"""Rules after the fit, compared on the same fits: fit once, dump, take the outputs again.
+
+The outputs after the fit (naming, conditional tree, nest split, fold; ``training.take_hierarchy``)
+depend only on M, m̄, the hard labels and the scene graphs, and the fragments' labels only on
+their distances to the centres. So a variant of those rules can be scored on fits made once,
+in seconds instead of a sweep's half hour, and without the spread between fits (session 14
+measured right parents moving by up to 0.5 between restarts of one cell).
+
+Step 1 fits every (category, seed) cell as ``bench_analysis_sweep.py`` does (first N shapes,
+30% of the tagged parts held out by the seed, 4 epochs, the defaults) and pickles what the
+rules need into ``DUMP/<category>_<seed>.pkl`` (resumable: a cell already there is skipped):
+
+    python benchmarks/bench_retake.py dump --work W_A W_B --n 500 --seeds 0 1 2 --jobs 2 --dump D
+
+Step 2 takes each dump's outputs again under each variant and scores them against the
+synthetic ground truth (``ground_truth_evaluation``), writing means per category and overall:
+
+    python benchmarks/bench_retake.py score --dump D --out retake.json --variants '{
+        "default": {}, "one_to_one": {"merge_tagged": false},
+        "prior_0.06": {"_share_prior": 0.06}, "match_tree_nodes": {"_match_tree_nodes": true},
+        "split_0.35": {"_profile_split": {"overlap": 0.35, "min_share": 0.35}}}'
+
+A variant's keys are ``PartAnalyzer`` attributes set before the outputs are taken again, and
+these experiments (not in the library):
+
+* ``_share_prior``: the conditional tree's prior ``hierarchy.SHARE_PRIOR`` (parts per shape);
+* ``_match_tree_nodes``: the evaluation matches learned to ground-truth labels on the nodes
+  that the tree counts only (fragments and root soups left out of the matching);
+* ``_profile_split``: split a label by what its nodes hold (session 14, not adopted): its inner
+  nodes grouped by their most frequent child label; the largest group keeps the label; the
+  groups whose children's label profile overlaps the keeper's by less than ``overlap``
+  (``sum_v min``) split off when together they are at least ``min_share`` of the label's
+  inner nodes and in at least ``min_shapes`` shapes; every inner node then takes the side
+  whose profile it overlaps most, the smaller side a new label, and the tree is taken again. ``groups_only``: only
+  labels whose inner nodes are at least half their nodes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import pickle
+import sys
+import time
+import warnings
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+
+
+def dump_cell(ws_path: str, synth: str, n: int, epochs: int, seed: int, out: str) -> str:
+    import torch
+
+    from partminer.analysis import collect_part_data
+    from partminer.config import AnalysisConfig
+    from partminer.evaluation import protocols as P
+    from partminer.workspace import Workspace
+
+    ws = Workspace.open(ws_path, check_tables=False)
+    data = collect_part_data(ws, shape_ids=ws.shape_ids()[:n])
+    _, held = P.holdout_split(data.tags, seed)
+    tags = data.tags.copy()
+    tags[held] = -1
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        model = P._fit(data, tags, list(data.tag_names), AnalysisConfig(n_epochs=epochs), seed)
+    gt = P.ground_truth_labels(ws, data, synth)
+    g = P.ground_truth_evaluation(ws, data, model, gt=gt)
+    rows = np.flatnonzero(model._fragments(data.parent))
+    frag_dist = None
+    if len(rows):
+        fx = model._embed(data.features, rows)
+        frag_dist = model._dist(fx, torch.from_numpy(np.asarray(model.cluster_centers_, np.float32)))[:, 1:]
+    model.proba_ = model.init_proba_ = None  # not needed again; the dump stays small
+    cell = {"model": model, "data": dataclasses.replace(data, features={}), "tags": tags,
+            "held": held, "gt": gt, "frag_dist": frag_dist,
+            "parents": g["parent_recovery"], "node": g["node_accuracy"]}
+    path = Path(out)
+    tmp = path.with_suffix(".tmp")
+    with open(tmp, "wb") as fh:
+        pickle.dump(cell, fh)
+    tmp.replace(path)  # atomic: a cell is either whole or absent
+    return f"{path.name}: right parents {g['parent_recovery']:.3f}"
+
+
+def child_profiles(lab, par, excl, n_labels):
+    """(N, L) share of each node's children (fragments and soups left out) per label."""
+    ok = np.flatnonzero((par >= 0) & ~excl & (lab >= 0))
+    ok = ok[par[par[ok]] >= 0]  # children of non-root nodes
+    counts = np.bincount(par[ok] * n_labels + lab[ok],
+                         minlength=len(lab) * n_labels).reshape(len(lab), n_labels).astype(float)
+    tot = counts.sum(1, keepdims=True)
+    return np.divide(counts, tot, out=np.zeros_like(counts), where=tot > 0), tot[:, 0]
+
+
+def profile_split(lab, par, si, n_labels, excl, overlap=0.5, min_share=0.2, min_shapes=3,
+                  groups_only=False):
+    """The ``_profile_split`` experiment: (new labels, list of (label, new label))."""
+    R, cnt = child_profiles(lab, par, excl, n_labels)
+    new, nxt, splits = lab.copy(), n_labels, []
+    for v in range(1, n_labels):
+        inner = np.flatnonzero((lab == v) & (cnt > 0) & ~excl)
+        if len(inner) < 2 or (groups_only and len(inner) < 0.5 * ((lab == v) & ~excl).sum()):
+            continue
+        top = R[inner].argmax(1)
+        groups = {a: inner[top == a] for a in np.unique(top)}
+        prof = {a: R[g].mean(0) for a, g in groups.items()}
+        keeper = max(groups, key=lambda a: len(groups[a]))
+        rest = [a for a in groups if a != keeper and np.minimum(prof[a], prof[keeper]).sum() < overlap]
+        if not rest:
+            continue
+        moved = np.concatenate([groups[a] for a in rest])
+        if len(moved) < min_share * len(inner) or len(np.unique(si[moved])) < min_shapes:
+            continue
+        kept = np.concatenate([groups[a] for a in groups if a not in rest])
+        # the larger side keeps the label, the other takes the new one
+        big, small = (kept, moved) if len(kept) >= len(moved) else (moved, kept)
+        sides = np.stack([R[big].mean(0), R[small].mean(0)])
+        side = np.minimum(R[inner][:, None, :], sides[None]).sum(-1).argmax(1)
+        new[inner[side == 1]] = nxt
+        splits.append((v, nxt))
+        nxt += 1
+    return new, splits
+
+
+def retake(cell: dict, variant: dict):
+    """The dumped model with its outputs taken again under ``variant``; returns the model and
+    the ground-truth labels to score it against."""
+    import partminer.analysis.hierarchy as H
+    from partminer.analysis.fragments import fragment_proba
+    from partminer.analysis.inputs import subset_shapes
+    from partminer.analysis.training import take_hierarchy
+
+    m, d = cell["model"], cell["data"]
+    par, si = d.parent, d.shape_index
+    for k, v in variant.items():
+        if not k.startswith("_"):
+            setattr(m, k, v)
+    old_prior = H.SHARE_PRIOR
+    H.SHARE_PRIOR = float(variant.get("_share_prior", old_prior))
+    try:
+        frag = m._fragments(par)
+        keep = np.flatnonzero(~frag)
+        _, si_k, par_k, tg_k = subset_shapes({}, si, par, cell["tags"], keep)
+        lc = cell["labels_cluster"].copy()
+        m.labels_cluster_ = lc[keep]
+        take_hierarchy(m, tg_k, par_k, si_k)  # as fit does: on the rows the EM saw
+        if frag.any():  # the fragments' labels from their containers, as fit does
+            rows = np.flatnonzero(frag)
+            container = np.where(par[par[rows]] >= 0, lc[par[rows]], -1)
+            lc[rows] = fragment_proba(cell["frag_dist"], container, m.cluster_to_label_,
+                                      m.hierarchy_, m.lambda_c).argmax(1)
+        m.labels_cluster_ = lc
+        m.labels_ = m._node_labels(lc, par, frag)
+        soup = m._tree_excluded(par)
+        excl = frag | (soup if soup is not None else False)
+        if "_profile_split" in variant:
+            L = m.hierarchy_.n_labels
+            new, splits = profile_split(m.labels_, par, si, L, excl, **variant["_profile_split"])
+            if splits:
+                tree = H.hierarchy_parent_conditional(
+                    H.conditional_statistics(np.where(excl, -1, new), par, si, L + len(splits)),
+                    m.root_weight)
+                names = list(m.hierarchy_.labels) + [f"{m.hierarchy_.labels[v]}_split" for v, _ in splits]
+                m.hierarchy_ = H.CanonicalHierarchy(
+                    names, tree, np.concatenate([m.hierarchy_.cluster, np.full(len(splits), -1)]))
+                m.labels_ = new
+    finally:
+        H.SHARE_PRIOR = old_prior
+    gt_label, gt_h = cell["gt"]
+    if variant.get("_match_tree_nodes"):
+        gt_label = np.where(excl, 0, gt_label)
+    return m, (gt_label, gt_h)
+
+
+def load(path: Path) -> dict:
+    with open(path, "rb") as fh:
+        cell = pickle.load(fh)
+    cell["labels_cluster"] = cell["model"].labels_cluster_.copy()
+    return cell
+
+
+def score(dump: Path, variants: dict) -> dict:
+    from partminer.evaluation import protocols as P
+
+    cells = sorted(dump.glob("*.pkl"))
+    out = {}
+    for name, variant in variants.items():
+        per = {}
+        for path in cells:
+            cat, seed = path.stem.rsplit("_", 1)
+            cell = load(path)
+            m, gt = retake(cell, variant)
+            g = P.ground_truth_evaluation(None, cell["data"], m, gt=gt)
+            per.setdefault(cat, {})[int(seed)] = {
+                "parents": g["parent_recovery"], "node": g["node_accuracy"],
+                "fit_parents": cell["parents"], "n_labels": int(m.hierarchy_.n_labels)}
+        cats = {c: {k: float(np.mean([r[k] for r in v.values()])) for k in ("parents", "node")}
+                for c, v in sorted(per.items())}
+        out[name] = {"variant": variant, "cells": per, "categories": cats,
+                     "mean": {k: float(np.mean([c[k] for c in cats.values()])) for k in ("parents", "node")}}
+        print(f"{name}: right parents {out[name]['mean']['parents']:.4f}, node accuracy "
+              f"{out[name]['mean']['node']:.4f}  " + " ".join(f"{c} {v['parents']:.3f}" for c, v in cats.items()),
+              flush=True)
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = ap.add_subparsers(dest="step", required=True)
+    d = sub.add_parser("dump", help="fit every cell once and pickle it")
+    d.add_argument("--work", nargs="+", required=True, help="bench_analysis.py work directories")
+    d.add_argument("--categories", nargs="*", default=None)
+    d.add_argument("--n", type=int, default=500)
+    d.add_argument("--epochs", type=int, default=4)
+    d.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    d.add_argument("--jobs", type=int, default=1)
+    d.add_argument("--dump", type=Path, required=True)
+    s = sub.add_parser("score", help="take every dump's outputs again under each variant")
+    s.add_argument("--dump", type=Path, required=True)
+    s.add_argument("--variants", default='{"default": {}}', help="JSON {name: {attribute: value}}")
+    s.add_argument("--out", type=Path, required=True)
+    a = ap.parse_args(argv)
+    if a.step == "dump":
+        sys.path.insert(0, str(HERE))
+        from bench_analysis_sweep import categories
+
+        cats = categories(a.work)
+        if a.categories:
+            cats = {c: cats[c] for c in a.categories}
+        a.dump.mkdir(parents=True, exist_ok=True)
+        todo = [(c, s) for s in a.seeds for c in cats if not (a.dump / f"{c}_{s}.pkl").is_file()]
+        print(f"{len(todo)} cells to fit", flush=True)
+        with ProcessPoolExecutor(max_workers=max(1, a.jobs)) as pool:
+            futs = {pool.submit(dump_cell, *cats[c], a.n, a.epochs, s, str(a.dump / f"{c}_{s}.pkl")): (c, s)
+                    for c, s in todo}
+            for i, fut in enumerate(as_completed(futs), 1):
+                c, s = futs[fut]
+                try:
+                    print(f"[{i}/{len(todo)}] {fut.result()}", flush=True)
+                except Exception as e:  # one failed cell must not lose the others
+                    print(f"[{i}/{len(todo)}] {c} seed {s}: FAILED {type(e).__name__}: {e}", flush=True)
+        return 0
+    from partminer import __version__
+    from partminer.runinfo import atomic_write_json
+
+    t0 = time.perf_counter()
+    res = score(a.dump, json.loads(a.variants))
+    atomic_write_json(a.out, {"command": " ".join(["benchmarks/bench_retake.py", *sys.argv[1:]]),
+                              "version": __version__, "seconds": time.perf_counter() - t0,
+                              "variants": res})
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
