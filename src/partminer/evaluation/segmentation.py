@@ -190,6 +190,40 @@ def matched_mapping(workspace, synth_root, segmenter, train_ids=None, label_sour
     return overlap_mapping(ours_l, true_l, segmenter.hierarchy_, gh, fallback=fb)
 
 
+def labels_ceiling(workspace, synth_root, ids, gts, mapping, label_source=None) -> dict | None:
+    """The scored shapes' own training labels, mapped by ``mapping`` and scored like a
+    prediction: what a segmenter that reproduced those labels exactly would score.
+
+    A face's label is the deepest known label of its node, as in training (``split.json``
+    says whether the labels are the analysis's or the sidecars'); the analysis labels every
+    shape of the workspace, the held-out ones too. This separates the two limits of the
+    leaf accuracy: the labels the segmenter learns from, and how well it learns them. Returns
+    ``{"mapping", face_accuracy, level_accuracy, level_miou, n_faces}``, or None when a
+    shape has no labels (e.g. a workspace analysed before it was extended).
+    """
+    import json
+
+    from ..segmentation.classifier import deepest_known_labels
+    from ..segmentation.pipeline import workspace_labels
+    from ..workspace import Workspace
+
+    ws = workspace if isinstance(workspace, Workspace) else Workspace.open(workspace)
+    if not len(ids):
+        return None
+    sp = ws.path / "models" / "segmentation" / "split.json"
+    split = json.loads(sp.read_text()) if sp.is_file() else {}
+    _, node_labels, _ = workspace_labels(ws, label_source or split.get("labels", "analysis"), synth_root)
+    pred, true = [], []
+    for sid, gt in zip(ids, gts):
+        if sid not in node_labels:
+            return None
+        shape = ws.load_shape(sid)
+        pred.append(np.asarray(mapping)[deepest_known_labels(shape.graph.face_node, shape.graph.parent,
+                                                             node_labels[sid])])
+        true.append(gt.face_leaf)
+    return {"mapping": "matched", **level_scores(np.concatenate(pred), np.concatenate(true), gts[0].hierarchy)}
+
+
 # ---------------------------------------------------------------------------- protocols
 def _holdout(ws, model_dir: Path):
     import json
@@ -226,8 +260,9 @@ def evaluate_groundtruth(workspace, synth_root, modes=("cc", "face"), max_shapes
         in that mode alone), "matched":
         {"mapping": "matched", face_accuracy, level_accuracy, level_miou, n_faces}}}``,
         ``matched_mapping: {our label name: ground-truth label name}`` and
-        ``mapping_train_shapes``, ``seconds_per_shape_all_modes`` (wall time of every mode
-        of one shape together).
+        ``mapping_train_shapes``, ``labels_ceiling`` (:func:`labels_ceiling`: the scored
+        shapes' own training labels through the matched mapping), ``seconds_per_shape_all_modes``
+        (wall time of every mode of one shape together).
     """
     from ..segmentation.pipeline import load_workspace_model
     from ..synth import ground_truth
@@ -260,6 +295,9 @@ def evaluate_groundtruth(workspace, synth_root, modes=("cc", "face"), max_shapes
             res["mapping_train_shapes"] = len(train)
             log.info("matched mapping from %d training shapes in %.1f s", len(train),
                      time.perf_counter() - t0)
+            ceiling = labels_ceiling(ws, synth_root, ids, [gt for _, gt in cache], maps["matched"])
+            if ceiling is not None:
+                res["labels_ceiling"] = ceiling
         else:
             log.warning("no training shapes in split.json: no matched mapping")
     preds = {m: {k: [] for k in maps} for m in modes}
