@@ -179,19 +179,19 @@ def test_evaluate_groundtruth_names_and_matched_mappings(tmp_path):
     assert cc["face_accuracy"] == exp_n["face_accuracy"] and cc["level_miou"] == exp_n["level_miou"]
     # names can only reach the leaf level through a named leaf: none here
     assert cc["face_accuracy"] == 0.0
-    # the ceiling: the held-out shapes' own labels (here the ground truth's node labels,
-    # renamed), mapped and scored by hand
+    # the held-out shapes' own labels (here the ground truth's node labels, renamed), mapped
+    # and scored by hand
     own = []
     for sid in split["holdout"]:
         s = ws.load_shape(sid)
         own.append(deepest_known_labels(s.graph.face_node, s.graph.parent, ground_truth(s, root).node_label))
     exp_c = level_scores(mp[np.concatenate(own)], true, gh)
-    assert res["labels_ceiling"]["face_accuracy"] == exp_c["face_accuracy"]
-    assert res["labels_ceiling"]["level_miou"] == exp_c["level_miou"]
-    # a clean repository: every face's node has its true part, so the ceiling is exact, and
+    assert res["own_labels"]["face_accuracy"] == exp_c["face_accuracy"]
+    assert res["own_labels"]["level_miou"] == exp_c["level_miou"]
+    # a clean repository: every face's node has its true part, so these labels are exact, and
     # above the 2-epoch classifier
-    assert res["labels_ceiling"]["face_accuracy"] == 1.0 > cc["matched"]["face_accuracy"]
-    assert res["labels_ceiling"]["n_faces"] == cc["n_faces"]
+    assert res["own_labels"]["face_accuracy"] == 1.0 > cc["matched"]["face_accuracy"]
+    assert res["own_labels"]["n_faces"] == cc["n_faces"]
     # the CLI's --json carries both
     r = CliRunner().invoke(app, ["eval", "segmentation", str(ws.path), "--json", "--synth-root", str(root),
                                  "--mode", "cc"])

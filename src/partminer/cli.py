@@ -555,9 +555,9 @@ def eval_segmentation_cmd(
             typer.echo(f"        matched labels (majority on training shapes): leaf accuracy {mt['face_accuracy']:.3f}; "
                        "per level " + " ".join(f"{a:.3f}" for a in mt["level_accuracy"]) + "; mIoU "
                        + " ".join(f"{a:.3f}" for a in mt["level_miou"]))
-    if "labels_ceiling" in res:
+    if "own_labels" in res:
         typer.echo(f"  the held-out shapes' own training labels, matched: leaf accuracy "
-                   f"{res['labels_ceiling']['face_accuracy']:.3f} (a segmenter's ceiling on these labels)")
+                   f"{res['own_labels']['face_accuracy']:.3f}")
     if curve:
         c = flat["supervised_curve"]
         typer.echo("  supervised: " + ", ".join(f"N={k}: {v:.3f}" for k, v in c["supervised"].items())

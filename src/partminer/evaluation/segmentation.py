@@ -190,14 +190,16 @@ def matched_mapping(workspace, synth_root, segmenter, train_ids=None, label_sour
     return overlap_mapping(ours_l, true_l, segmenter.hierarchy_, gh, fallback=fb)
 
 
-def labels_ceiling(workspace, synth_root, ids, gts, mapping, label_source=None) -> dict | None:
+def own_labels_score(workspace, synth_root, ids, gts, mapping, label_source=None) -> dict | None:
     """The scored shapes' own training labels, mapped by ``mapping`` and scored like a
-    prediction: what a segmenter that reproduced those labels exactly would score.
+    prediction: how good the labels are that the segmenter learns from, on these shapes.
 
     A face's label is the deepest known label of its node, as in training (``split.json``
     says whether the labels are the analysis's or the sidecars'); the analysis labels every
-    shape of the workspace, the held-out ones too. This separates the two limits of the
-    leaf accuracy: the labels the segmenter learns from, and how well it learns them. Returns
+    shape of the workspace, the held-out ones too. This is *not* a ceiling of the
+    segmenter, which learns the majority over many shapes and predicts leaves where a label
+    stops at an inner one (2,000 cars, session 14: these labels score 0.707 at the leaf
+    level, the segmenter trained on them 0.900). Returns
     ``{"mapping", face_accuracy, level_accuracy, level_miou, n_faces}``, or None when a
     shape has no labels (e.g. a workspace analysed before it was extended).
     """
@@ -260,7 +262,7 @@ def evaluate_groundtruth(workspace, synth_root, modes=("cc", "face"), max_shapes
         in that mode alone), "matched":
         {"mapping": "matched", face_accuracy, level_accuracy, level_miou, n_faces}}}``,
         ``matched_mapping: {our label name: ground-truth label name}`` and
-        ``mapping_train_shapes``, ``labels_ceiling`` (:func:`labels_ceiling`: the scored
+        ``mapping_train_shapes``, ``own_labels`` (:func:`own_labels_score`: the scored
         shapes' own training labels through the matched mapping), ``seconds_per_shape_all_modes``
         (wall time of every mode of one shape together).
     """
@@ -295,9 +297,9 @@ def evaluate_groundtruth(workspace, synth_root, modes=("cc", "face"), max_shapes
             res["mapping_train_shapes"] = len(train)
             log.info("matched mapping from %d training shapes in %.1f s", len(train),
                      time.perf_counter() - t0)
-            ceiling = labels_ceiling(ws, synth_root, ids, [gt for _, gt in cache], maps["matched"])
-            if ceiling is not None:
-                res["labels_ceiling"] = ceiling
+            own = own_labels_score(ws, synth_root, ids, [gt for _, gt in cache], maps["matched"])
+            if own is not None:
+                res["own_labels"] = own
         else:
             log.warning("no training shapes in split.json: no matched mapping")
     preds = {m: {k: [] for k in maps} for m in modes}
