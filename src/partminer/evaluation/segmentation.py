@@ -199,7 +199,7 @@ def own_labels_score(workspace, synth_root, ids, gts, mapping, label_source=None
     shape of the workspace, the held-out ones too. This is *not* a ceiling of the
     segmenter, which learns the majority over many shapes and predicts leaves where a label
     stops at an inner one (2,000 cars, session 14: these labels score 0.707 at the leaf
-    level, the segmenter trained on them 0.900). Returns
+    level, the segmenter trained on them 0.8999 in CC mode). Returns
     ``{"mapping", face_accuracy, level_accuracy, level_miou, n_faces}``, or None when a
     shape has no labels (e.g. a workspace analysed before it was extended).
     """
