@@ -152,29 +152,48 @@ def overlap_mapping(ours_labels, true_labels, ours: CanonicalHierarchy, theirs: 
     return out
 
 
-def matched_mapping(workspace, synth_root, segmenter, train_ids=None, label_source=None) -> np.ndarray:
+def training_node_labels(ws, synth_root, label_source=None) -> dict:
+    """``{shape id: (k,) node labels}``: the labels the segmenter was trained on
+    (``WS/models/analysis`` or the sidecars; ``split.json`` says which unless
+    ``label_source`` does)."""
+    import json
+
+    from ..segmentation.pipeline import workspace_labels
+
+    sp = ws.path / "models" / "segmentation" / "split.json"
+    split = json.loads(sp.read_text()) if sp.is_file() else {}
+    return workspace_labels(ws, label_source or split.get("labels", "analysis"), synth_root)[1]
+
+
+def _face_labels(shape, node_labels) -> np.ndarray:
+    """Every face's deepest known label among its node's ``node_labels``, as in training."""
+    from ..segmentation.classifier import deepest_known_labels
+
+    return deepest_known_labels(shape.graph.face_node, shape.graph.parent, node_labels)
+
+
+def matched_mapping(workspace, synth_root, segmenter, train_ids=None, label_source=None,
+                    node_labels=None) -> np.ndarray:
     """:func:`overlap_mapping` of a workspace's training shapes.
 
     Every training face's label is the deepest known label of its node (the labels the
     segmenter was trained on: ``WS/models/analysis`` or the sidecars, ``split.json`` says
-    which), its ground truth ``ground_truth(shape).face_leaf``. ``train_ids`` default: the
+    which; ``node_labels``, the output of :func:`training_node_labels`, skips reading them
+    again), its ground truth ``ground_truth(shape).face_leaf``. ``train_ids`` default: the
     ``train`` list of ``split.json``. Labels seen on no training face fall back to the name
     mapping.
     """
     import json
 
-    from ..segmentation.classifier import deepest_known_labels
-    from ..segmentation.pipeline import workspace_labels
     from ..synth import ground_truth
     from ..workspace import Workspace
 
     ws = workspace if isinstance(workspace, Workspace) else Workspace.open(workspace)
-    sp = ws.path / "models" / "segmentation" / "split.json"
-    split = json.loads(sp.read_text()) if sp.is_file() else {}
     if train_ids is None:
-        train_ids = split.get("train", [])
-    source = label_source or split.get("labels", "analysis")
-    _, node_labels, _ = workspace_labels(ws, source, synth_root)
+        sp = ws.path / "models" / "segmentation" / "split.json"
+        train_ids = json.loads(sp.read_text()).get("train", []) if sp.is_file() else []
+    if node_labels is None:
+        node_labels = training_node_labels(ws, synth_root, label_source)
     ours_l, true_l, gh = [], [], None
     for sid in train_ids:
         if sid not in node_labels:
@@ -182,7 +201,7 @@ def matched_mapping(workspace, synth_root, segmenter, train_ids=None, label_sour
         shape = ws.load_shape(sid)
         gt = ground_truth(shape, synth_root)
         gh = gt.hierarchy
-        ours_l.append(deepest_known_labels(shape.graph.face_node, shape.graph.parent, node_labels[sid]))
+        ours_l.append(_face_labels(shape, node_labels[sid]))
         true_l.append(gt.face_leaf)
     if gh is None:
         raise ValueError(f"workspace {ws.path}: no labeled training shapes for the matched mapping")
@@ -190,39 +209,23 @@ def matched_mapping(workspace, synth_root, segmenter, train_ids=None, label_sour
     return overlap_mapping(ours_l, true_l, segmenter.hierarchy_, gh, fallback=fb)
 
 
-def own_labels_score(workspace, synth_root, ids, gts, mapping, label_source=None) -> dict | None:
+def own_labels_score(ids, shapes, gts, node_labels, mapping) -> dict | None:
     """The scored shapes' own training labels, mapped by ``mapping`` and scored like a
     prediction: how good the labels are that the segmenter learns from, on these shapes.
 
-    A face's label is the deepest known label of its node, as in training (``split.json``
-    says whether the labels are the analysis's or the sidecars'); the analysis labels every
-    shape of the workspace, the held-out ones too. This is *not* a ceiling of the
-    segmenter, which learns the majority over many shapes and predicts leaves where a label
-    stops at an inner one (2,000 cars, session 14: these labels score 0.707 at the leaf
-    level, the segmenter trained on them 0.8999 in CC mode). Returns
-    ``{"mapping", face_accuracy, level_accuracy, level_miou, n_faces}``, or None when a
-    shape has no labels (e.g. a workspace analysed before it was extended).
+    ``node_labels``: :func:`training_node_labels`. A face's label is the deepest known label
+    of its node, as in training; the analysis labels every shape of the workspace, the
+    held-out ones too. This is *not* a ceiling of the segmenter, which learns the majority
+    over many shapes and predicts leaves where a label stops at an inner one (2,000 cars,
+    session 14: these labels score 0.707 at the leaf level, the segmenter trained on them
+    0.8999 in CC mode). Returns ``{"mapping", face_accuracy, level_accuracy, level_miou,
+    n_faces}``, or None when a shape has no labels (e.g. a workspace analysed before it was
+    extended) or there are no shapes.
     """
-    import json
-
-    from ..segmentation.classifier import deepest_known_labels
-    from ..segmentation.pipeline import workspace_labels
-    from ..workspace import Workspace
-
-    ws = workspace if isinstance(workspace, Workspace) else Workspace.open(workspace)
-    if not len(ids):
+    if not len(ids) or any(sid not in node_labels for sid in ids):
         return None
-    sp = ws.path / "models" / "segmentation" / "split.json"
-    split = json.loads(sp.read_text()) if sp.is_file() else {}
-    _, node_labels, _ = workspace_labels(ws, label_source or split.get("labels", "analysis"), synth_root)
-    pred, true = [], []
-    for sid, gt in zip(ids, gts):
-        if sid not in node_labels:
-            return None
-        shape = ws.load_shape(sid)
-        pred.append(np.asarray(mapping)[deepest_known_labels(shape.graph.face_node, shape.graph.parent,
-                                                             node_labels[sid])])
-        true.append(gt.face_leaf)
+    pred = [np.asarray(mapping)[_face_labels(shape, node_labels[sid])] for sid, shape in zip(ids, shapes)]
+    true = [gt.face_leaf for gt in gts]
     return {"mapping": "matched", **level_scores(np.concatenate(pred), np.concatenate(true), gts[0].hierarchy)}
 
 
@@ -291,13 +294,15 @@ def evaluate_groundtruth(workspace, synth_root, modes=("cc", "face"), max_shapes
         train = [t for t in train if t not in set(ids)]
         if train:
             t0 = time.perf_counter()
-            maps["matched"] = matched_mapping(ws, synth_root, seg, train)
+            node_labels = training_node_labels(ws, synth_root)  # read once for both uses
+            maps["matched"] = matched_mapping(ws, synth_root, seg, train, node_labels=node_labels)
             res["matched_mapping"] = {seg.hierarchy_.labels[i]: (gh.labels[j] if j >= 0 else None)
                                       for i, j in enumerate(maps["matched"])}
             res["mapping_train_shapes"] = len(train)
             log.info("matched mapping from %d training shapes in %.1f s", len(train),
                      time.perf_counter() - t0)
-            own = own_labels_score(ws, synth_root, ids, [gt for _, gt in cache], maps["matched"])
+            own = own_labels_score(ids, [sh for sh, _ in cache], [gt for _, gt in cache],
+                                   node_labels, maps["matched"])
             if own is not None:
                 res["own_labels"] = own
         else:
