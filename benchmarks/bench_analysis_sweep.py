@@ -45,7 +45,7 @@ METRICS = ("x", "f", "label", "node", "purity", "parents", "never_named", "paren
 
 
 def run_cell(ws_path: str, synth: str, n: int, epochs: int, seed: int, overrides: dict,
-             nmi: bool = False) -> dict:
+             nmi: bool = False, objective: bool = False) -> dict:
     import numpy as np
 
     from partminer import __version__
@@ -109,13 +109,17 @@ def run_cell(ws_path: str, synth: str, n: int, epochs: int, seed: int, overrides
     pf = np.concatenate([np.where(data.parent[:, None] < 0, 1.0, 0.0), model.proba_], 1)
     g_full = retree(m_statistics(pf, data.parent), model.merge_tagged)
     extra = {}
+    if objective:  # Eq. eq:EMobj at the final parameters and p on all nodes, S pairs drawn
+        # by one fixed seed: comparable between fits of one cell's data (restarts)
+        extra["objective_final"] = model.objective(data.features, data.shape_index, data.parent,
+                                                   tags, proba=model.proba_, seed=0)
     if nmi:  # Table tab:embedeva for x and ours (three more fits: one per fold of test tags)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             r = P.nmi_experiment(data, AnalysisConfig(n_epochs=epochs).replace(**overrides), seed,
                                  rows=("x", "ours"), gt_label=gt[0])
-        extra = {"nmi_x": r["x"], "nmi": r["ours"], "nmi_gt_x": r["ground_truth"]["x"],
-                 "nmi_gt": r["ground_truth"]["ours"]}
+        extra.update({"nmi_x": r["x"], "nmi": r["ours"], "nmi_gt_x": r["ground_truth"]["x"],
+                      "nmi_gt": r["ground_truth"]["ours"]})
     return {
         "n_shapes": len(data.shape_ids), "n_nodes": len(data), "n_heldout": int(len(held)),
         "x": float(np.mean(P._nn_predict(P._x(data), train, held, data.tags[train]) == truth)),
@@ -131,11 +135,8 @@ def run_cell(ws_path: str, synth: str, n: int, epochs: int, seed: int, overrides
         "n_labels": g["n_learned_labels"],
         "n_gt_labels": g["n_gt_labels"], "wrong_parents": g["wrong_parents"], "fit_s": fit_s,
         "n_clusters": int(model.n_clusters_), "fit_seed": fit_seed,
-        # the last epoch's terms, and Eq. eq:EMobj at the final parameters and p on all nodes
-        # with S pairs drawn by one fixed seed (comparable between fits of one cell's data)
+        # the last epoch's terms (with --objective, "objective_final" below)
         "objective": {k: model.history_[-1][k] for k in ("total", "Ec", "Es", "Ed", "Em", "H")},
-        "objective_final": model.objective(data.features, data.shape_index, data.parent, tags,
-                                           proba=model.proba_, seed=0),
         "n_clusters_scores": getattr(model, "n_clusters_scores_", None),
         "version": __version__, **extra,
     }
@@ -187,6 +188,8 @@ def main(argv=None) -> int:
                          "\"fit_seed\": K fits with random_state K on seed's split")
     ap.add_argument("--nmi", action="store_true",
                     help="also the NMI experiment (x and ours; three more fits per cell)")
+    ap.add_argument("--objective", action="store_true",
+                    help="also Eq. eq:EMobj of each fit on all its nodes (objective_final; restarts)")
     ap.add_argument("--jobs", type=int, default=1)
     ap.add_argument("--out", type=Path, required=True)
     a = ap.parse_args(argv)
@@ -206,7 +209,7 @@ def main(argv=None) -> int:
     todo = [(c, cat, s) for c in configs for s in a.seeds for cat in cats if (c, cat, s) not in done]
     print(f"{len(todo)} cells to run, {len(done)} already in {log}", flush=True)
     with ProcessPoolExecutor(max_workers=max(1, a.jobs)) as pool:
-        futs = {pool.submit(run_cell, *cats[cat], a.n, a.epochs, s, configs[c], a.nmi): (c, cat, s)
+        futs = {pool.submit(run_cell, *cats[cat], a.n, a.epochs, s, configs[c], a.nmi, a.objective): (c, cat, s)
                 for c, cat, s in todo}
         for i, fut in enumerate(as_completed(futs), 1):
             c, cat, s = futs[fut]
