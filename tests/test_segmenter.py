@@ -229,3 +229,38 @@ def test_training_features_in_parallel_are_deterministic(data, test_car):
     np.testing.assert_array_equal(a.classifier_.A_, b.classifier_.A_)
     pa, pb = a.predict_proba(test_car[0]), b.predict_proba(test_car[0])
     np.testing.assert_array_equal(pa, pb)
+
+
+def test_component_pseudo_labels_against_a_loop(fitted, data):
+    from partminer.segmentation.segmenter import component_pseudo_labels
+
+    shape = data[0][0]
+    rng = np.random.default_rng(3)
+    fi = np.sort(rng.choice(shape.mesh.n_faces, 300, replace=False))
+    X = fitted.face_features(shape.mesh, fi)
+    comp = shape.mesh.face_cc[fi] * 7 + 5  # any integer ids
+    got = component_pseudo_labels(fitted.classifier_, X, comp)
+    P = fitted.classifier_.predict_proba(X)
+    want = np.empty(len(fi), np.int64)
+    for c in np.unique(comp):  # naive reference: mean probability of the component's faces
+        m = comp == c
+        want[m] = fitted.classifier_.leaves_[int(np.argmax(P[m].mean(axis=0)))]
+    assert got.tolist() == want.tolist()
+    assert set(got.tolist()) <= set(HIER.leaves.tolist())
+
+
+def test_self_training_round(data, test_car):
+    cfg = SegmentationConfig(mode="cc", epochs=12, faces_per_shape=2000, batch_size=512,
+                             val_fraction=0.0, mrf_lambda=0.0, self_training_rounds=1)
+    seg = HierarchicalSegmenter(cfg, features="basic", progress=False)
+    seg.fit([d[0] for d in data], [d[1] for d in data], HIER)
+    (rec,) = seg.self_training_
+    # every face is a training face; exactly the faces labeled with the inner 'wheel' (8 of
+    # the 9 equal boxes in the 5 shapes with unsplit wheels) get a leaf, every other keeps its
+    inner = np.mean(np.concatenate([d[1][d[0].graph.face_node] == 2 for d in data]))
+    assert inner == pytest.approx(4 / 9)
+    assert rec["round"] == 1 and rec["changed"] == pytest.approx(inner)
+    shape, _, gt = test_car
+    assert (seg.predict(shape).face_label == gt).all()
+    with pytest.raises(Exception, match="self_training_rounds"):
+        SegmentationConfig(self_training_rounds=-1)

@@ -348,6 +348,7 @@ def train_seg_cmd(
     labels: str = typer.Option("analysis", "--labels", help="analysis (default) or groundtruth (synthetic only)."),
     synth_root: Optional[Path] = typer.Option(None, "--synth-root", help="Synthetic repository (for --labels groundtruth)."),
     features: str = typer.Option("app_b", "--features", help="app_b (App. B face features) or basic."),
+    self_training: Optional[int] = typer.Option(None, "--self-training", help="Rounds of retraining on the classifier's own component labels (beyond the paper; see docs/segmentation.md)."),
     jobs: Optional[int] = typer.Option(None, "--jobs", "-j", help="Worker processes for the training face features (default: all cores)."),
     scheduler: Optional[str] = typer.Option(None, "--scheduler", help="Dask scheduler tcp://HOST:PORT."),
 ):
@@ -362,6 +363,8 @@ def train_seg_cmd(
             kw["epochs"] = epochs
         if faces_per_shape is not None:
             kw["faces_per_shape"] = faces_per_shape
+        if self_training is not None:
+            kw["self_training_rounds"] = self_training
         cfg = SegmentationConfig(**kw)
         seg = train_workspace(workspace, cfg, holdout=holdout, seed=seed, features=features,
                               labels=labels, synth_root=synth_root, jobs=jobs, scheduler=scheduler)
@@ -370,6 +373,9 @@ def train_seg_cmd(
     lam = ", ".join(f"{k}: {v:g}" for k, v in seg.lambda_.items())
     typer.echo(f"trained on {seg.n_train_shapes_} shapes, {len(seg.classifier_.leaves_)} leaf labels, "
                f"lambda {lam}; written to {Path(workspace) / 'models' / 'segmentation'}")
+    for r in seg.self_training_:
+        typer.echo(f"self-training round {r['round']}: {100 * r['changed']:.1f}% of the training faces "
+                   "took the classifier's component label")
 
 
 @app.command("segment")

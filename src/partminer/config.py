@@ -86,6 +86,9 @@ class SegmentationConfig(StageConfig):
     #: pseudo-count added to every allowed entry of the table A(a, b) before normalising
     #: (0 = the paper's plain co-counts)
     a_pseudocount: float = 0.0
+    #: rounds of self-training beyond the paper: retrain the classifier on its own labels of
+    #: the training faces' components (0 = the paper: one classifier on the input labels)
+    self_training_rounds: int = 0
     # ---- MRF (Eq. ``eqn:mrfseg``)
     #: K = min(k_max, ceil(k_fraction * N)) nearest components (CC mode) or face centroids
     k_max: int = 30
@@ -137,6 +140,8 @@ class SegmentationConfig(StageConfig):
             raise ConfigError(f"lambda_grid must be non-empty and >= 0, got {self.lambda_grid}")
         if self.cost_scale <= 0 or not (0 < self.min_probability < 1):
             raise ConfigError("cost_scale must be > 0 and min_probability in (0, 1)")
+        if self.self_training_rounds < 0:
+            raise ConfigError(f"self_training_rounds must be >= 0, got {self.self_training_rounds}")
         if self.learning_rate <= 0 or self.a_pseudocount < 0:
             raise ConfigError("learning_rate must be > 0 and a_pseudocount >= 0")
 

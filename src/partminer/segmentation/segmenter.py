@@ -254,25 +254,48 @@ class HierarchicalSegmenter:
         del items
 
         def collect(ids):
-            out = [got[int(i)] for i in ids if got[int(i)] is not None]
+            """Features, labels and component of the sampled faces (a component id unique
+            over the shapes: the shape's offset plus ``face_cc``)."""
+            out, comp, off = [], [], 0
+            for i in ids:
+                r = got[int(i)]
+                if r is None:
+                    continue
+                out.append(r)
+                comp.append(off + shapes[int(i)].mesh.face_cc[r[2]])
+                off += shapes[int(i)].mesh.n_components
             if not out:
-                return None, None
+                return None, None, None
             return ({k: np.concatenate([x[0][k] for x in out]) for k in out[0][0]},
-                    np.concatenate([x[1] for x in out]))
+                    np.concatenate([x[1] for x in out]), np.concatenate(comp))
 
-        Xtr, Btr = collect(tr_idx)
+        Xtr, Btr, Ctr = collect(tr_idx)
         if Xtr is None:
             raise ValidationError("training data", [
                 "no face has a known label below the root: every node label is -1 or root"])
-        Xva, Bva = collect(val_idx) if n_val else (None, None)
+        Xva, Bva, Cva = collect(val_idx) if n_val else (None, None, None)
         del got
         t_feat = time.perf_counter() - t0
-        clf = FaceClassifier(epochs=cfg.epochs, patience=cfg.patience, batch_size=cfg.batch_size,
-                             learning_rate=cfg.learning_rate, weight_decay=cfg.weight_decay,
-                             val_fraction=cfg.val_fraction if Xva is None else 0.0,
-                             a_pseudocount=cfg.a_pseudocount, random_state=self.random_state,
-                             progress=self.progress, torch_threads=cfg.torch_threads)
-        clf.fit(Xtr, Btr, hierarchy, validation=None if Xva is None else (Xva, Bva))
+
+        def train(b_tr, b_va):
+            c = FaceClassifier(epochs=cfg.epochs, patience=cfg.patience, batch_size=cfg.batch_size,
+                               learning_rate=cfg.learning_rate, weight_decay=cfg.weight_decay,
+                               val_fraction=cfg.val_fraction if Xva is None else 0.0,
+                               a_pseudocount=cfg.a_pseudocount, random_state=self.random_state,
+                               progress=self.progress, torch_threads=cfg.torch_threads)
+            return c.fit(Xtr, b_tr, hierarchy, validation=None if Xva is None else (Xva, b_va))
+
+        clf = train(Btr, Bva)
+        self.self_training_ = []
+        for r in range(cfg.self_training_rounds):
+            # the classifier's own component labels as the next round's training labels
+            new_tr = component_pseudo_labels(clf, Xtr, Ctr)
+            new_va = None if Xva is None else component_pseudo_labels(clf, Xva, Cva)
+            self.self_training_.append({"round": r + 1, "changed": float(np.mean(new_tr != Btr))})
+            log.info("self-training round %d: %.1f%% of the training faces change label", r + 1,
+                     100 * self.self_training_[-1]["changed"])
+            Btr, Bva = new_tr, new_va
+            clf = train(Btr, Bva)
         t_clf = time.perf_counter() - t0 - t_feat
         self.classifier_ = clf
         self.hierarchy_ = hierarchy
@@ -515,6 +538,7 @@ class HierarchicalSegmenter:
             "lambda": self.lambda_,
             "cv": self.cv_,
             "timing": getattr(self, "timing_", {}),
+            "self_training": getattr(self, "self_training_", []),
             "n_train_shapes": getattr(self, "n_train_shapes_", None),
             "classifier": meta,
         }
@@ -551,11 +575,30 @@ class HierarchicalSegmenter:
         seg.cv_ = doc.get("cv", {})
         seg.category_ = doc.get("category")
         seg.timing_ = doc.get("timing", {})
+        seg.self_training_ = doc.get("self_training", [])
         seg.n_train_shapes_ = doc.get("n_train_shapes")
         return seg
 
 
 # ---------------------------------------------------------------------------- internals
+def component_pseudo_labels(classifier: FaceClassifier, features, components: np.ndarray) -> np.ndarray:
+    """The classifier's label of every face's component: the leaf of largest mean
+    probability over the given faces of that component (Eq. ``eq:segunary`` on the training
+    faces), as hierarchy label ids.
+
+    Parameters
+    ----------
+    classifier : FaceClassifier (fitted)
+    features : dict str -> (n, d)
+    components : (n,) int
+        Component id of each face (any integers; equal ids are one component).
+    """
+    P = classifier.predict_proba(features)
+    _, inv = np.unique(np.asarray(components), return_inverse=True)
+    Pcc = cc_probabilities(P, inv.ravel())
+    return classifier.leaves_[np.argmax(Pcc, axis=1)][inv.ravel()]
+
+
 def _feature_subset(mesh: Mesh, max_faces: int, rng) -> np.ndarray:
     """All faces, or a sorted subsample with every connected component represented."""
     m = mesh.n_faces

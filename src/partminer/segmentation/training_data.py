@@ -70,7 +70,7 @@ def sample_training_faces(mesh: Mesh, b: np.ndarray, n: int, rng) -> np.ndarray:
 
 
 def training_sample(features: str, feature_cfg: dict | None, faces_per_shape: int,
-                    random_state: int, item) -> tuple[dict, np.ndarray] | None:
+                    random_state: int, item) -> tuple[dict, np.ndarray, np.ndarray] | None:
     """Features and deepest known labels of one training shape's sampled faces.
 
     Parameters
@@ -86,8 +86,8 @@ def training_sample(features: str, feature_cfg: dict | None, faces_per_shape: in
 
     Returns
     -------
-    (X, b_sampled) or None when no face has a known label below the root.
-        ``X``: feature group -> ``(k, d)`` float32.
+    (X, b_sampled, faces) or None when no face has a known label below the root.
+        ``X``: feature group -> ``(k, d)`` float32; ``faces``: the sampled face indices.
     """
     i, mesh, b = item
     rng = np.random.default_rng([int(random_state), 7, int(i)])
@@ -96,4 +96,4 @@ def training_sample(features: str, feature_cfg: dict | None, faces_per_shape: in
         return None
     fn = FEATURE_SETS[features]
     X = fn(mesh, feature_config(features, feature_cfg), face_index=fi, rng=rng)
-    return X, np.asarray(b)[fi]
+    return X, np.asarray(b)[fi], fi
