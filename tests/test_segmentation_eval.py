@@ -13,6 +13,7 @@ from partminer.evaluation.segmentation import (
     level_scores,
     name_mapping,
     overlap_mapping,
+    part_scores,
 )
 from partminer.scene import Mesh, SceneGraph, Shape
 
@@ -36,6 +37,21 @@ def test_level_scores_exact():
     # ({1,2} vs {2,3}), rim 1/3 ({3,4} vs {4,5})
     assert sc["level_miou"] == pytest.approx([(1 / 2 + 3 / 5) / 2, (1 / 2 + 1 / 3 + 1 / 3) / 3])
     assert iou_per_class(pred, true) == pytest.approx({1: 1 / 2, 3: 1 / 3, 4: 1 / 3})
+
+
+def test_part_scores_exact():
+    true = np.array([1, 1, 3, 3, 4, 4, 4, -1])
+    pred = np.array([1, 3, 3, 4, 4, -1, 4, 2])
+    ps = part_scores(pred, true, HIER)
+    assert list(ps) == ["body", "tire", "rim"]  # the ground truth's parts, in label order
+    assert ps["body"] == {"share": 2 / 7, "accuracy": 0.5, "lost": 1 / 7, "taken_for": "tire"}
+    assert ps["tire"] == {"share": 2 / 7, "accuracy": 0.5, "lost": 1 / 7, "taken_for": "rim"}
+    # rim: one face unmapped (-1); nothing else wrong -> taken for None
+    assert ps["rim"] == pytest.approx({"share": 3 / 7, "accuracy": 2 / 3, "lost": 1 / 7, "taken_for": None})
+    # the losses add up to the accuracy's shortfall
+    assert sum(v["lost"] for v in ps.values()) == pytest.approx(1 - level_scores(pred, true, HIER)["face_accuracy"])
+    assert part_scores(pred[:2], true[:2], HIER)["body"]["taken_for"] == "tire"
+    assert part_scores(np.array([1]), np.array([-1]), HIER) == {}
 
 
 def test_name_mapping_between_hierarchies():
@@ -177,6 +193,14 @@ def test_evaluate_groundtruth_names_and_matched_mappings(tmp_path):
     assert cc["matched"]["face_accuracy"] == exp_m["face_accuracy"] > 0
     assert cc["matched"]["level_accuracy"] == exp_m["level_accuracy"]
     assert cc["face_accuracy"] == exp_n["face_accuracy"] and cc["level_miou"] == exp_n["level_miou"]
+    # per ground-truth part, by a loop over the faces
+    pm = mp[pred]
+    for g in np.unique(true):
+        m = true == g
+        got = cc["matched"]["per_part"][gh.labels[g]]
+        assert got["accuracy"] == pytest.approx(np.mean(pm[m] == g))
+        assert got["lost"] == pytest.approx(np.sum(pm[m] != g) / len(true))
+    assert set(cc["matched"]["per_part"]) == {gh.labels[g] for g in np.unique(true)}
     # names can only reach the leaf level through a named leaf: none here
     assert cc["face_accuracy"] == 0.0
     # the held-out shapes' own labels (here the ground truth's node labels, renamed), mapped

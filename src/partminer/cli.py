@@ -561,6 +561,11 @@ def eval_segmentation_cmd(
             typer.echo(f"        matched labels (majority on training shapes): leaf accuracy {mt['face_accuracy']:.3f}; "
                        "per level " + " ".join(f"{a:.3f}" for a in mt["level_accuracy"]) + "; mIoU "
                        + " ".join(f"{a:.3f}" for a in mt["level_miou"]))
+            worst = sorted(mt.get("per_part", {}).items(), key=lambda kv: -kv[1]["lost"])[:3]
+            if worst and worst[0][1]["lost"] > 0:
+                typer.echo("        most faces lost: " + ", ".join(
+                    f"{k} {v['lost']:.3f} (accuracy {v['accuracy']:.2f}, taken for {v['taken_for']})"
+                    for k, v in worst if v["lost"] > 0))
     if "own_labels" in res:
         typer.echo(f"  the held-out shapes' own training labels, matched: leaf accuracy "
                    f"{res['own_labels']['face_accuracy']:.3f}")

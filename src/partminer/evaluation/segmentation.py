@@ -229,6 +229,39 @@ def own_labels_score(ids, shapes, gts, node_labels, mapping) -> dict | None:
     return {"mapping": "matched", **level_scores(np.concatenate(pred), np.concatenate(true), gts[0].hierarchy)}
 
 
+def part_scores(pred: np.ndarray, true: np.ndarray, hierarchy: CanonicalHierarchy) -> dict:
+    """Where the leaf accuracy is lost, per ground-truth part: ``{label name: {"share": its
+    faces' share of all scored faces, "accuracy": share of its faces predicted right, "lost":
+    its wrong faces' share of all faces (the accuracy's shortfall is the sum of these),
+    "taken_for": the label its wrong faces get most often (None when none is wrong or the
+    prediction is ``-1``)}}``, in ``hierarchy``'s label order.
+
+    Parameters
+    ----------
+    pred, true : (n,) int
+        Labels in ``hierarchy``; ``true < 0`` is ignored, ``pred = -1`` is wrong.
+    """
+    pred, true = np.asarray(pred, np.int64), np.asarray(true, np.int64)
+    ok = true >= 0
+    pred, true = pred[ok], true[ok]
+    n, L = len(true), hierarchy.n_labels
+    if n == 0:
+        return {}
+    C = count_pairs(true, np.where(pred >= 0, pred, L), L, L + 1)  # column L: unmapped
+    out = {}
+    for g in np.flatnonzero(C.sum(axis=1)):
+        row = C[g].copy()
+        right = row[g]
+        row[g] = 0
+        wrong = int(row.sum())
+        t = int(np.argmax(row))
+        out[hierarchy.labels[g]] = {
+            "share": float(C[g].sum() / n), "accuracy": float(right / C[g].sum()),
+            "lost": float(wrong / n),
+            "taken_for": (hierarchy.labels[t] if t < L else None) if wrong else None}
+    return out
+
+
 # ---------------------------------------------------------------------------- protocols
 def _holdout(ws, model_dir: Path):
     import json
@@ -263,8 +296,8 @@ def evaluate_groundtruth(workspace, synth_root, modes=("cc", "face"), max_shapes
         ``n_shapes``, ``hierarchy_levels``, ``modes: {mode: {"mapping": "names",
         face_accuracy, level_accuracy, level_miou, n_faces, seconds_per_shape (as ``predict``
         in that mode alone), "matched":
-        {"mapping": "matched", face_accuracy, level_accuracy, level_miou, n_faces}}}``,
-        ``matched_mapping: {our label name: ground-truth label name}`` and
+        {"mapping": "matched", face_accuracy, level_accuracy, level_miou, n_faces, per_part
+        (:func:`part_scores`)}}}``, ``matched_mapping: {our label name: ground-truth label name}`` and
         ``mapping_train_shapes``, ``own_labels`` (:func:`own_labels_score`: the scored
         shapes' own training labels through the matched mapping), ``seconds_per_shape_all_modes``
         (wall time of every mode of one shape together).
@@ -326,8 +359,9 @@ def evaluate_groundtruth(workspace, synth_root, modes=("cc", "face"), max_shapes
         sc = {"mapping": "names", **level_scores(np.concatenate(preds[mode]["names"]), true, gh)}
         sc["seconds_per_shape"] = float(np.mean(secs[mode]))
         if "matched" in maps:
-            sc["matched"] = {"mapping": "matched",
-                             **level_scores(np.concatenate(preds[mode]["matched"]), true, gh)}
+            pm = np.concatenate(preds[mode]["matched"])
+            sc["matched"] = {"mapping": "matched", **level_scores(pm, true, gh),
+                             "per_part": part_scores(pm, true, gh)}
         res["modes"][mode] = sc
     res["hierarchy_levels"] = int(gh.depth.max())
     res["seconds_per_shape_all_modes"] = float(np.mean(wall))
