@@ -260,6 +260,7 @@ def test_self_training_round(data, test_car):
     inner = np.mean(np.concatenate([d[1][d[0].graph.face_node] == 2 for d in data]))
     assert inner == pytest.approx(4 / 9)
     assert rec["round"] == 1 and rec["changed"] == pytest.approx(inner)
+    assert rec["outside"] == 0.0  # each became a leaf below 'wheel'; no label was contradicted
     shape, _, gt = test_car
     assert (seg.predict(shape).face_label == gt).all()
     with pytest.raises(Exception, match="self_training_rounds"):

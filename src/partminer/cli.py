@@ -375,7 +375,8 @@ def train_seg_cmd(
                f"lambda {lam}; written to {Path(workspace) / 'models' / 'segmentation'}")
     for r in seg.self_training_:
         typer.echo(f"self-training round {r['round']}: {100 * r['changed']:.1f}% of the training faces "
-                   "took the classifier's component label")
+                   f"took the classifier's component label ({100 * r.get('outside', float('nan')):.1f}% "
+                   "one outside their old label)")
 
 
 @app.command("segment")

@@ -291,9 +291,14 @@ class HierarchicalSegmenter:
             # the classifier's own component labels as the next round's training labels
             new_tr = component_pseudo_labels(clf, Xtr, Ctr)
             new_va = None if Xva is None else component_pseudo_labels(clf, Xva, Cva)
-            self.self_training_.append({"round": r + 1, "changed": float(np.mean(new_tr != Btr))})
-            log.info("self-training round %d: %.1f%% of the training faces change label", r + 1,
-                     100 * self.self_training_[-1]["changed"])
+            # changed: any new label; outside: a leaf not below the old label (a refinement of
+            # an inner label to one of its leaves is a change, not an outside one)
+            self.self_training_.append({
+                "round": r + 1, "changed": float(np.mean(new_tr != Btr)),
+                "outside": float(np.mean(~hierarchy.ancestor_matrix[Btr, new_tr]))})
+            log.info("self-training round %d: %.1f%% of the training faces change label, %.1f%% to "
+                     "a leaf outside the old label", r + 1, 100 * self.self_training_[-1]["changed"],
+                     100 * self.self_training_[-1]["outside"])
             Btr, Bva = new_tr, new_va
             clf = train(Btr, Bva)
         t_clf = time.perf_counter() - t0 - t_feat
