@@ -87,8 +87,10 @@ class SegmentationConfig(StageConfig):
     #: (0 = the paper's plain co-counts)
     a_pseudocount: float = 0.0
     #: rounds of self-training beyond the paper: retrain the classifier on its own labels of
-    #: the training faces' components (0 = the paper: one classifier on the input labels)
-    self_training_rounds: int = 0
+    #: the training faces' components (0 = the paper: one classifier on the input labels; 1
+    #: raised the CC-mode leaf accuracy on the same analysis labels by 0.008-0.013, see
+    #: docs/segmentation.md, session 15)
+    self_training_rounds: int = 1
     # ---- MRF (Eq. ``eqn:mrfseg``)
     #: K = min(k_max, ceil(k_fraction * N)) nearest components (CC mode) or face centroids
     k_max: int = 30
