@@ -4,9 +4,11 @@
 ``fit`` takes shapes, a hierarchy label per scene-graph node (``-1`` unknown) and the canonical
 hierarchy; every face gets its deepest known label (:func:`classifier.deepest_known_labels`),
 ``faces_per_shape`` faces per shape are sampled area-weighted, the face classifier is trained
-with the robust loss, and lambda is chosen on the held-out shapes (cross-validation per
-category: the lambda whose MRF labeling agrees best with the held-out shapes' known labels —
-a face agrees when its predicted leaf lies below its deepest known label).
+with the robust loss (then, by default, once more on its own component labels of the training
+faces: ``self_training_rounds``), and lambda is chosen on the held-out shapes
+(cross-validation per category: the lambda whose MRF labeling agrees best with the held-out
+shapes' known labels — a face agrees when its predicted leaf lies below its deepest known
+label).
 
 ``predict`` takes a mesh with geometry only (a shape's scene graph is ignored) and returns the
 per-face leaf labels, a labeled scene graph (bottom-up grouping) and per-face probabilities.
@@ -164,6 +166,10 @@ class HierarchicalSegmenter:
         The MRF weight per mode ("cc", "face").
     cv_ : dict
         Cross-validation scores per mode and lambda.
+    self_training_ : list of dict
+        Per self-training round (``config.self_training_rounds``): ``changed``, the share of
+        training faces whose label changed, and ``outside``, the share moved to a leaf not
+        below their old label.
     """
 
     def __init__(self, config: SegmentationConfig | None = None, features: str = "app_b",
