@@ -228,3 +228,29 @@ def test_evaluate_groundtruth_names_and_matched_mappings(tmp_path):
 
     c = supervised_curve(ws, root, ns=(2,), n_shot=2, segmenter=seg)
     assert c["ours_direct"] == 0.0 and c["ours_matched"] > 0.0 and set(c["supervised"]) == {"2"}
+
+
+def test_cli_train_seg_self_training(tmp_path):
+    import json
+
+    from typer.testing import CliRunner
+
+    from partminer.cli import app
+
+    ws, root, ours, gh = _renamed_workspace(tmp_path)
+    base = ["train-seg", str(ws.path), "--epochs", "2", "--faces-per-shape", "100", "--features", "basic",
+            "--jobs", "1", "--mode", "cc"]
+    runner = CliRunner()
+    r = runner.invoke(app, base + ["--self-training", "0"])
+    assert r.exit_code == 0, r.output
+    assert "trained on" in r.output and "self-training round" not in r.output
+    model = json.loads((ws.path / "models" / "segmentation" / "model.json").read_text())
+    assert model["self_training"] == [] and model["config"]["self_training_rounds"] == 0
+    r = runner.invoke(app, base)  # the default: one round
+    assert r.exit_code == 0, r.output
+    assert "self-training round 1:" in r.output and "self-training round 2" not in r.output
+    model = json.loads((ws.path / "models" / "segmentation" / "model.json").read_text())
+    (rec,) = model["self_training"]
+    assert rec["round"] == 1 and 0 <= rec["outside"] <= rec["changed"] <= 1
+    r = runner.invoke(app, base + ["--self-training", "-1"])
+    assert r.exit_code != 0 and "self_training_rounds must be >= 0" in r.output
