@@ -252,5 +252,10 @@ def test_cli_train_seg_self_training(tmp_path):
     model = json.loads((ws.path / "models" / "segmentation" / "model.json").read_text())
     (rec,) = model["self_training"]
     assert rec["round"] == 1 and 0 <= rec["outside"] <= rec["changed"] <= 1
+    # ground-truth labels are clean: no self-training unless asked for
+    r = runner.invoke(app, base + ["--labels", "groundtruth", "--synth-root", str(root)])
+    assert r.exit_code == 0, r.output
+    model = json.loads((ws.path / "models" / "segmentation" / "model.json").read_text())
+    assert model["self_training"] == [] and model["config"]["self_training_rounds"] == 0
     r = runner.invoke(app, base + ["--self-training", "-1"])
     assert r.exit_code != 0 and "self_training_rounds must be >= 0" in r.output

@@ -348,7 +348,7 @@ def train_seg_cmd(
     labels: str = typer.Option("analysis", "--labels", help="analysis (default) or groundtruth (synthetic only)."),
     synth_root: Optional[Path] = typer.Option(None, "--synth-root", help="Synthetic repository (for --labels groundtruth)."),
     features: str = typer.Option("app_b", "--features", help="app_b (App. B face features) or basic."),
-    self_training: Optional[int] = typer.Option(None, "--self-training", help="Rounds of retraining on the classifier's own component labels (beyond the paper; see docs/segmentation.md)."),
+    self_training: Optional[int] = typer.Option(None, "--self-training", help="Rounds of retraining on the classifier's own component labels (beyond the paper; default 1 with --labels analysis, 0 with groundtruth; see docs/segmentation.md)."),
     jobs: Optional[int] = typer.Option(None, "--jobs", "-j", help="Worker processes for the training face features (default: all cores)."),
     scheduler: Optional[str] = typer.Option(None, "--scheduler", help="Dask scheduler tcp://HOST:PORT."),
 ):
@@ -365,6 +365,8 @@ def train_seg_cmd(
             kw["faces_per_shape"] = faces_per_shape
         if self_training is not None:
             kw["self_training_rounds"] = self_training
+        elif labels != "analysis":  # clean labels: self-training only costs (docs/segmentation.md)
+            kw["self_training_rounds"] = 0
         cfg = SegmentationConfig(**kw)
         seg = train_workspace(workspace, cfg, holdout=holdout, seed=seed, features=features,
                               labels=labels, synth_root=synth_root, jobs=jobs, scheduler=scheduler)

@@ -383,7 +383,10 @@ def supervised_curve(workspace, synth_root, ns=N_SUPERVISED, n_shot: int = 5, ma
     """Fig. ``fig:segeva`` on a synthetic workspace (see the module docstring).
 
     The supervised classifiers draw their N training shapes from the workspace's training
-    split; the 5 adaptation shapes too; all are scored on the same held-out shapes.
+    split; the 5 adaptation shapes too; all are scored on the same held-out shapes. They are
+    the paper's classifier, without self-training (``self_training_rounds=0`` unless
+    ``config`` says otherwise): on clean ground-truth labels it only costs (2,000 cars,
+    session 15: N = 50 0.924 without, 0.908 with one round).
     """
     import json
 
@@ -416,7 +419,7 @@ def supervised_curve(workspace, synth_root, ns=N_SUPERVISED, n_shot: int = 5, ma
         return np.asarray(cols)[np.argmax(Pc, axis=1)][shape.mesh.face_cc]
 
     out = {"n_test": len(tests), "supervised": {}, "ns": list(ns)}
-    cfg = config or seg._cfg.replace(mrf_lambda=1.0, mode="cc")
+    cfg = config or seg._cfg.replace(mrf_lambda=1.0, mode="cc", self_training_rounds=0)
     for n in ns:
         if n > len(pool):
             log.info("supervised N=%d skipped: only %d training shapes", n, len(pool))
