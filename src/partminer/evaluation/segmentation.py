@@ -152,17 +152,22 @@ def overlap_mapping(ours_labels, true_labels, ours: CanonicalHierarchy, theirs: 
     return out
 
 
+def _split(ws) -> dict:
+    """``WS/models/segmentation/split.json`` of ``train-seg`` (``train``, ``holdout``,
+    ``labels``, ``seed``), or ``{}`` when the workspace has none."""
+    import json
+
+    sp = ws.path / "models" / "segmentation" / "split.json"
+    return json.loads(sp.read_text()) if sp.is_file() else {}
+
+
 def training_node_labels(ws, synth_root, label_source=None) -> dict:
     """``{shape id: (k,) node labels}``: the labels the segmenter was trained on
     (``WS/models/analysis`` or the sidecars; ``split.json`` says which unless
     ``label_source`` does)."""
-    import json
-
     from ..segmentation.pipeline import workspace_labels
 
-    sp = ws.path / "models" / "segmentation" / "split.json"
-    split = json.loads(sp.read_text()) if sp.is_file() else {}
-    return workspace_labels(ws, label_source or split.get("labels", "analysis"), synth_root)[1]
+    return workspace_labels(ws, label_source or _split(ws).get("labels", "analysis"), synth_root)[1]
 
 
 def _face_labels(shape, node_labels) -> np.ndarray:
@@ -183,15 +188,12 @@ def matched_mapping(workspace, synth_root, segmenter, train_ids=None, label_sour
     ``train`` list of ``split.json``. Labels seen on no training face fall back to the name
     mapping.
     """
-    import json
-
     from ..synth import ground_truth
     from ..workspace import Workspace
 
     ws = workspace if isinstance(workspace, Workspace) else Workspace.open(workspace)
     if train_ids is None:
-        sp = ws.path / "models" / "segmentation" / "split.json"
-        train_ids = json.loads(sp.read_text()).get("train", []) if sp.is_file() else []
+        train_ids = _split(ws).get("train", [])
     if node_labels is None:
         node_labels = training_node_labels(ws, synth_root, label_source)
     ours_l, true_l, gh = [], [], None
@@ -263,15 +265,6 @@ def part_scores(pred: np.ndarray, true: np.ndarray, hierarchy: CanonicalHierarch
 
 
 # ---------------------------------------------------------------------------- protocols
-def _holdout(ws, model_dir: Path):
-    import json
-
-    sp = model_dir / "split.json"
-    if sp.is_file():
-        return json.loads(sp.read_text())["holdout"]
-    return ws.shape_ids()
-
-
 def evaluate_groundtruth(workspace, synth_root, modes=("cc", "face"), max_shapes: int | None = None,
                          segmenter=None, mappings=("names", "matched")) -> dict:
     """Per-face and per-level scores of the held-out shapes of a synthetic workspace.
@@ -308,7 +301,8 @@ def evaluate_groundtruth(workspace, synth_root, modes=("cc", "face"), max_shapes
 
     ws = workspace if isinstance(workspace, Workspace) else Workspace.open(workspace)
     seg = segmenter or load_workspace_model(ws)
-    ids = _holdout(ws, ws.path / "models" / "segmentation")[: max_shapes or None]
+    split = _split(ws)
+    ids = (split["holdout"] if split else ws.shape_ids())[: max_shapes or None]
     res = {"n_shapes": len(ids), "modes": {}}
     cache = []
     for sid in ids:
@@ -320,11 +314,8 @@ def evaluate_groundtruth(workspace, synth_root, modes=("cc", "face"), max_shapes
     gh = cache[0][1].hierarchy
     maps = {"names": name_mapping(seg.hierarchy_, gh)}
     if "matched" in mappings:
-        import json
-
-        sp = ws.path / "models" / "segmentation" / "split.json"
-        train = json.loads(sp.read_text()).get("train", []) if sp.is_file() else []
-        train = [t for t in train if t not in set(ids)]
+        held = set(ids)
+        train = [t for t in split.get("train", []) if t not in held]
         if train:
             t0 = time.perf_counter()
             node_labels = training_node_labels(ws, synth_root)  # read once for both uses
@@ -388,7 +379,6 @@ def supervised_curve(workspace, synth_root, ns=N_SUPERVISED, n_shot: int = 5, ma
     ``config`` says otherwise): on clean ground-truth labels it only costs (2,000 cars,
     session 15: N = 50 0.924 without, 0.908 with one round).
     """
-    import json
 
     from ..adaptation import SVMAdapter
     from ..segmentation.classifier import cc_probabilities
@@ -399,8 +389,7 @@ def supervised_curve(workspace, synth_root, ns=N_SUPERVISED, n_shot: int = 5, ma
 
     ws = workspace if isinstance(workspace, Workspace) else Workspace.open(workspace)
     seg = segmenter or load_workspace_model(ws)
-    md = ws.path / "models" / "segmentation"
-    split = json.loads((md / "split.json").read_text()) if (md / "split.json").is_file() else None
+    split = _split(ws)
     test_ids = (split["holdout"] if split else ws.shape_ids())[:max_test]
     train_ids = split["train"] if split else ws.shape_ids()
     rng = np.random.default_rng(seed)
