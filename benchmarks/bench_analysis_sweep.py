@@ -101,6 +101,7 @@ def run_cell(ws_path: str, synth: str, n: int, epochs: int, seed: int, overrides
             rule=model.hierarchy_rule, node_parent=fit_parent, node_shape=fit_shape,
             tree_exclude=model._tree_excluded(fit_parent) if cond else None)
         model.nest_outer_ = None  # these variants of the tree leave the nesting split out
+        model.position_splits_ = None  # ... and the position split
         model.labels_ = node_labels(model.labels_cluster_, data.parent, model.cluster_to_label_)
         return P.ground_truth_evaluation(ws, data, model, gt=gt)
 

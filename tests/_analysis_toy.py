@@ -62,10 +62,12 @@ class PrototypeRepository:
         self.rows = {g: [] for g in DIMS}
         self.si, self.par, self.tags, self.kind = [], [], [], []
 
-    def add(self, shape, kind, parent, tag, proto=None):
-        """Append a node of ``kind`` (features of ``proto``, default ``kind``); its index."""
+    def add(self, shape, kind, parent, tag, proto=None, com=None):
+        """Append a node of ``kind`` (features of ``proto``, default ``kind``; its centre of
+        mass ``com`` instead of the prototype's when given); its index."""
         for g, d in DIMS.items():
-            self.rows[g].append(self.proto[proto or kind][g] + self.rng.normal(0, self.noise, d))
+            base = self.proto[proto or kind][g] if g != "com" or com is None else np.asarray(com, float)
+            self.rows[g].append(base + self.rng.normal(0, self.noise, d))
         self.si.append(shape)
         self.par.append(parent)
         self.tags.append(tag)

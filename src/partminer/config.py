@@ -388,6 +388,11 @@ class AnalysisConfig(StageConfig):
     #: labels overlap at least this much and that (almost) never share a shape are folded into
     #: one (None = off; analysis/alike.py)
     alike_overlap: Any = 0.5
+    #: beyond the paper (default since session 16, with hierarchy_rule="conditional"): a label
+    #: whose tags sit in one of two position groups (2-means of the centres of mass) and whose
+    #: other group has at most this times their tag rate splits that group off as
+    #: <name>_twin (None = off; analysis/placement.py)
+    position_split: Any = 0.25
     #: with init_centers="kmeans++": the power of the L1 distance that weights the draws (2 =
     #: the classic k-means++), and the share of untagged centres drawn among inner nodes only
     seed_power: float = 1.0

@@ -67,11 +67,17 @@ from .pairs import (  # noqa: F401  (re-exported)
     sample_s_pairs, sibling_leaf_pairs,
 )
 from .persist import load_analyzer, save_analyzer
+from .placement import TWIN_RATIO, apply_position_splits
 from .training import fit_em, local_parent
 
 logger = logging.getLogger(__name__)
 
 FEATURE_GROUPS: tuple[str, ...] = tuple(PART_TOWERS)
+
+
+def _com(features):
+    """The centres of mass (App. A's ``com`` group) of a feature mapping, None without one."""
+    return None if "com" not in features else np.asarray(features["com"])
 
 
 # ============================================================================ the estimator
@@ -289,6 +295,17 @@ class PartAnalyzer:
         the outer label of a body-shell cluster, become one `body` (docs/analysis.md,
         "Group labels of one role"). ``folded_labels_`` records what was folded. None or 0:
         off.
+    position_split : float or None
+        Beyond the paper (default 0.25 since session 16; with ``hierarchy_rule=
+        "conditional"`` and a ``com`` feature group only): after the fold, a label that stands
+        for a tag is split in two by its nodes' centres of mass (2-means) when one group holds
+        its tags and the other, at least a tenth of its nodes, has at most this times the
+        first group's tag rate (and a binomial probability of so few tags below 1e-3). The
+        other group becomes ``<name>_twin`` and the tree is taken again
+        (:mod:`~partminer.analysis.placement`). A car's headlights and the taillights that
+        look like them, which no one tags, become ``headlight`` and ``headlight_twin``.
+        ``position_splits_`` records the splits; a node takes a twin by the nearer of the two
+        groups' centres. None or 0: off.
     edge_weight : str
         Beyond the paper: the weight of a parent-child edge in Em and in M's statistics
         (:func:`~partminer.analysis.estep.edge_weights`). ``"one"`` (default) is the paper;
@@ -373,6 +390,7 @@ class PartAnalyzer:
         hierarchy_rule: str = "conditional",
         nest_share: float | None = NEST_SHARE,
         alike_overlap: float | None = ALIKE_OVERLAP,
+        position_split: float | None = TWIN_RATIO,
         edge_weight: str = "one",
         fragments: str = "inherit",
         fragment_min_children: int = FRAGMENT_MIN_CHILDREN,
@@ -426,6 +444,7 @@ class PartAnalyzer:
         self.hierarchy_rule = hierarchy_rule
         self.nest_share = nest_share
         self.alike_overlap = alike_overlap
+        self.position_split = position_split
         self.fragments = fragments
         self.fragment_min_children = fragment_min_children
         self.root_soup = root_soup
@@ -447,7 +466,7 @@ class PartAnalyzer:
         "near_groups", "seed_power", "seed_inner_share", "tag_clamp", "d_weight", "center_update", "s_balance", "s_mix", "d_lineage",
         "d_sibling_leaves", "d_sampling", "d_margin", "merge_tagged", "embedding_norm",
         "linear_skip", "skip_trainable", "skip_init", "standardize", "root_weight", "hierarchy_rule", "nest_share",
-        "alike_overlap", "edge_weight",
+        "alike_overlap", "position_split", "edge_weight",
         "fragments", "fragment_min_children", "root_soup", "root_soup_min_children", "tol", "n_threads", "random_state",
     )
 
@@ -518,6 +537,9 @@ class PartAnalyzer:
         ao = self.alike_overlap
         if not (ao is None or (isinstance(ao, (int, float, np.floating)) and 0 <= ao <= 1)):
             raise ConfigError(f"alike_overlap must be None or a number in [0, 1], got {ao!r}")
+        ps = self.position_split
+        if not (ps is None or (isinstance(ps, (int, float, np.floating)) and 0 <= ps <= 1)):
+            raise ConfigError(f"position_split must be None or a number in [0, 1], got {ps!r}")
         if self.edge_weight not in ("one", "inverse_children"):
             raise ConfigError(f"edge_weight must be 'one' or 'inverse_children', "
                               f"got {self.edge_weight!r}")
@@ -720,7 +742,7 @@ class PartAnalyzer:
         init[frag] = P[frag]
         self.init_proba_ = init
         self.labels_cluster_ = np.where(par >= 0, P.argmax(1), -1)
-        self.labels_ = self._node_labels(self.labels_cluster_, par, frag)
+        self.labels_ = self._node_labels(self.labels_cluster_, par, frag, _com(feats))
 
     def _with_fragment_rows(self, feats, par, keep, frag, p_keep):
         """(N, D) probabilities: ``p_keep`` on the rows ``keep``, and each fragment's from its
@@ -779,12 +801,23 @@ class PartAnalyzer:
         par = np.asarray(parent)
         # clusters pruned from the hierarchy (no training part) never win
         p = np.where(self.cluster_to_label_[None, :] >= 0, p, -1.0)
-        return self._node_labels(np.where(par >= 0, p.argmax(1), -1), par, self._fragments(par))
+        return self._node_labels(np.where(par >= 0, p.argmax(1), -1), par, self._fragments(par),
+                                 _com(features))
 
-    def _node_labels(self, cluster, par, frag=None) -> np.ndarray:
+    def _node_labels(self, cluster, par, frag=None, com=None) -> np.ndarray:
         """(N,) hierarchy labels from argmax clusters (``-1`` for roots), with the outer labels
-        of the nest split (:func:`~.nesting.node_labels`)."""
-        return node_labels(cluster, par, self.cluster_to_label_, getattr(self, "nest_outer_", None), frag)
+        of the nest split (:func:`~.nesting.node_labels`) and the twins of the position split
+        (:func:`~.placement.apply_position_splits`, from the nodes' centres of mass ``com``;
+        required when the model has twins)."""
+        lab = node_labels(cluster, par, self.cluster_to_label_, getattr(self, "nest_outer_", None), frag)
+        ps = getattr(self, "position_splits_", None)
+        if ps is None or not len(ps["split"]):
+            return lab
+        if com is None:
+            raise ValidationError("part data", ["the model splits labels by position and needs "
+                                                "the 'com' feature group"])
+        return apply_position_splits(lab, com, ps["split"], ps["centres"],
+                                     self.hierarchy_.n_labels - len(ps["split"]))
 
     def label_tags(self) -> list[str | None]:
         """The input tag every hierarchy label stands for, None for a discovered ``cluster_N``

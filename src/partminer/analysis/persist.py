@@ -17,6 +17,14 @@ from .hierarchy import CanonicalHierarchy
 from .training import new_embedding
 
 
+def _splits_json(ps):
+    """``position_splits_`` as JSON (None stays None)."""
+    if ps is None:
+        return None
+    return {"split": np.asarray(ps["split"]).tolist(), "centres": np.asarray(ps["centres"]).tolist(),
+            "stats": ps.get("stats", [])}
+
+
 def save_analyzer(model, folder: str | Path) -> Path:
     """Write ``model.json`` (config, version, category, hierarchy, tag map, history) and
     ``weights.pt`` (state dicts) into ``folder``."""
@@ -37,6 +45,7 @@ def save_analyzer(model, folder: str | Path) -> Path:
         "nest_outer": (None if getattr(model, "nest_outer_", None) is None
                        else np.asarray(model.nest_outer_).tolist()),
         "folded_labels": dict(getattr(model, "folded_labels_", {}) or {}),
+        "position_splits": _splits_json(getattr(model, "position_splits_", None)),
         "hierarchy": model.hierarchy_.to_dict(),
         "converged": bool(model.converged_),
         "history": model.history_,
@@ -93,6 +102,11 @@ def load_analyzer(cls, folder: str | Path):
     outer = meta.get("nest_outer")  # absent in models saved before session 12
     model.nest_outer_ = None if outer is None else np.asarray(outer, np.int64)
     model.folded_labels_ = dict(meta.get("folded_labels", {}))  # absent before session 13
+    ps = meta.get("position_splits")  # absent before session 16
+    model.position_splits_ = None if ps is None else {
+        "split": np.asarray(ps["split"], np.int64),
+        "centres": np.asarray(ps["centres"], np.float64).reshape(-1, 2, 3),
+        "stats": list(ps.get("stats", []))}
     model.converged_ = bool(meta.get("converged", False))
     model.history_ = list(meta.get("history", []))
     return model

@@ -23,8 +23,9 @@ from .alike import merge_alike
 from .embedding import PART_TOWERS, part_embedding
 from .estep import e_step, edge_weight_arg, m_statistics, median_centers, normc, tree_levels
 from .hierarchy import build_hierarchy
-from .nesting import nest_hierarchy, node_labels
+from .nesting import label_tags, nest_hierarchy, node_labels
 from .pairs import NearRelation, _unique_pairs, projection_basis
+from .placement import split_hierarchy, tagged_nodes
 
 logger = logging.getLogger("partminer.analysis.em")
 
@@ -322,7 +323,7 @@ def fit_em(model, feats, si, par, tg, depth, tag_names, D, category):
     # final E-step over all shapes with the final parameters
     model.proba_ = model._predict_proba_arrays(feats, si, par, depth, P, fixed)[:, 1:]
     model.labels_cluster_ = np.where(nonroot, model.proba_.argmax(1), -1)
-    take_hierarchy(model, tg, par, si)
+    take_hierarchy(model, tg, par, si, feats.get("com"))
     model.converged_ = converged
     model.fit_seconds_ = time.perf_counter() - t0
     if not converged:
@@ -331,14 +332,16 @@ def fit_em(model, feats, si, par, tg, depth, tag_names, D, category):
             f"objective above tol={model.tol}); increase n_epochs", ConvergenceWarning, stacklevel=3)
 
 
-def take_hierarchy(model, tg, par, si) -> None:
+def take_hierarchy(model, tg, par, si, com=None) -> None:
     """The outputs of Sec. 4.3 from a fitted model's ``M_``, ``m_bar_`` and final cluster
     labels ``labels_cluster_``: the canonical hierarchy, the naming, then the rules after the
-    fit (the nest split, the fold of group labels of one role), and ``labels_`` of every node.
-    ``tg``: the input tags the fit saw; ``par``, ``si``: parents and shape indices.
+    fit (the nest split, the fold of group labels of one role, the position split), and
+    ``labels_`` of every node. ``tg``: the input tags the fit saw; ``par``, ``si``: parents
+    and shape indices; ``com``: the nodes' centres of mass (None: no position split).
 
-    Only the hard labels, M and the scene graphs are used, so the outputs can be taken again
-    with other post-fit settings without fitting again (``benchmarks/bench_retake.py``).
+    Only the hard labels, M, the scene graphs and the centres of mass are used, so the outputs
+    can be taken again with other post-fit settings without fitting again
+    (``benchmarks/bench_retake.py``).
     """
     m_bar = model.m_bar_
     # the soups under the root are left out of the tree's counts (root_soup="tree")
@@ -362,7 +365,17 @@ def take_hierarchy(model, tg, par, si) -> None:
             root_weight=model.root_weight, exclude=soup)
         model.hierarchy_, model.cluster_to_label_, model.nest_outer_ = h, c2l, outer
         model.folded_labels_ = folded
-    model.labels_ = model._node_labels(model.labels_cluster_, par)
+    model.position_splits_ = None
+    if model.position_split and model.hierarchy_rule == "conditional" and com is not None:
+        lab = model._node_labels(model.labels_cluster_, par)
+        tagged = tagged_nodes(lab, tg, model.tag_names_, label_tags(
+            model.hierarchy_.labels, model.tag_names_, model.nest_outer_))
+        h, split, centres, stats = split_hierarchy(
+            model.hierarchy_, lab, com, tagged, par, si, root_weight=model.root_weight,
+            exclude=soup, ratio=float(model.position_split))
+        model.hierarchy_ = h
+        model.position_splits_ = {"split": split, "centres": centres, "stats": stats}
+    model.labels_ = model._node_labels(model.labels_cluster_, par, com=com)
 
 
 def warmup(model, feats, tg, par, shape_local, shape_nodes, N, rng):
