@@ -55,7 +55,7 @@ def _lights(n_shapes=60, seed=0):
 
 
 def test_position_splits_by_hand():
-    par, lab, si, com, tagged, kind = _lights()
+    _, lab, si, com, tagged, kind = _lights()
     split, centres, stats = position_splits(lab, com, tagged, si, 4)
     # the lights split: the front keeps the label, the back is the twin; the mirrors, tagged
     # on both sides, stay one label
@@ -77,9 +77,9 @@ def test_position_splits_by_hand():
 
 
 def test_split_hierarchy_puts_the_twin_beside_its_label():
-    par, lab, si, com, tagged, kind = _lights()
+    par, lab, si, com, tagged, _ = _lights()
     flat = CanonicalHierarchy(["root", "body", "headlight", "mirror"], [-1, 0, 1, 1])
-    h, split, centres, _ = split_hierarchy(flat, lab, com, tagged, par, si)
+    h, *_ = split_hierarchy(flat, lab, com, tagged, par, si)
     assert h.labels == ["root", "body", "headlight", "mirror", "headlight_twin"]
     np.testing.assert_array_equal(h.parent, [-1, 0, 1, 1, 1])
     np.testing.assert_array_equal(h.cluster, [-1, 0, 1, 2, -1])

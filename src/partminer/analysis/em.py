@@ -814,8 +814,8 @@ class PartAnalyzer:
         if ps is None or not len(ps["split"]):
             return lab
         if com is None:
-            raise ValidationError("part data", ["the model splits labels by position and needs "
-                                                "the 'com' feature group"])
+            raise ValidationError("part data", [("the model splits labels by position and needs "
+                                                 "the 'com' feature group")])
         return apply_position_splits(lab, com, ps["split"], ps["centres"],
                                      self.hierarchy_.n_labels - len(ps["split"]))
 

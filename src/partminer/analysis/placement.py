@@ -128,7 +128,7 @@ def apply_position_splits(label, com, split, centres, n_labels: int) -> np.ndarr
         return label.copy()
     com = np.asarray(com, np.float64)
     centres = np.asarray(centres, np.float64)
-    slot = np.full(int(max(n_labels, label.max() + 1)), -1, np.int64)
+    slot = np.full(max(int(n_labels), int(label.max()) + 1), -1, np.int64)
     slot[split] = np.arange(len(split))
     i = np.where(label >= 0, slot[np.clip(label, 0, len(slot) - 1)], -1)
     rows = np.flatnonzero(i >= 0)
