@@ -76,7 +76,9 @@ def dump_cell(ws_path: str, synth: str, n: int, epochs: int, seed: int, out: str
         fx = model._embed(data.features, rows)
         frag_dist = model._dist(fx, torch.from_numpy(np.asarray(model.cluster_centers_, np.float32)))[:, 1:]
     model.proba_ = model.init_proba_ = None  # not needed again; the dump stays small
-    cell = {"model": model, "data": dataclasses.replace(data, features={}), "tags": tags,
+    # the centres of mass: the position split's only feature
+    cell = {"model": model, "data": dataclasses.replace(data, features={"com": data.features["com"]}),
+            "tags": tags,
             "held": held, "gt": gt, "frag_dist": frag_dist,
             "parents": g["parent_recovery"], "node": g["node_accuracy"]}
     path = Path(out)
@@ -148,14 +150,15 @@ def retake(cell: dict, variant: dict):
         _, si_k, par_k, tg_k = subset_shapes({}, si, par, cell["tags"], keep)
         lc = cell["labels_cluster"].copy()
         m.labels_cluster_ = lc[keep]
-        take_hierarchy(m, tg_k, par_k, si_k)  # as fit does: on the rows the EM saw
+        com = d.features.get("com")  # absent in dumps before session 16: no position split
+        take_hierarchy(m, tg_k, par_k, si_k, None if com is None else com[keep])  # as fit does
         if frag.any():  # the fragments' labels from their containers, as fit does
             rows = np.flatnonzero(frag)
             container = np.where(par[par[rows]] >= 0, lc[par[rows]], -1)
             lc[rows] = fragment_proba(cell["frag_dist"], container, m.cluster_to_label_,
                                       m.hierarchy_, m.lambda_c).argmax(1)
         m.labels_cluster_ = lc
-        m.labels_ = m._node_labels(lc, par, frag)
+        m.labels_ = m._node_labels(lc, par, frag, com)
         soup = m._tree_excluded(par)
         excl = frag | (soup if soup is not None else False)
         if "_profile_split" in variant:

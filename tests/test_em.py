@@ -378,10 +378,10 @@ def test_take_hierarchy_again_gives_the_fits_outputs(toy_fit):
 
     from partminer.analysis.training import take_hierarchy
 
-    a, (_, si, par, tg, _) = toy_fit
+    a, (feats, si, par, tg, _) = toy_fit
     b = copy.deepcopy(a)
     b.hierarchy_ = b.labels_ = b.cluster_to_label_ = None
-    take_hierarchy(b, tg, par, si)
+    take_hierarchy(b, tg, par, si, feats["com"])
     assert b.hierarchy_.labels == a.hierarchy_.labels
     np.testing.assert_array_equal(b.hierarchy_.parent, a.hierarchy_.parent)
     np.testing.assert_array_equal(b.cluster_to_label_, a.cluster_to_label_)

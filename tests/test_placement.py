@@ -174,6 +174,24 @@ def test_analyzer_splits_the_taillights_off_and_predicts_them(light_data, tmp_pa
         b._node_labels(np.where(p2 >= 0, 0, -1), p2)
 
 
+def test_take_hierarchy_again_gives_the_split(light_data):
+    import copy
+
+    from partminer.analysis.training import take_hierarchy
+
+    feats, si, par, tg, _ = light_data
+    a = _fit(0.25, light_data)
+    b = copy.deepcopy(a)
+    b.hierarchy_ = b.labels_ = b.cluster_to_label_ = b.position_splits_ = None
+    take_hierarchy(b, tg, par, si, feats["com"])
+    assert b.hierarchy_ == a.hierarchy_
+    np.testing.assert_array_equal(b.labels_, a.labels_)
+    np.testing.assert_array_equal(b.position_splits_["centres"], a.position_splits_["centres"])
+    # without the centres of mass there is no split
+    take_hierarchy(b, tg, par, si)
+    assert b.position_splits_ is None and "headlight_twin" not in b.hierarchy_.labels
+
+
 def test_bad_position_split():
     feats, si, par, tg, _ = _light_repository(2)
     for v in (-0.1, 1.5, "half"):
