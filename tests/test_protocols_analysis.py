@@ -220,12 +220,18 @@ def test_cli_analyze_hierarchy(toy_workspace):
     assert r.exit_code == 0, r.output
     cfg = json.loads(rec.read_text())["config"]
     assert cfg["hierarchy_rule"] == "paper" and cfg["nest_share"] is None and cfg["alike_overlap"] is None
+    assert cfg["position_split"] is None
     r = CliRunner().invoke(app, ["analyze", str(toy_workspace), "--epochs", "1", "--clusters", "3",
                                  "--no-alike-merge"])
     assert r.exit_code == 0, r.output
     cfg = json.loads(rec.read_text())["config"]
     assert cfg["hierarchy_rule"] == "conditional" and cfg["nest_share"] == 0.25
-    assert cfg["alike_overlap"] is None
+    assert cfg["alike_overlap"] is None and cfg["position_split"] == 0.25
+    r = CliRunner().invoke(app, ["analyze", str(toy_workspace), "--epochs", "1", "--clusters", "3",
+                                 "--no-position-split"])
+    assert r.exit_code == 0, r.output
+    cfg = json.loads(rec.read_text())["config"]
+    assert cfg["position_split"] is None and cfg["alike_overlap"] == 0.5
     r = CliRunner().invoke(app, ["analyze", str(toy_workspace / "nope")])
     assert r.exit_code == 2 and "error" in r.output
 

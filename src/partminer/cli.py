@@ -276,6 +276,11 @@ def analyze_cmd(
         help="Keep two group labels apart even when their children carry the same labels and "
              "no shape has both; by default they are folded into one (a guitar body split "
              "over two clusters). --paper-tree implies it."),
+    no_position_split: bool = typer.Option(
+        False, "--no-position-split",
+        help="Keep a tagged label whole even when its tags all sit in one of two places; by "
+             "default the untagged place splits off as <label>_twin (taillights that look "
+             "like headlights). --paper-tree implies it."),
 ):
     """Part-based analysis (Sec. 4): learn clusters, canonical hierarchy and a label per node.
 
@@ -307,6 +312,8 @@ def analyze_cmd(
             cfg = cfg.replace(nest_share=None)
         if paper_tree or no_alike_merge:
             cfg = cfg.replace(alike_overlap=None)
+        if paper_tree or no_position_split:
+            cfg = cfg.replace(position_split=None)
         model = run_analysis(workspace, cfg, seed=seed, epochs=epochs, clusters=clusters_v,
                              callback=show, whole_as_root=not keep_whole)
     except PartminerError as e:
@@ -316,6 +323,11 @@ def analyze_cmd(
                f"converged={model.converged_}; written to {Path(workspace) / 'models' / 'analysis'}")
     for a, b in (getattr(model, "folded_labels_", None) or {}).items():
         typer.echo(f"folded {a} into {b} (group labels of one role)")
+    ps = getattr(model, "position_splits_", None)
+    for i, st in enumerate([] if ps is None else ps["stats"]):
+        twin = h.labels[h.n_labels - len(ps["split"]) + i]
+        typer.echo(f"split {twin} off {h.labels[st['label']]} by position ({st['twin_nodes']} of "
+                   f"{st['nodes']} nodes, {st['twin_tagged']} of {st['tagged'] + st['twin_tagged']} tags)")
 
 
 @app.command("hierarchy")
