@@ -50,6 +50,7 @@ def main(argv=None) -> int:
     import pandas as pd
 
     from partminer.analysis import MODEL_NAME, collect_part_data, load_analysis
+    from partminer.analysis.nesting import nest_pairs
     from partminer.analysis.placement import apply_position_splits, split_hierarchy, tagged_nodes
     from partminer.runinfo import atomic_write_bytes
     from partminer.workspace import Workspace
@@ -76,7 +77,7 @@ def main(argv=None) -> int:
     before = model.hierarchy_
     h, split, centres, stats = split_hierarchy(before, np.where(frag, -1, lab), com, tagged, par, si,
                                                root_weight=model.root_weight, exclude=excl,
-                                               ratio=a.ratio)
+                                               ratio=a.ratio, families=nest_pairs(model.nest_outer_))
     new = apply_position_splits(lab, com, split, centres, L)
     result = {"workspace": str(a.workspace), "ratio": a.ratio, "n_labels_before": L,
               "splits": [{**s, "name": h.labels[s["label"]], "twin": h.labels[L + i],

@@ -76,6 +76,23 @@ def test_position_splits_by_hand():
     assert not len(position_splits(np.where(small, lab, -1), com, tagged, si, 4)[0])
 
 
+def test_position_splits_judge_a_nest_pair_as_one():
+    _, lab, si, com, tagged, kind = _lights()
+    # the left lights of the first 30 shapes take a label of their own (4), as an outer label
+    # of a nest split would: alone it has too few nodes for the test (p = 0.014)
+    lab = np.where((lab == 2) & (com[:, 0] < 0) & (si < 30), 4, lab)
+    split, _, stats = position_splits(lab, com, tagged, si, 5)
+    np.testing.assert_array_equal(split, [2])
+    assert stats[0]["nodes"] == 180
+    split, centres, stats = position_splits(lab, com, tagged, si, 5, families=[[4, 2]])
+    np.testing.assert_array_equal(split, [2, 4])
+    np.testing.assert_array_equal(centres[0], centres[1])
+    assert [s["label"] for s in stats] == [2, 4] and stats[1]["nodes"] == 240
+    new = apply_position_splits(lab, com, split, centres, 5)
+    np.testing.assert_array_equal(new[kind == "taillight"], np.where(lab[kind == "taillight"] == 2, 5, 6))
+    assert set(new[kind == "headlight"]) == {2, 4}
+
+
 def test_split_hierarchy_puts_the_twin_beside_its_label():
     par, lab, si, com, tagged, _ = _lights()
     flat = CanonicalHierarchy(["root", "body", "headlight", "mirror"], [-1, 0, 1, 1])

@@ -180,6 +180,14 @@ def node_labels(cluster, parent, cluster_to_label, outer=None, frag=None) -> np.
     return np.where(frag, lab, apply_nesting(np.where(frag, -1, lab), parent, outer))
 
 
+def nest_pairs(outer) -> list[list[int]]:
+    """``[[label, its outer label], ...]`` of a nest split's ``outer`` (None: none)."""
+    if outer is None:
+        return []
+    outer = np.asarray(outer, np.int64)
+    return [[int(v), int(outer[v])] for v in np.flatnonzero(outer >= 0)]
+
+
 def label_tags(names, tag_names, outer=None) -> list[str | None]:
     """The input tag every label stands for: its name when that is a tag, else None; both
     labels of a split pair (``outer``) stand for the tag of the one named after it, since

@@ -9,6 +9,7 @@ in the shape can: headlights at the front, taillights at the back.
 
 The split, after the fit, for every label ``v`` that stands for a tag: its nodes are put in
 two groups by their centre of mass (App. A's ``com``, in the whole shape's frame; 2-means).
+The two labels of a nest split (``headlight`` and ``headlight_part``) are judged as one.
 The tagged nodes (those whose input tag is ``v``'s tag) of a real look-alike part all sit in
 one group, while the other group, as large, holds almost no tag. So the other group splits
 off as a label of its own, the *twin* ``<name>_twin``, when
@@ -61,7 +62,7 @@ def two_means(points, seed: int = 0, n_init: int = 4):
 def position_splits(label, com, tagged, shape_index, n_labels: int, ratio: float = TWIN_RATIO,
                     p_value: float = TWIN_P_VALUE, min_share: float = TWIN_MIN_SHARE,
                     min_shapes: int = TWIN_MIN_SHAPES, min_tagged: int = TWIN_MIN_TAGGED,
-                    seed: int = 0):
+                    families=None, seed: int = 0):
     """The labels to split by position, and where their two groups sit.
 
     Parameters
@@ -75,6 +76,10 @@ def position_splits(label, com, tagged, shape_index, n_labels: int, ratio: float
         stand for none: those are never split).
     shape_index : (N,) int
     n_labels : int
+    families : list of lists of int, optional
+        Labels judged together, as one label: the two labels of a nest split (the whole part
+        and its main sub-part, :mod:`~.nesting`) split together or not at all, at the same
+        place. A label in no family is judged alone.
 
     Returns
     -------
@@ -82,9 +87,10 @@ def position_splits(label, com, tagged, shape_index, n_labels: int, ratio: float
         The labels split, ascending; the twin of ``split[i]`` is label ``n_labels + i``.
     centres : (k, 2, 3) float
         ``centres[i, 0]``: the centre of the group that keeps the label, ``centres[i, 1]``: the
-        twin group's.
+        twin group's (one pair for all the labels of a family).
     stats : list of dict
-        Per label split: node counts, tag counts and the binomial probability.
+        Per label split (in the order of ``split``): its family's node counts, tag counts and
+        binomial probability.
     """
     from scipy.stats import binom
 
@@ -92,9 +98,17 @@ def position_splits(label, com, tagged, shape_index, n_labels: int, ratio: float
     com = np.asarray(com, np.float64)
     tagged = np.asarray(tagged, bool)
     si = np.asarray(shape_index, np.int64)
-    split, centres, stats = [], [], []
+    fam = {}
+    for f in families or ():
+        f = sorted({int(v) for v in f if 0 < int(v) < n_labels})
+        for v in f:
+            fam[v] = f
+    found = {}
     for v in range(1, int(n_labels)):
-        rows = np.flatnonzero(label == v)
+        members = fam.get(v, [v])
+        if v != members[0]:
+            continue
+        rows = np.flatnonzero(np.isin(label, members))
         t = tagged[rows]
         if int(t.sum()) < min_tagged or len(rows) < 4:
             continue
@@ -110,12 +124,14 @@ def position_splits(label, com, tagged, shape_index, n_labels: int, ratio: float
         if not (rate[b] <= ratio * rate[a] and p < p_value and n[b] >= min_share * len(rows)
                 and len(np.unique(si[rows[group == b]])) >= min_shapes):
             continue
-        split.append(v)
-        centres.append(np.stack([c[a], c[b]]))
-        stats.append({"label": v, "nodes": int(len(rows)), "twin_nodes": int(n[b]),
-                      "tagged": int(k[a]), "twin_tagged": int(k[b]), "p_value": p})
-    return (np.asarray(split, np.int64), np.asarray(centres, np.float64).reshape(-1, 2, 3),
-            stats)
+        st = {"nodes": int(len(rows)), "twin_nodes": int(n[b]), "tagged": int(k[a]),
+              "twin_tagged": int(k[b]), "p_value": p}
+        for u in members:
+            found[u] = (np.stack([c[a], c[b]]), {"label": u, **st})
+    split = sorted(found)
+    return (np.asarray(split, np.int64),
+            np.asarray([found[v][0] for v in split], np.float64).reshape(-1, 2, 3),
+            [found[v][1] for v in split])
 
 
 def apply_position_splits(label, com, split, centres, n_labels: int) -> np.ndarray:

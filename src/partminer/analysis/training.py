@@ -23,7 +23,7 @@ from .alike import merge_alike
 from .embedding import PART_TOWERS, part_embedding
 from .estep import e_step, edge_weight_arg, m_statistics, median_centers, normc, tree_levels
 from .hierarchy import build_hierarchy
-from .nesting import label_tags, nest_hierarchy, node_labels
+from .nesting import label_tags, nest_hierarchy, nest_pairs, node_labels
 from .pairs import NearRelation, _unique_pairs, projection_basis
 from .placement import split_hierarchy, tagged_nodes
 
@@ -372,7 +372,7 @@ def take_hierarchy(model, tg, par, si, com=None) -> None:
             model.hierarchy_.labels, model.tag_names_, model.nest_outer_))
         h, split, centres, stats = split_hierarchy(
             model.hierarchy_, lab, com, tagged, par, si, root_weight=model.root_weight,
-            exclude=soup, ratio=float(model.position_split))
+            exclude=soup, ratio=float(model.position_split), families=nest_pairs(model.nest_outer_))
         model.hierarchy_ = h
         model.position_splits_ = {"split": split, "centres": centres, "stats": stats}
     model.labels_ = model._node_labels(model.labels_cluster_, par, com=com)
