@@ -199,15 +199,22 @@ def score(dump: Path, variants: dict) -> dict:
             cell = load(path)
             m, gt = retake(cell, variant)
             g = P.ground_truth_evaluation(None, cell["data"], m, gt=gt)
+            d, held = cell["data"], cell["held"]
             per.setdefault(cat, {})[int(seed)] = {
                 "parents": g["parent_recovery"], "node": g["node_accuracy"],
+                "purity": g["node_purity"], "never_named": g["never_named_found"],
+                # the fitted labeling's own tag accuracy on the held-out parts (ours_label)
+                "labeling": float((P._model_tags(m, list(d.tag_names))[held] == d.tags[held]).mean()),
                 "fit_parents": cell["parents"], "n_labels": int(m.hierarchy_.n_labels)}
-        cats = {c: {k: float(np.mean([r[k] for r in v.values()])) for k in ("parents", "node")}
+        keys = ("parents", "node", "purity", "never_named", "labeling")
+        cats = {c: {k: float(np.mean([r[k] for r in v.values()])) for k in keys}
                 for c, v in sorted(per.items())}
         out[name] = {"variant": variant, "cells": per, "categories": cats,
-                     "mean": {k: float(np.mean([c[k] for c in cats.values()])) for k in ("parents", "node")}}
-        print(f"{name}: right parents {out[name]['mean']['parents']:.4f}, node accuracy "
-              f"{out[name]['mean']['node']:.4f}  " + " ".join(f"{c} {v['parents']:.3f}" for c, v in cats.items()),
+                     "mean": {k: float(np.mean([c[k] for c in cats.values()])) for k in keys}}
+        mean = out[name]["mean"]
+        print(f"{name}: right parents {mean['parents']:.4f}, node accuracy {mean['node']:.4f}, "
+              f"purity {mean['purity']:.4f}, never-named {mean['never_named']:.4f}, labeling "
+              f"{mean['labeling']:.4f}  " + " ".join(f"{c} {v['parents']:.3f}" for c, v in cats.items()),
               flush=True)
     return out
 
