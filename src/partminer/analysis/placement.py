@@ -53,9 +53,13 @@ def two_means(points, seed: int = 0, n_init: int = 4):
     """``(group, centres)``: 2-means of ``points`` (n, d); ``group`` (n,) in {0, 1}, ``centres``
     (2, d). Deterministic for a seed."""
     from sklearn.cluster import KMeans
+    from threadpoolctl import threadpool_limits
 
     points = np.asarray(points, np.float64)
-    km = KMeans(n_clusters=2, n_init=n_init, random_state=seed).fit(points)
+    # one thread: on a busy machine KMeans' OpenMP threads spin against the other processes
+    # (5,500 points: 1.8 s per fit with them, 0.03 s with one)
+    with threadpool_limits(1):
+        km = KMeans(n_clusters=2, n_init=n_init, random_state=seed).fit(points)
     return km.labels_.astype(np.int64), km.cluster_centers_
 
 
