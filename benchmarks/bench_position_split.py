@@ -52,6 +52,7 @@ def main(argv=None) -> int:
     from partminer.analysis import MODEL_NAME, collect_part_data, load_analysis
     from partminer.analysis.nesting import nest_pairs
     from partminer.analysis.placement import apply_position_splits, split_hierarchy, tagged_nodes
+    from partminer.errors import PartminerError
     from partminer.runinfo import atomic_write_bytes
     from partminer.workspace import Workspace
 
@@ -95,7 +96,7 @@ def main(argv=None) -> int:
         result["ground_truth"] = {"before": {k: g0[k] for k in keys}, "after": {k: g1[k] for k in keys},
                                   "wrong_parents_before": sorted(g0["wrong_parents"]),
                                   "wrong_parents_after": sorted(g1["wrong_parents"])}
-    except Exception as e:  # real data has no ground truth
+    except PartminerError as e:  # real data has no ground-truth sidecars
         result["ground_truth"] = f"none: {e}"
     model.hierarchy_ = h
     model.position_split = a.ratio

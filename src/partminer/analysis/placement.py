@@ -128,7 +128,7 @@ def position_splits(label, com, tagged, shape_index, n_labels: int, ratio: float
         if not (rate[b] <= ratio * rate[a] and p < p_value and n[b] >= min_share * len(rows)
                 and len(np.unique(si[rows[group == b]])) >= min_shapes):
             continue
-        st = {"nodes": int(len(rows)), "twin_nodes": int(n[b]), "tagged": int(k[a]),
+        st = {"nodes": len(rows), "twin_nodes": int(n[b]), "tagged": int(k[a]),
               "twin_tagged": int(k[b]), "p_value": p}
         for u in members:
             found[u] = (np.stack([c[a], c[b]]), {"label": u, **st})
@@ -148,7 +148,7 @@ def apply_position_splits(label, com, split, centres, n_labels: int) -> np.ndarr
         return label.copy()
     com = np.asarray(com, np.float64)
     centres = np.asarray(centres, np.float64)
-    slot = np.full(max(int(n_labels), int(label.max()) + 1), -1, np.int64)
+    slot = np.full(max(int(n_labels), label.max() + 1), -1, np.int64)
     slot[split] = np.arange(len(split))
     i = np.where(label >= 0, slot[np.clip(label, 0, len(slot) - 1)], -1)
     rows = np.flatnonzero(i >= 0)
