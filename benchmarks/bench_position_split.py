@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import shutil
 import sys
 import time
@@ -31,8 +32,7 @@ def copy_workspace(src: Path, dst: Path) -> None:
     """``dst`` as a copy of ``src``: files hard-linked, except ``models/`` (written again)."""
     if dst.exists():
         raise SystemExit(f"{dst} exists; remove it first")
-    shutil.copytree(src, dst, copy_function=lambda a, b: __import__("os").link(a, b),
-                    ignore=shutil.ignore_patterns("models"))
+    shutil.copytree(src, dst, copy_function=os.link, ignore=shutil.ignore_patterns("models"))
     if (src / "models").is_dir():
         shutil.copytree(src / "models", dst / "models")
 
@@ -50,8 +50,7 @@ def main(argv=None) -> int:
     import pandas as pd
 
     from partminer.analysis import MODEL_NAME, collect_part_data, load_analysis
-    from partminer.analysis.nesting import nest_pairs
-    from partminer.analysis.placement import apply_position_splits, split_hierarchy, tagged_nodes
+    from partminer.analysis.training import split_by_position
     from partminer.errors import PartminerError
     from partminer.runinfo import atomic_write_bytes
     from partminer.workspace import Workspace
@@ -73,13 +72,12 @@ def main(argv=None) -> int:
     frag = model._fragments(par)
     soup = model._tree_excluded(par)
     excl = frag | (soup if soup is not None else False)
-    tagged = tagged_nodes(lab, data.tags, model.tag_names_, model.label_tags())
     L = model.hierarchy_.n_labels
     before = model.hierarchy_
-    h, split, centres, stats = split_hierarchy(before, np.where(frag, -1, lab), com, tagged, par, si,
-                                               root_weight=model.root_weight, exclude=excl,
-                                               ratio=a.ratio, families=nest_pairs(model.nest_outer_))
-    new = apply_position_splits(lab, com, split, centres, L)
+    model.position_split = a.ratio
+    split_by_position(model, np.where(frag, -1, lab), data.tags, par, si, com, exclude=excl)
+    h, stats = model.hierarchy_, model.position_splits_["stats"]
+    new = model._with_twins(lab, com)
     result = {"workspace": str(a.workspace), "ratio": a.ratio, "n_labels_before": L,
               "splits": [{**s, "name": h.labels[s["label"]], "twin": h.labels[L + i],
                           "twin_parent": h.labels[int(h.parent[L + i])]} for i, s in enumerate(stats)],
@@ -89,7 +87,7 @@ def main(argv=None) -> int:
 
         gt = ground_truth_labels(ws, data)
         keys = ("node_accuracy", "node_purity", "parent_recovery", "never_named_found")
-        model.labels_ = lab
+        model.hierarchy_, model.labels_ = before, lab
         g0 = ground_truth_evaluation(ws, data, model, gt=gt)
         model.hierarchy_, model.labels_ = h, new
         g1 = ground_truth_evaluation(ws, data, model, gt=gt)
@@ -99,13 +97,12 @@ def main(argv=None) -> int:
     except PartminerError as e:  # real data has no ground-truth sidecars
         result["ground_truth"] = f"none: {e}"
     model.hierarchy_ = h
-    model.position_split = a.ratio
-    model.position_splits_ = {"split": split, "centres": centres, "stats": stats}
     out = ws.model_dir(MODEL_NAME)
     model.save(out)
     h.save(out / "hierarchy.json")
-    by_node.loc[list(zip(data.shape_id, data.node)), "label"] = new
+    pos = by_node.index.get_indexer(key)  # the data's rows in the stored frame (all found above)
     frame = by_node.reset_index()
+    frame.loc[pos, "label"] = new
     frame["label_name"] = np.asarray(h.labels, dtype=object)[frame["label"].to_numpy()].astype(str)
     buf = io.BytesIO()
     frame.to_parquet(buf, index=False)

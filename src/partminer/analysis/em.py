@@ -809,7 +809,12 @@ class PartAnalyzer:
         of the nest split (:func:`~.nesting.node_labels`) and the twins of the position split
         (:func:`~.placement.apply_position_splits`, from the nodes' centres of mass ``com``;
         required when the model has twins)."""
-        lab = node_labels(cluster, par, self.cluster_to_label_, getattr(self, "nest_outer_", None), frag)
+        return self._with_twins(
+            node_labels(cluster, par, self.cluster_to_label_, getattr(self, "nest_outer_", None), frag),
+            com)
+
+    def _with_twins(self, lab, com) -> np.ndarray:
+        """``lab`` with the twins of the position split applied (unchanged without twins)."""
         ps = getattr(self, "position_splits_", None)
         if ps is None or not len(ps["split"]):
             return lab

@@ -366,16 +366,24 @@ def take_hierarchy(model, tg, par, si, com=None) -> None:
         model.hierarchy_, model.cluster_to_label_, model.nest_outer_ = h, c2l, outer
         model.folded_labels_ = folded
     model.position_splits_ = None
+    lab = model._node_labels(model.labels_cluster_, par)
     if model.position_split and model.hierarchy_rule == "conditional" and com is not None:
-        lab = model._node_labels(model.labels_cluster_, par)
-        tagged = tagged_nodes(lab, tg, model.tag_names_, label_tags(
-            model.hierarchy_.labels, model.tag_names_, model.nest_outer_))
-        h, split, centres, stats = split_hierarchy(
-            model.hierarchy_, lab, com, tagged, par, si, root_weight=model.root_weight,
-            exclude=soup, ratio=float(model.position_split), families=nest_pairs(model.nest_outer_))
-        model.hierarchy_ = h
-        model.position_splits_ = {"split": split, "centres": centres, "stats": stats}
-    model.labels_ = model._node_labels(model.labels_cluster_, par, com=com)
+        split_by_position(model, lab, tg, par, si, com, exclude=soup)
+    model.labels_ = model._with_twins(lab, com)
+
+
+def split_by_position(model, lab, tg, par, si, com, exclude=None) -> None:
+    """The position split (:mod:`~.placement`, ``model.position_split`` the ratio) of a model
+    whose hierarchy, nest split and fold are taken: judged on the hard labels ``lab`` (``-1``:
+    left out) with the input tags ``tg``; sets ``hierarchy_`` and ``position_splits_``.
+    ``exclude``: nodes left out of the decision and the tree's counts (the soups)."""
+    tagged = tagged_nodes(lab, tg, model.tag_names_, label_tags(
+        model.hierarchy_.labels, model.tag_names_, model.nest_outer_))
+    h, split, centres, stats = split_hierarchy(
+        model.hierarchy_, lab, com, tagged, par, si, root_weight=model.root_weight,
+        exclude=exclude, ratio=float(model.position_split), families=nest_pairs(model.nest_outer_))
+    model.hierarchy_ = h
+    model.position_splits_ = {"split": split, "centres": centres, "stats": stats}
 
 
 def warmup(model, feats, tg, par, shape_local, shape_nodes, N, rng):
