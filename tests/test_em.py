@@ -818,6 +818,53 @@ def test_kmeans_seeding_inner_share_and_power():
             PartAnalyzer(**bad).fit({"lfd": np.zeros((2, 1))}, [0, 0], [-1, 0])
 
 
+def _naive_lloyd(X, c, iters=100):
+    """Reference: assign each point to its nearest centre (squared Euclidean) by a loop,
+    move each centre to its points' mean, until nothing moves."""
+    c = c.copy()
+    for _ in range(iters):
+        asg = np.array([min(range(len(c)), key=lambda k: float(((x - c[k]) ** 2).sum())) for x in X])
+        new = np.array([X[asg == k].mean(0) if (asg == k).any() else c[k] for k in range(len(c))])
+        if np.allclose(new, c):
+            break
+        c = new
+    return c
+
+
+def test_lloyd_refine_against_a_loop_and_kmeans_init():
+    import torch
+
+    from partminer.analysis.training import initial_centers, lloyd_refine
+
+    rng = np.random.default_rng(3)
+    # three clumps; both seeds of the first two start inside clump 0
+    clumps = np.array([[0.0, 0.0], [10.0, 0.0], [0.0, 10.0]])
+    X = np.concatenate([m + rng.normal(scale=0.5, size=(30, 2)) for m in clumps])
+    seeds = np.array([X[0], X[1], X[60]])
+    got = lloyd_refine(torch.from_numpy(X.astype(np.float32)), torch.from_numpy(seeds.astype(np.float32)))
+    want = _naive_lloyd(X, seeds)
+    np.testing.assert_allclose(got.numpy(), want, atol=1e-5)
+    # each refined centre is its clump's mean: the two seeds in clump 0 were parted
+    np.testing.assert_allclose(np.sort(got.numpy(), 0), np.sort(np.stack([X[i * 30:(i + 1) * 30].mean(0)
+                                                                          for i in range(3)]), 0), atol=1e-5)
+    # fewer points than centres: the seeds come back unchanged
+    same = lloyd_refine(torch.zeros((1, 2)), torch.from_numpy(seeds.astype(np.float32)))
+    np.testing.assert_array_equal(same.numpy(), seeds.astype(np.float32))
+    # "kmeans": the k-means++ seeds (the same draws) refined, the root left out of the points
+    fx = torch.from_numpy(X.astype(np.float32))
+    nonroot = np.ones(len(X), bool)
+    nonroot[5] = False
+    tg = np.full(len(X), -1)
+    tg[[40, 41]] = 0  # tag 0's mean starts centre 0, in clump 1
+    seeded = initial_centers(fx, nonroot, tg, 1, 3, "kmeans++", np.random.default_rng(7))
+    refined = initial_centers(fx, nonroot, tg, 1, 3, "kmeans", np.random.default_rng(7))
+    np.testing.assert_allclose(refined.numpy(), _naive_lloyd(X[nonroot], seeded.numpy().astype(float)),
+                               atol=1e-5)
+    np.testing.assert_allclose(refined[0].numpy(), X[30:60].mean(0), atol=1e-5)  # clump 1's mean
+    with pytest.raises(Exception, match="init_centers"):
+        PartAnalyzer(init_centers="lloyd").fit({"lfd": np.zeros((2, 1))}, [0, 0], [-1, 0])
+
+
 def test_objective_terms_against_a_loop(toy_fit):
     a, (feats, si, par, tg, typ) = toy_fit
     res = a.objective(feats, si, par, tg, proba=a.proba_)

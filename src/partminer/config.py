@@ -330,8 +330,9 @@ class AnalysisConfig(StageConfig):
     #: stopping once <= 5% of a batch's D pairs are within the margin (0 = the paper's init;
     #: 100 since session 8, measured in docs/analysis.md)
     warmup_steps: int = 100
-    #: untagged centres: "kmeans++" (beyond the paper; see docs/analysis.md) or "normal" (Sec. 4.2)
-    init_centers: str = "kmeans++"
+    #: untagged centres: "kmeans" (k-means++ seeds refined by Lloyd's iterations, default since
+    #: session 17), "kmeans++" (the seeds alone) or "normal" (Sec. 4.2); see docs/analysis.md
+    init_centers: str = "kmeans"
     #: feature groups compared by the ||x - x'||^2 <= delta rule (None = all)
     near_groups: Any = ("lfd", "pca", "diameter", "area")
     #: beyond the paper: fix every tagged part's p to its tag's cluster in the E-step
@@ -393,7 +394,7 @@ class AnalysisConfig(StageConfig):
     #: other group has at most this times their tag rate splits that group off as
     #: <name>_twin (None = off; analysis/placement.py)
     position_split: Any = 0.25
-    #: with init_centers="kmeans++": the power of the L1 distance that weights the draws (2 =
+    #: with init_centers="kmeans++" or "kmeans": the power of the L1 distance that weights the draws (2 =
     #: the classic k-means++), and the share of untagged centres drawn among inner nodes only
     seed_power: float = 1.0
     seed_inner_share: float = 0.0
@@ -424,8 +425,8 @@ class AnalysisConfig(StageConfig):
         for name in ("n_sweeps", "batch_shapes", "n_epochs", "m_steps"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name} must be >= 1, got {getattr(self, name)}")
-        if self.init_centers not in {"normal", "kmeans++"}:
-            raise ConfigError(f"init_centers must be 'normal' or 'kmeans++', got {self.init_centers!r}")
+        if self.init_centers not in {"normal", "kmeans++", "kmeans"}:
+            raise ConfigError(f"init_centers must be 'normal', 'kmeans++' or 'kmeans', got {self.init_centers!r}")
         if not (0 < self.eta <= 1):
             raise ConfigError(f"eta must be in (0, 1], got {self.eta}")
         if isinstance(self.near_groups, list):

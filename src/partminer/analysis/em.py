@@ -152,19 +152,24 @@ class PartAnalyzer:
         and the warm-up stops within 100 steps in 8 of 9 synthetic categories; in motorbike,
         where it ran on, it collapsed the tagged parts (docs/analysis.md, "The warm-up with the
         skip").
-    init_centers : "kmeans++" or "normal"
-        Untagged centres: k-means++ seeding on the parts' embeddings (default, beyond the
-        paper), or normal samples with the embeddings' mean and spread (Sec. 4.2). Once the
-        embedding has its margin's scale, a normal sample in 64 dimensions lies far from every
-        part, no part picks it, and never-named parts stay in a tagged cluster (measured on the
-        toy repositories of the tests: "normal" merges the spoiler into body, "kmeans++" finds it
-        for every seed tried).
+    init_centers : "kmeans", "kmeans++" or "normal"
+        Untagged centres: k-means++ seeding on the parts' embeddings (``"kmeans++"``, beyond
+        the paper), or normal samples with the embeddings' mean and spread (``"normal"``, Sec.
+        4.2). Once the embedding has its margin's scale, a normal sample in 64 dimensions lies
+        far from every part, no part picks it, and never-named parts stay in a tagged cluster
+        (measured on the toy repositories of the tests: "normal" merges the spoiler into body,
+        "kmeans++" finds it for every seed tried). ``"kmeans"`` (the default since session 17)
+        refines the k-means++ seeds and the tag means by Lloyd's iterations before the
+        nearest-centre assignment (:func:`~.training.lloyd_refine`). The EM keeps most of the
+        partition it starts from, so a better start carries through: 27 fits (nine synthetic
+        categories, seeds 0–2), node accuracy 0.601 -> 0.615, right parents 0.831 -> 0.842
+        (docs/analysis.md, "Centres refined by k-means").
     seed_power : float
-        With ``"kmeans++"``: a node is drawn as a centre with probability proportional to its
+        With ``"kmeans++"`` or ``"kmeans"``: a node is drawn as a centre with probability proportional to its
         L1 distance to the nearest centre to this power (1, the default; 2 is the classic
         k-means++).
     seed_inner_share : float
-        With ``"kmeans++"``, beyond the paper: the share of the untagged centres drawn among
+        With ``"kmeans++"`` or ``"kmeans"``, beyond the paper: the share of the untagged centres drawn among
         the inner nodes (nodes with children) only (0, the default: among all nodes). Nine
         categories, three seeds (session 11): 0.3 gives node accuracy 0.580 -> 0.594 but right
         parents 0.685 -> 0.673; with ``seed_power=2`` too, right parents 0.625
@@ -367,7 +372,7 @@ class PartAnalyzer:
         center_learning_rate: float = 0.2,
         m_steps: int = 3,
         warmup_steps: int = 100,
-        init_centers: str = "kmeans++",
+        init_centers: str = "kmeans",
         seed_power: float = 1.0,
         seed_inner_share: float = 0.0,
         near_groups: Sequence[str] | None = ("lfd", "pca", "diameter", "area"),
@@ -503,8 +508,8 @@ class PartAnalyzer:
             raise ConfigError(f"seed_power must be a number > 0, got {self.seed_power!r}")
         if not (isinstance(self.seed_inner_share, (int, float)) and 0 <= self.seed_inner_share <= 1):
             raise ConfigError(f"seed_inner_share must be in [0, 1], got {self.seed_inner_share!r}")
-        if self.init_centers not in ("normal", "kmeans++"):
-            raise ConfigError(f"init_centers must be 'normal' or 'kmeans++', got {self.init_centers!r}")
+        if self.init_centers not in ("normal", "kmeans++", "kmeans"):
+            raise ConfigError(f"init_centers must be 'normal', 'kmeans++' or 'kmeans', got {self.init_centers!r}")
         if self.center_update not in ("adam", "median", "median_batch"):
             raise ConfigError(f"center_update must be 'adam', 'median' or 'median_batch', "
                               f"got {self.center_update!r}")

@@ -40,6 +40,8 @@ NEAR_ESTIMATE_SAMPLE = 20_000
 SKIP_CALIBRATION_PAIRS = 4000
 #: non-root nodes whose principal directions start the skip map (``skip_init="pca"``)
 SKIP_PCA_SAMPLE = 20_000
+#: the most Lloyd iterations that refine the seeded centres (``init_centers="kmeans"``)
+LLOYD_MAX_ITER = 100
 
 
 def local_parent(parent, idx, n):
@@ -58,7 +60,14 @@ def initial_centers(fx, nonroot, tg, n_tags, D, how, rng, inner=None, inner_shar
     to the nearest centre to the power ``power``, so that no centre starts far from every
     part). With ``inner`` ((N,) bool: nodes with children) and ``inner_share > 0``, the first
     ``round(inner_share · untagged)`` of the k-means++ centres are drawn among inner nodes
-    only (group parts are few, and the parents of the canonical tree)."""
+    only (group parts are few, and the parents of the canonical tree).
+
+    ``how="kmeans"`` (beyond the paper) seeds as ``"kmeans++"`` does, then refines every
+    centre, the tag means included, by Lloyd's iterations on the non-root embeddings
+    (:class:`sklearn.cluster.KMeans` started from the seeds, at most ``LLOYD_MAX_ITER``
+    iterations): the seeds alone leave parts of one kind split over two centres and
+    parts of several kinds on one, and the nearest-centre assignment of Sec. 4.2 starts the
+    EM from that (docs/analysis.md, "Centres refined by k-means")."""
     centers = torch.empty((D, fx.shape[1]))
     mu, sd = fx[nonroot].mean(0), fx[nonroot].std(0) + 1e-6
     gen = torch.Generator().manual_seed(int(rng.integers(2**31)))
@@ -69,7 +78,7 @@ def initial_centers(fx, nonroot, tg, n_tags, D, how, rng, inner=None, inner_shar
         if m.any():
             centers[t] = fx[m].mean(0)
             have.append(t)
-    if how == "kmeans++" and len(have) < D:
+    if how in ("kmeans++", "kmeans") and len(have) < D:
         pts = fx[nonroot]
         chosen = centers[have] if have else pts[:1]
         rest = [k for k in range(D) if k not in have]
@@ -83,7 +92,27 @@ def initial_centers(fx, nonroot, tg, n_tags, D, how, rng, inner=None, inner_shar
             j = int(rng.choice(len(pts), p=pr))
             centers[k] = pts[j]
             chosen = torch.cat([chosen, pts[j:j + 1]])
+    if how == "kmeans":
+        centers = lloyd_refine(fx[nonroot], centers)
     return centers
+
+
+def lloyd_refine(pts, centers):
+    """``centers`` refined by Lloyd's iterations (squared Euclidean k-means) on ``pts``,
+    started from them (an emptied centre is moved, as KMeans does, to a point far from its
+    own). In one thread: KMeans' OpenMP threads spin on a busy machine (as in
+    :mod:`.placement`)."""
+    from sklearn.cluster import KMeans
+    from threadpoolctl import threadpool_limits
+
+    X = np.asarray(pts, np.float64)
+    if len(X) < len(centers):  # fewer points than centres: KMeans refuses
+        return centers
+    with threadpool_limits(1), warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # sklearn's duplicate-point ConvergenceWarning
+        km = KMeans(len(centers), init=np.asarray(centers, np.float64), n_init=1,
+                    max_iter=LLOYD_MAX_ITER).fit(X)
+    return torch.from_numpy(km.cluster_centers_.astype(np.float32))
 
 
 def new_embedding(model):
