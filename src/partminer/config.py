@@ -13,6 +13,9 @@ from typing import Any, TypeVar
 
 from .errors import ConfigError
 
+#: the starts of the EM's centres (``AnalysisConfig.init_centers``, ``PartAnalyzer``)
+INIT_CENTERS = ("normal", "kmeans++", "kmeans")
+
 T = TypeVar("T", bound="StageConfig")
 
 
@@ -394,8 +397,9 @@ class AnalysisConfig(StageConfig):
     #: other group has at most this times their tag rate splits that group off as
     #: <name>_twin (None = off; analysis/placement.py)
     position_split: Any = 0.25
-    #: with init_centers="kmeans++" or "kmeans": the power of the L1 distance that weights the draws (2 =
-    #: the classic k-means++), and the share of untagged centres drawn among inner nodes only
+    #: with init_centers="kmeans++" or "kmeans": the power of the L1 distance that weights the
+    #: draws (2 = the classic k-means++), and the share of untagged centres drawn among inner
+    #: nodes only
     seed_power: float = 1.0
     seed_inner_share: float = 0.0
     #: beyond the paper: the weight of a parent-child edge in Em and in M's statistics, "one"
@@ -425,7 +429,7 @@ class AnalysisConfig(StageConfig):
         for name in ("n_sweeps", "batch_shapes", "n_epochs", "m_steps"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name} must be >= 1, got {getattr(self, name)}")
-        if self.init_centers not in {"normal", "kmeans++", "kmeans"}:
+        if self.init_centers not in INIT_CENTERS:
             raise ConfigError(f"init_centers must be 'normal', 'kmeans++' or 'kmeans', got {self.init_centers!r}")
         if not (0 < self.eta <= 1):
             raise ConfigError(f"eta must be in (0, 1], got {self.eta}")

@@ -47,6 +47,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from ..config import INIT_CENTERS
 from ..errors import ConfigError, NotFittedError, ValidationError
 from .embedding import PART_TOWERS
 from .alike import ALIKE_OVERLAP
@@ -162,17 +163,18 @@ class PartAnalyzer:
         refines the k-means++ seeds and the tag means by Lloyd's iterations before the
         nearest-centre assignment (:func:`~.training.lloyd_refine`). The EM keeps most of the
         partition it starts from, so a better start carries through: 27 fits (nine synthetic
-        categories, seeds 0–2), node accuracy 0.601 -> 0.615, right parents 0.831 -> 0.842
-        (docs/analysis.md, "Centres refined by k-means").
+        categories, seeds 0–2), node accuracy 0.601 -> 0.616, right parents 0.831 -> 0.840,
+        tag accuracy 0.850 -> 0.844; car's right parents fall on few shapes (docs/analysis.md,
+        "Centres refined by k-means").
     seed_power : float
-        With ``"kmeans++"`` or ``"kmeans"``: a node is drawn as a centre with probability proportional to its
-        L1 distance to the nearest centre to this power (1, the default; 2 is the classic
-        k-means++).
+        With ``"kmeans++"`` or ``"kmeans"``: a node is drawn as a centre with probability
+        proportional to its L1 distance to the nearest centre to this power (1, the default; 2
+        is the classic k-means++).
     seed_inner_share : float
-        With ``"kmeans++"`` or ``"kmeans"``, beyond the paper: the share of the untagged centres drawn among
-        the inner nodes (nodes with children) only (0, the default: among all nodes). Nine
-        categories, three seeds (session 11): 0.3 gives node accuracy 0.580 -> 0.594 but right
-        parents 0.685 -> 0.673; with ``seed_power=2`` too, right parents 0.625
+        With ``"kmeans++"`` or ``"kmeans"``, beyond the paper: the share of the untagged centres
+        drawn among the inner nodes (nodes with children) only (0, the default: among all
+        nodes). Nine categories, three seeds (session 11): 0.3 gives node accuracy 0.580 ->
+        0.594 but right parents 0.685 -> 0.673; with ``seed_power=2`` too, right parents 0.625
         (docs/analysis.md, "The conditional tree").
     tag_clamp : bool
         Beyond the paper (default False = the paper, whose clusters have "no explicit
@@ -508,7 +510,7 @@ class PartAnalyzer:
             raise ConfigError(f"seed_power must be a number > 0, got {self.seed_power!r}")
         if not (isinstance(self.seed_inner_share, (int, float)) and 0 <= self.seed_inner_share <= 1):
             raise ConfigError(f"seed_inner_share must be in [0, 1], got {self.seed_inner_share!r}")
-        if self.init_centers not in ("normal", "kmeans++", "kmeans"):
+        if self.init_centers not in INIT_CENTERS:
             raise ConfigError(f"init_centers must be 'normal', 'kmeans++' or 'kmeans', got {self.init_centers!r}")
         if self.center_update not in ("adam", "median", "median_batch"):
             raise ConfigError(f"center_update must be 'adam', 'median' or 'median_batch', "

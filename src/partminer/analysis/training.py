@@ -69,7 +69,8 @@ def initial_centers(fx, nonroot, tg, n_tags, D, how, rng, inner=None, inner_shar
     parts of several kinds on one, and the nearest-centre assignment of Sec. 4.2 starts the
     EM from that (docs/analysis.md, "Centres refined by k-means")."""
     centers = torch.empty((D, fx.shape[1]))
-    mu, sd = fx[nonroot].mean(0), fx[nonroot].std(0) + 1e-6
+    pts = fx[nonroot]  # the non-root embeddings: one copy for the spread, the seeds and Lloyd
+    mu, sd = pts.mean(0), pts.std(0) + 1e-6
     gen = torch.Generator().manual_seed(int(rng.integers(2**31)))
     centers.copy_(mu + sd * torch.randn((D, fx.shape[1]), generator=gen))
     have = []
@@ -79,7 +80,6 @@ def initial_centers(fx, nonroot, tg, n_tags, D, how, rng, inner=None, inner_shar
             centers[t] = fx[m].mean(0)
             have.append(t)
     if how in ("kmeans++", "kmeans") and len(have) < D:
-        pts = fx[nonroot]
         chosen = centers[have] if have else pts[:1]
         rest = [k for k in range(D) if k not in have]
         in_pts = None if inner is None else np.asarray(inner, bool)[np.asarray(nonroot, bool)]
@@ -93,7 +93,7 @@ def initial_centers(fx, nonroot, tg, n_tags, D, how, rng, inner=None, inner_shar
             centers[k] = pts[j]
             chosen = torch.cat([chosen, pts[j:j + 1]])
     if how == "kmeans":
-        centers = lloyd_refine(fx[nonroot], centers)
+        centers = lloyd_refine(pts, centers)
     return centers
 
 
