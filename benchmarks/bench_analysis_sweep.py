@@ -7,7 +7,9 @@ the one fit twice:
 
 * on the held-out tags: ``x`` (1-NN in x, the same for every configuration), ``f`` (1-NN, L1,
   in the fitted f(x): the ``ours`` row of the paper's table) and ``label`` (the tag matched to
-  a part's argmax label: ``ours_label``);
+  a part's argmax label: ``ours_label``); the summary gives their means over categories and,
+  as ``x_pooled``, ``f_pooled``, ``label_pooled``, the accuracy over all held-out parts of a
+  seed together (at 500 shapes guitar holds out 7 parts and car 464);
 * against the synthetic ground truth (``ground_truth_evaluation``): ``node`` (one-to-one
   node accuracy), ``purity``, ``parents`` (share of ground-truth labels with the right
   learned parent) and ``never_named`` (share of never-named parts found as clusters);
@@ -42,6 +44,8 @@ HERE = Path(__file__).resolve().parent
 METRICS = ("x", "f", "label", "node", "purity", "parents", "never_named", "parents_full_m",
            "node_full_m", "parents_one_to_one", "node_one_to_one", "nmi_x", "nmi",
            "nmi_gt_x", "nmi_gt", "parents_oracle_paper", "parents_oracle_conditional")
+#: the held-out tag accuracies that the summary also pools over all held-out parts (``<k>_pooled``)
+POOLED = ("x", "f", "label")
 
 
 def run_cell(ws_path: str, synth: str, n: int, epochs: int, seed: int, overrides: dict,
@@ -171,6 +175,18 @@ def summarise(rows: list[dict]) -> dict:
             if per_seed:
                 entry[k] = {"mean": float(np.mean(per_seed)), "min": min(per_seed),
                             "max": max(per_seed), "per_seed": per_seed}
+        # the tag accuracies pooled over every held-out part of a seed's categories: the mean
+        # over categories weighs guitar's 7 held-out parts as much as car's 464
+        for k in POOLED:
+            per_seed = []
+            for s in seeds:
+                v = [r for r in mine if r["seed"] == s and k in r and r[k] == r[k]]
+                if len(v) == len(cats):
+                    n = sum(r["n_heldout"] for r in v)
+                    per_seed.append(float(sum(r[k] * r["n_heldout"] for r in v) / n) if n else float("nan"))
+            if per_seed:
+                entry[f"{k}_pooled"] = {"mean": float(np.mean(per_seed)), "min": min(per_seed),
+                                        "max": max(per_seed), "per_seed": per_seed}
         out[name] = entry
     return out
 
@@ -232,7 +248,7 @@ def main(argv=None) -> int:
     atomic_write_json(a.out, summary)
     for name, e in summary["summary"].items():
         print(name, " ".join(f"{k}={e[k]['mean']:.3f}[{e[k]['min']:.3f},{e[k]['max']:.3f}]"
-                             for k in METRICS if k in e))
+                             for k in (*METRICS, *(f"{p}_pooled" for p in POOLED)) if k in e))
     return 0
 
 

@@ -20,6 +20,15 @@ synthetic ground truth (``ground_truth_evaluation``), writing means per category
         "prior_0.06": {"_share_prior": 0.06}, "match_tree_nodes": {"_match_tree_nodes": true},
         "split_0.35": {"_profile_split": {"overlap": 0.35, "min_share": 0.35}}}'
 
+Restarts: ``dump --fit-seed K`` fits every cell with ``random_state`` K on the split of its
+seed (one dump directory per K), and ``restarts`` scores unsupervised criteria of each fit
+(:func:`fit_criteria`) against its right parents (session 18: none tells the better tree):
+
+    for K in 0 1001 1002 1003 1004; do
+        python benchmarks/bench_retake.py dump --work W --n 500 --seeds 0 --fit-seed $K --dump D_f$K
+    done
+    python benchmarks/bench_retake.py restarts --dumps D_f0 D_f1001 D_f1002 D_f1003 D_f1004 --out restarts.json
+
 A variant's keys are ``PartAnalyzer`` attributes set before the outputs are taken again, and
 these experiments (not in the library):
 
@@ -52,7 +61,8 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 
 
-def dump_cell(ws_path: str, synth: str, n: int, epochs: int, seed: int, out: str) -> str:
+def dump_cell(ws_path: str, synth: str, n: int, epochs: int, seed: int, out: str,
+              fit_seed: int | None = None) -> str:
     import torch
 
     from partminer.analysis import collect_part_data
@@ -67,7 +77,8 @@ def dump_cell(ws_path: str, synth: str, n: int, epochs: int, seed: int, out: str
     tags[held] = -1
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        model = P._fit(data, tags, list(data.tag_names), AnalysisConfig(n_epochs=epochs), seed)
+        model = P._fit(data, tags, list(data.tag_names), AnalysisConfig(n_epochs=epochs),
+                       seed if fit_seed is None else fit_seed)
     gt = P.ground_truth_labels(ws, data, synth)
     g = P.ground_truth_evaluation(ws, data, model, gt=gt)
     rows = np.flatnonzero(model._fragments(data.parent))
@@ -219,6 +230,82 @@ def score(dump: Path, variants: dict) -> dict:
     return out
 
 
+def fit_criteria(cell: dict) -> dict:
+    """Unsupervised scores of one dumped fit, for choosing among restarts (session 18): how
+    well the fit's labels follow its own tree, and how well they reproduce the tags it saw.
+
+    * ``agree_all``: the share of the non-root nodes the tree counts (fragments and soups left
+      out) whose scene-graph parent carries the label that the canonical tree gives as their
+      label's parent (the root for a node under a root);
+    * ``agree_inner``: the same, over the nodes whose parent is not a root;
+    * ``agree_label``: ``agree_all`` per label, averaged over the labels;
+    * ``tag_agree``: the share of the fit's own input tags that its labeling reproduces.
+    """
+    from partminer.evaluation import protocols as P
+
+    m, d = cell["model"], cell["data"]
+    par = d.parent
+    lab = np.where(par < 0, 0, np.asarray(m.labels_))
+    tree = m.hierarchy_.parent
+    soup = m._tree_excluded(par)
+    excl = m._fragments(par) | (soup if soup is not None else False)
+    ok = (par >= 0) & ~excl & (lab >= 0)
+    agree = lab[np.maximum(par, 0)] == tree[np.maximum(lab, 0)]
+    inner = ok & (par[np.maximum(par, 0)] >= 0)
+    L = m.hierarchy_.n_labels
+    n = np.bincount(lab[ok], minlength=L)
+    hit = np.bincount(lab[ok], weights=agree[ok], minlength=L)
+    has = n > 0
+    has[0] = False
+    tags = cell["tags"]
+    seen = tags >= 0
+    pred = P._model_tags(m, list(d.tag_names))
+    return {"agree_all": float(agree[ok].mean()), "agree_inner": float(agree[inner].mean()),
+            "agree_label": float((hit[has] / n[has]).mean()),
+            "tag_agree": float((pred[seen] == tags[seen]).mean())}
+
+
+CRITERIA = ("agree_all", "agree_inner", "agree_label", "tag_agree")
+
+
+def restarts(dumps: list[Path]) -> dict:
+    """Each criterion of :func:`fit_criteria` against the fits' right parents, over the
+    restarts of a cell (one dump directory per ``--fit-seed``): Spearman's rho per category,
+    and the right parents of the fit each criterion would keep against the mean over fits."""
+    from scipy.stats import spearmanr
+
+    rows = []
+    for dump in dumps:
+        for path in sorted(dump.glob("*.pkl")):
+            cat, seed = path.stem.rsplit("_", 1)
+            cell = load(path)
+            rows.append({"category": cat, "seed": int(seed), "dump": dump.name,
+                         "parents": cell["parents"], "node": cell["node"], **fit_criteria(cell)})
+    out = {"fits": rows, "criteria": {}}
+    groups = {}
+    for r in rows:
+        groups.setdefault((r["category"], r["seed"]), []).append(r)
+    for k in CRITERIA:
+        per = {}
+        for (cat, seed), rr in sorted(groups.items()):
+            if len(rr) < 3:
+                continue
+            with warnings.catch_warnings():  # a category whose fits all score alike: nan
+                warnings.simplefilter("ignore")
+                rho = spearmanr([r[k] for r in rr], [r["parents"] for r in rr]).statistic
+            per[f"{cat}_{seed}"] = {"rho": None if rho != rho else float(rho),
+                                    "kept": max(rr, key=lambda r: r[k])["parents"],
+                                    "mean": float(np.mean([r["parents"] for r in rr]))}
+        out["criteria"][k] = {"cells": per,
+                              "kept": float(np.mean([v["kept"] for v in per.values()])),
+                              "mean": float(np.mean([v["mean"] for v in per.values()]))}
+        print(f"{k}: right parents of the fit it keeps {out['criteria'][k]['kept']:.3f}, mean over "
+              f"fits {out['criteria'][k]['mean']:.3f}; rho " + " ".join(
+                  f"{c} {'nan' if v['rho'] is None else format(v['rho'], '+.2f')}" for c, v in per.items()),
+              flush=True)
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = ap.add_subparsers(dest="step", required=True)
@@ -229,11 +316,17 @@ def main(argv=None) -> int:
     d.add_argument("--epochs", type=int, default=4)
     d.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     d.add_argument("--jobs", type=int, default=1)
+    d.add_argument("--fit-seed", type=int, default=None,
+                   help="the fits' random_state (restarts of one split); default: the split's seed")
     d.add_argument("--dump", type=Path, required=True)
     s = sub.add_parser("score", help="take every dump's outputs again under each variant")
     s.add_argument("--dump", type=Path, required=True)
     s.add_argument("--variants", default='{"default": {}}', help="JSON {name: {attribute: value}}")
     s.add_argument("--out", type=Path, required=True)
+    r = sub.add_parser("restarts", help="unsupervised criteria against right parents over restarts")
+    r.add_argument("--dumps", type=Path, nargs="+", required=True,
+                   help="dump directories of the same cells, one per --fit-seed")
+    r.add_argument("--out", type=Path, required=True)
     a = ap.parse_args(argv)
     if a.step == "dump":
         sys.path.insert(0, str(HERE))
@@ -246,7 +339,8 @@ def main(argv=None) -> int:
         todo = [(c, s) for s in a.seeds for c in cats if not (a.dump / f"{c}_{s}.pkl").is_file()]
         print(f"{len(todo)} cells to fit", flush=True)
         with ProcessPoolExecutor(max_workers=max(1, a.jobs)) as pool:
-            futs = {pool.submit(dump_cell, *cats[c], a.n, a.epochs, s, str(a.dump / f"{c}_{s}.pkl")): (c, s)
+            futs = {pool.submit(dump_cell, *cats[c], a.n, a.epochs, s, str(a.dump / f"{c}_{s}.pkl"),
+                                a.fit_seed): (c, s)
                     for c, s in todo}
             for i, fut in enumerate(as_completed(futs), 1):
                 c, s = futs[fut]
@@ -259,6 +353,11 @@ def main(argv=None) -> int:
     from partminer.runinfo import atomic_write_json
 
     t0 = time.perf_counter()
+    if a.step == "restarts":
+        res = restarts(a.dumps)
+        atomic_write_json(a.out, {"command": " ".join(["benchmarks/bench_retake.py", *sys.argv[1:]]),
+                                  "version": __version__, "seconds": time.perf_counter() - t0, **res})
+        return 0
     res = score(a.dump, json.loads(a.variants))
     atomic_write_json(a.out, {"command": " ".join(["benchmarks/bench_retake.py", *sys.argv[1:]]),
                               "version": __version__, "seconds": time.perf_counter() - t0,

@@ -1,0 +1,52 @@
+"""The benchmark scripts' own arithmetic (they live outside the package, under benchmarks/)."""
+
+import sys
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+import bench_analysis_sweep as sweep  # noqa: E402
+
+
+def _row(cat, seed, f, n):
+    return {"config": "c", "category": cat, "seed": seed, "x": 0.5, "f": f, "label": f, "n_heldout": n}
+
+
+def test_sweep_summary_pools_the_tag_accuracy_over_held_out_parts():
+    rows = [_row("guitar", 0, 1.0, 1), _row("car", 0, 0.5, 3),
+            _row("guitar", 1, 0.0, 2), _row("car", 1, 1.0, 2)]
+    e = sweep.summarise(rows)["c"]
+    # the mean over categories weighs both alike; pooled weighs every held-out part alike
+    assert e["f"]["per_seed"] == [0.75, 0.5]
+    assert e["f_pooled"]["per_seed"] == [pytest.approx(2.5 / 4), pytest.approx(2 / 4)]
+    assert e["f_pooled"]["mean"] == pytest.approx((0.625 + 0.5) / 2)
+    assert e["x_pooled"]["per_seed"] == [0.5, 0.5]
+    # a seed missing a category counts in neither summary
+    e = sweep.summarise(rows[:3])["c"]
+    assert e["f"]["per_seed"] == [0.75] and e["f_pooled"]["per_seed"] == [pytest.approx(0.625)]
+
+
+def test_fit_criteria_on_a_hand_made_fit():
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    import bench_retake as retake
+    from partminer.analysis.hierarchy import CanonicalHierarchy
+
+    # two shapes; tree: body and wheel under the root, hub under wheel
+    par = np.array([-1, 0, 0, 2, 1, -1, 5, 6])
+    lab = np.array([-1, 1, 2, 3, 3, -1, 2, 1])  # node 4: a hub under a body; node 7: a body under a wheel
+    model = SimpleNamespace(
+        labels_=lab, hierarchy_=CanonicalHierarchy(["root", "body", "wheel", "hub"], [-1, 0, 0, 2]),
+        _fragments=lambda p: np.zeros(len(p), bool), _tree_excluded=lambda p: None)
+    tags = np.array([-1, 0, -1, 2, -1, -1, -1, 2])
+    cell = {"model": model, "data": SimpleNamespace(parent=par, tag_names=["body", "wheel", "hub"]),
+            "tags": tags}
+    c = retake.fit_criteria(cell)
+    # nodes 1, 2, 3, 6 follow the tree, 4 and 7 do not; under non-root parents: 3 of 3, 4, 7
+    assert c["agree_all"] == pytest.approx(4 / 6)
+    assert c["agree_inner"] == pytest.approx(1 / 3)
+    assert c["agree_label"] == pytest.approx((1 / 2 + 1 + 1 / 2) / 3)  # body, wheel, hub
+    assert c["tag_agree"] == pytest.approx(2 / 3)  # node 7's hub tag is labeled body
