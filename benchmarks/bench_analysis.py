@@ -28,6 +28,14 @@ HERE = Path(__file__).resolve().parent
 RESULTS = HERE / "results" / "analysis.json"
 
 
+def _write(path: Path, results: dict) -> None:
+    """``results`` to ``path`` atomically (a killed run leaves the last whole file)."""
+    from partminer.runinfo import atomic_write_json
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_json(path, json.loads(json.dumps(results, default=float)))
+
+
 def _rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
@@ -173,7 +181,7 @@ def main(argv=None) -> int:
         for f in a.merge:
             results.update({k: v for k, v in json.loads(f.read_text()).items() if k != "_summary"})
         results["_summary"] = summarise(results)
-        a.out.write_text(json.dumps(results, indent=2, default=float))
+        _write(a.out, results)
         print(json.dumps(results["_summary"], indent=2))
         return 0
     logging.basicConfig(level=logging.INFO if a.v else logging.WARNING,
@@ -241,7 +249,7 @@ def main(argv=None) -> int:
                       f"never-named found {g['never_named_found']}", flush=True)
             results["_summary"] = summarise(results)
             a.out.parent.mkdir(parents=True, exist_ok=True)
-            a.out.write_text(json.dumps(results, indent=2, default=float))
+            _write(a.out, results)
         if a.real is not None:
             t0 = time.perf_counter()
             ws = prepare_real(a.real, a.work, a.jobs)
@@ -252,7 +260,7 @@ def main(argv=None) -> int:
             print("real_vehicles", json.dumps({k: res.get(k) for k in ("tag_accuracy", "nmi", "tag_frequency")}))
     results["_summary"] = summarise(results)
     a.out.parent.mkdir(parents=True, exist_ok=True)
-    a.out.write_text(json.dumps(results, indent=2, default=float))
+    _write(a.out, results)
     print(json.dumps(results["_summary"], indent=2))
     return 0
 

@@ -158,6 +158,38 @@ def test_merge_tagged_keeps_group_clusters_apart():
     assert h.labels[h.parent[3]] == "cluster_1"
 
 
+def test_merge_min_rate_keeps_a_tags_rare_strays_apart():
+    """A cluster whose few tags are mostly `wheel` but which holds far fewer wheel tags per
+    node than the wheel cluster (another part with a few wrong names) keeps its own label
+    under ``merge_min_rate``; a cluster with a wheel-like rate still joins `wheel`."""
+    from partminer.analysis.estep import normc
+
+    # cluster 0: 10 wheels, 5 tagged (rate 0.5); cluster 1: 10 nodes, 2 tagged wheel (0.2);
+    # cluster 2: 20 nodes, 2 tagged wheel (0.1)
+    node_cluster = np.concatenate([[-1], np.zeros(10), np.ones(10), np.full(20, 2)]).astype(int)
+    node_tag = np.full(len(node_cluster), -1)
+    node_tag[1:6] = 0
+    node_tag[11:13] = 0
+    node_tag[21:23] = 0
+    m_bar = np.zeros((4, 4))
+    m_bar[0, 1:] = 10, 10, 20
+    M = normc(m_bar)
+    kw = dict(merge_tagged=True, m_bar=m_bar)
+    _, c2l, _ = build_hierarchy(M, node_cluster, node_tag, ["wheel"], **kw)
+    np.testing.assert_array_equal(c2l, [1, 1, 1])  # no rate check: both join
+    # 0.2 / 0.5 = 0.4 and 0.1 / 0.5 = 0.2 of the wheel cluster's rate
+    h, c2l, _ = build_hierarchy(M, node_cluster, node_tag, ["wheel"], merge_min_rate=0.3, **kw)
+    np.testing.assert_array_equal(c2l, [1, 1, 2])
+    assert h.labels == ["root", "wheel", "cluster_2"]
+    _, c2l, _ = build_hierarchy(M, node_cluster, node_tag, ["wheel"], merge_min_rate=0.2, **kw)
+    np.testing.assert_array_equal(c2l, [1, 1, 1])  # at the threshold: joins
+    _, c2l, _ = build_hierarchy(M, node_cluster, node_tag, ["wheel"], merge_min_rate=0.5, **kw)
+    np.testing.assert_array_equal(c2l, [1, 2, 3])
+    # without merge_tagged the rate changes nothing
+    _, c2l, _ = build_hierarchy(M, node_cluster, node_tag, ["wheel"], merge_min_rate=0.5)
+    np.testing.assert_array_equal(c2l, [1, 2, 3])
+
+
 def test_root_weight_discounts_flat_exports():
     # labels 0 root, 1 body, 2 roof, 3 wheel. Roof: 45% of its edges from the root (flat
     # exports), 40% from body, 15% from itself (fragments); wheel and body: root only.

@@ -366,6 +366,10 @@ class AnalysisConfig(StageConfig):
     #: beyond the paper (measured, docs/analysis.md): an unmatched cluster whose input tags are
     #: mostly one matched tag joins that tag's label (False = the paper's one-to-one naming)
     merge_tagged: bool = True
+    #: beyond the paper (session 18, docs/analysis.md): with merge_tagged, a cluster joins tag
+    #: t's label only if its share of t-tagged nodes is at least this times the share in t's
+    #: own cluster (None = no check)
+    merge_min_rate: Any = 0.2
     #: beyond the paper: f(x) scaled to this Euclidean norm (None = the paper's plain last layer)
     embedding_norm: Any = None
     #: beyond the paper: f(x) plus a linear map of x that starts as a random projection with a

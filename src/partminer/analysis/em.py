@@ -58,7 +58,7 @@ from .estep import (  # noqa: F401  (re-exported: public kernels of this module)
 from .fragments import (
     FRAGMENT_MIN_CHILDREN, ROOT_SOUP_MIN_CHILDREN, fragment_nodes, fragment_proba, root_soup_leaves,
 )
-from .hierarchy import ROOT
+from .hierarchy import MERGE_MIN_RATE, ROOT
 from .inputs import check_part_inputs  # noqa: F401  (re-exported)
 from .inputs import column_mean_std as _column_mean_std  # noqa: F401
 from .inputs import subset_shapes as _subset
@@ -231,6 +231,13 @@ class PartAnalyzer:
         (:func:`~partminer.analysis.hierarchy.build_hierarchy`). A part the clustering split
         in two (front and rear wheels) is then labeled as one. Node accuracy over the nine
         synthetic categories: 0.270 -> 0.324 (docs/analysis.md).
+    merge_min_rate : float or None
+        Beyond the paper (default 0.2 since session 18; None = no check): a cluster joins tag
+        t's label only if its share of t-tagged nodes is at least this times the share in the
+        cluster matched to t. A cluster of another part with a few wrong names (bus body groups
+        and panels named ``wheel``) stays a label of its own. 45 fits (nine categories, five
+        restarts): right parents 0.803 -> 0.829, purity 0.720 -> 0.743, labeling 0.840 ->
+        0.824 (docs/analysis.md, "Merges of a tag's rare strays").
     embedding_norm : float or None
         Beyond the paper (default None = the paper's plain last layer): every f(x) is scaled to
         this Euclidean norm, so Ed can no longer satisfy its margin by inflating the embedding.
@@ -388,6 +395,7 @@ class PartAnalyzer:
         d_sampling: str = "nodes",
         d_margin: str = "fixed",
         merge_tagged: bool = True,
+        merge_min_rate: float | None = MERGE_MIN_RATE,
         embedding_norm: float | None = None,
         linear_skip: float | None = 1.0,
         skip_trainable: bool = True,
@@ -441,6 +449,7 @@ class PartAnalyzer:
         self.d_sampling = d_sampling
         self.d_margin = d_margin
         self.merge_tagged = merge_tagged
+        self.merge_min_rate = merge_min_rate
         self.embedding_norm = embedding_norm
         self.linear_skip = linear_skip
         self.skip_trainable = skip_trainable
@@ -471,7 +480,7 @@ class PartAnalyzer:
         "n_sweeps", "eta", "eps", "batch_shapes", "n_pairs", "max_d_pairs", "n_epochs",
         "learning_rate", "center_learning_rate", "m_steps", "warmup_steps", "init_centers",
         "near_groups", "seed_power", "seed_inner_share", "tag_clamp", "d_weight", "center_update", "s_balance", "s_mix", "d_lineage",
-        "d_sibling_leaves", "d_sampling", "d_margin", "merge_tagged", "embedding_norm",
+        "d_sibling_leaves", "d_sampling", "d_margin", "merge_tagged", "merge_min_rate", "embedding_norm",
         "linear_skip", "skip_trainable", "skip_init", "standardize", "root_weight", "hierarchy_rule", "nest_share",
         "alike_overlap", "position_split", "edge_weight",
         "fragments", "fragment_min_children", "root_soup", "root_soup_min_children", "tol", "n_threads", "random_state",
@@ -544,6 +553,9 @@ class PartAnalyzer:
         ao = self.alike_overlap
         if not (ao is None or (isinstance(ao, (int, float, np.floating)) and 0 <= ao <= 1)):
             raise ConfigError(f"alike_overlap must be None or a number in [0, 1], got {ao!r}")
+        mr = self.merge_min_rate
+        if not (mr is None or (isinstance(mr, (int, float, np.floating)) and 0 <= mr <= 1)):
+            raise ConfigError(f"merge_min_rate must be None or a number in [0, 1], got {mr!r}")
         ps = self.position_split
         if not (ps is None or (isinstance(ps, (int, float, np.floating)) and 0 <= ps <= 1)):
             raise ConfigError(f"position_split must be None or a number in [0, 1], got {ps!r}")

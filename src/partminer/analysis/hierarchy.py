@@ -461,6 +461,11 @@ def assign_tags(counts) -> dict[int, int]:
     return {int(k): int(t) for t, k in zip(rows, cols) if c[t, k] > 0}
 
 
+#: merge_tagged's rate guard (default of ``build_hierarchy(merge_min_rate=...)`` and
+#: ``PartAnalyzer(merge_min_rate=...)``; session 18): a cluster joins tag t's label only if its
+#: share of t-tagged nodes is at least this times the share in the cluster matched to t
+MERGE_MIN_RATE = 0.2
+
 #: merge_tagged's guard: a cluster with at least this many children per node (in M's
 #: statistics) is a cluster of group nodes
 GROUP_CHILDREN_PER_NODE = 0.5
@@ -479,7 +484,8 @@ def _same_kind(k, j, stats, sizes) -> bool:
 
 def build_hierarchy(M, node_cluster, node_tag, tag_names, min_parts: int = 1,
                     root_weight: float = 1.0, merge_tagged: bool = False, m_bar=None,
-                    rule: str = "paper", node_parent=None, node_shape=None, tree_exclude=None):
+                    rule: str = "paper", node_parent=None, node_shape=None, tree_exclude=None,
+                    merge_min_rate: float | None = None):
     """The outputs of Sec. 4.3 from a fitted model.
 
     Parameters
@@ -503,6 +509,13 @@ def build_hierarchy(M, node_cluster, node_tag, tag_names, min_parts: int = 1,
         cluster of group nodes and the other is not (:func:`_same_kind`; since session 10).
         The tree is then taken from the label-level sufficient statistics (``m_bar`` summed
         over the merged clusters).
+    merge_min_rate : float or None
+        With ``merge_tagged``: a cluster joins tag t's label only if its share of t-tagged
+        nodes is at least ``merge_min_rate`` times the share in the cluster matched to t (None:
+        no such check, as before session 18). A few wrong names on a cluster of another part
+        (bus body groups named ``wheel``) are a majority of its few tags, but a far smaller
+        share of its nodes than the tag's own cluster has (:data:`MERGE_MIN_RATE`, the
+        estimator's default).
     m_bar : (D+1, D+1) float, optional
         Sufficient statistics of M (Eq. ``eqn:updatecm_minibatch``); needed for merging (when
         absent, ``M`` scaled by the cluster sizes stands in).
@@ -551,6 +564,10 @@ def build_hierarchy(M, node_cluster, node_tag, tag_names, min_parts: int = 1,
             t = int(col.argmax()) if n else -1
             if n >= 2 and 2 * int(col[t]) >= n and t in tag_cluster:
                 if not _same_kind(k, tag_cluster[t], stats, sizes):
+                    continue
+                j = tag_cluster[t]
+                if merge_min_rate is not None and \
+                        col[t] / max(sizes[k], 1) < merge_min_rate * counts[t, j] / max(sizes[j], 1):
                     continue
                 merged[k] = tag_cluster[t]
     own = np.array([k for k in used.tolist() if k not in merged], np.int64)

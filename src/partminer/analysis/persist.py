@@ -79,6 +79,8 @@ def load_analyzer(cls, folder: str | Path):
     config = dict(meta["config"])
     # models saved before session 13 counted the soups under the root in the tree
     config.setdefault("root_soup", "keep")
+    # and before session 18 merged a tag's clusters whatever their tag rates
+    config.setdefault("merge_min_rate", None)
     model = cls(**config)
     w = torch.load(wp, map_location="cpu", weights_only=True)
     model.feature_groups_ = list(meta["feature_groups"])
