@@ -232,6 +232,12 @@ def test_cli_analyze_hierarchy(toy_workspace):
     assert r.exit_code == 0, r.output
     cfg = json.loads(rec.read_text())["config"]
     assert cfg["position_split"] is None and cfg["alike_overlap"] == 0.5
+    assert cfg["merge_min_rate"] == 0.2
+    r = CliRunner().invoke(app, ["analyze", str(toy_workspace), "--epochs", "1", "--clusters", "3",
+                                 "--merge-any-rate"])
+    assert r.exit_code == 0, r.output
+    cfg = json.loads(rec.read_text())["config"]
+    assert cfg["merge_min_rate"] is None and cfg["merge_tagged"] is True
     r = CliRunner().invoke(app, ["analyze", str(toy_workspace / "nope")])
     assert r.exit_code == 2 and "error" in r.output
 

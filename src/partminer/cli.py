@@ -281,6 +281,11 @@ def analyze_cmd(
         help="Keep a tagged label whole even when its tags all sit in one of two places; by "
              "default the untagged place splits off as <label>_twin (taillights that look "
              "like headlights). --paper-tree implies it."),
+    merge_any_rate: bool = typer.Option(
+        False, "--merge-any-rate",
+        help="Fold a cluster into a tag's label whenever most of its tagged parts carry that "
+             "tag, as before session 18; by default it must also carry the tag at 0.2 "
+             "times the rate of the tag's own cluster (a few wrong names do not rename a part)."),
 ):
     """Part-based analysis (Sec. 4): learn clusters, canonical hierarchy and a label per node.
 
@@ -314,6 +319,8 @@ def analyze_cmd(
             cfg = cfg.replace(alike_overlap=None)
         if paper_tree or no_position_split:
             cfg = cfg.replace(position_split=None)
+        if merge_any_rate:
+            cfg = cfg.replace(merge_min_rate=None)
         model = run_analysis(workspace, cfg, seed=seed, epochs=epochs, clusters=clusters_v,
                              callback=show, whole_as_root=not keep_whole)
     except PartminerError as e:

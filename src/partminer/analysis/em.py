@@ -235,9 +235,10 @@ class PartAnalyzer:
         Beyond the paper (default 0.2 since session 18; None = no check): a cluster joins tag
         t's label only if its share of t-tagged nodes is at least this times the share in the
         cluster matched to t. A cluster of another part with a few wrong names (bus body groups
-        and panels named ``wheel``) stays a label of its own. 45 fits (nine categories, five
-        restarts): right parents 0.803 -> 0.829, purity 0.720 -> 0.743, labeling 0.840 ->
-        0.824 (docs/analysis.md, "Merges of a tag's rare strays").
+        and panels named ``wheel``) stays a label of its own. Taken again on the same fits,
+        45 fits (nine categories, five restarts): right parents 0.803 -> 0.829, purity 0.720
+        -> 0.743, labeling 0.840 -> 0.824; the 27 cells of the sweeps: right parents 0.848 ->
+        0.857, labeling 0.809 -> 0.786 (docs/analysis.md, "A tag's rare strays kept apart").
     embedding_norm : float or None
         Beyond the paper (default None = the paper's plain last layer): every f(x) is scaled to
         this Euclidean norm, so Ed can no longer satisfy its margin by inflating the embedding.
