@@ -293,7 +293,7 @@ def restarts(dumps: list[Path]) -> dict:
             with warnings.catch_warnings():  # a category whose fits all score alike: nan
                 warnings.simplefilter("ignore")
                 rho = spearmanr([r[k] for r in rr], [r["parents"] for r in rr]).statistic
-            per[f"{cat}_{seed}"] = {"rho": None if rho != rho else float(rho),
+            per[f"{cat}_{seed}"] = {"rho": None if np.isnan(rho) else float(rho),
                                     "kept": max(rr, key=lambda r: r[k])["parents"],
                                     "mean": float(np.mean([r["parents"] for r in rr]))}
         out["criteria"][k] = {"cells": per,

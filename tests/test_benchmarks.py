@@ -6,7 +6,7 @@ from pathlib import Path
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-import bench_analysis_sweep as sweep  # noqa: E402
+import bench_analysis_sweep as sweep
 
 
 def _row(cat, seed, f, n):
@@ -30,9 +30,9 @@ def test_sweep_summary_pools_the_tag_accuracy_over_held_out_parts():
 def test_fit_criteria_on_a_hand_made_fit():
     from types import SimpleNamespace
 
+    import bench_retake as retake
     import numpy as np
 
-    import bench_retake as retake
     from partminer.analysis.hierarchy import CanonicalHierarchy
 
     # two shapes; tree: body and wheel under the root, hub under wheel

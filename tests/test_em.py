@@ -914,3 +914,14 @@ def test_select_n_clusters_and_auto():
     # the default candidates for T = 3 tags: 0.5, 0.75, 1, 1.5, 2 x max(2T + 5, 4) = 11
     assert set(b.n_clusters_scores_) == {6, 8, 11, 16, 22}
     assert b.n_clusters_ == min(b.n_clusters_scores_, key=b.n_clusters_scores_.get)
+
+
+def test_analysis_config_defaults_are_the_estimators():
+    """AnalysisConfig writes each default out again; the two must agree (merge_min_rate, the
+    position split's ratio, ...), or `partminer analyze` would fit another model than
+    PartAnalyzer()."""
+    from partminer.config import AnalysisConfig
+
+    cfg, params = AnalysisConfig().to_dict(), PartAnalyzer().get_params()
+    assert set(cfg) == set(params) - {"random_state"}
+    assert {k: v for k, v in cfg.items() if params[k] != v} == {}

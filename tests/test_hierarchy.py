@@ -174,7 +174,7 @@ def test_merge_min_rate_keeps_a_tags_rare_strays_apart():
     m_bar = np.zeros((4, 4))
     m_bar[0, 1:] = 10, 10, 20
     M = normc(m_bar)
-    kw = dict(merge_tagged=True, m_bar=m_bar)
+    kw = {"merge_tagged": True, "m_bar": m_bar}
     _, c2l, _ = build_hierarchy(M, node_cluster, node_tag, ["wheel"], **kw)
     np.testing.assert_array_equal(c2l, [1, 1, 1])  # no rate check: both join
     # 0.2 / 0.5 = 0.4 and 0.1 / 0.5 = 0.2 of the wheel cluster's rate

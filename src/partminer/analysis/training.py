@@ -378,7 +378,7 @@ def take_hierarchy(model, tg, par, si, com=None) -> None:
     model.hierarchy_, model.cluster_to_label_, model.tag_map_ = build_hierarchy(
         model.M_, model.labels_cluster_, tg, model.tag_names_, root_weight=model.root_weight,
         merge_tagged=model.merge_tagged, m_bar=m_bar, rule=model.hierarchy_rule,
-        merge_min_rate=getattr(model, "merge_min_rate", None),  # absent in models before 0.1 s18
+        merge_min_rate=getattr(model, "merge_min_rate", None),  # absent from models pickled before session 18
         node_parent=par, node_shape=si, tree_exclude=soup)
     model.nest_outer_ = None
     model.folded_labels_ = {}
