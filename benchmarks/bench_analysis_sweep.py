@@ -160,33 +160,31 @@ def categories(work_dirs) -> dict[str, tuple[str, str]]:
 def summarise(rows: list[dict]) -> dict:
     import numpy as np
 
+    def spread(per_seed):
+        return {"mean": float(np.mean(per_seed)), "min": min(per_seed), "max": max(per_seed),
+                "per_seed": per_seed}
+
     out = {}
     for name in sorted({r["config"] for r in rows}):
         mine = [r for r in rows if r["config"] == name]
         seeds = sorted({r["seed"] for r in mine})
         cats = sorted({r["category"] for r in mine})
         entry = {"seeds": seeds, "categories": cats}
-        for k in METRICS:
+        for k in (*METRICS, *(f"{p}_pooled" for p in POOLED)):
+            base = k.removesuffix("_pooled")
             per_seed = []
             for s in seeds:
-                v = [r[k] for r in mine if r["seed"] == s and k in r and r[k] == r[k]]
-                if len(v) == len(cats):  # a seed counts only once every category has it
-                    per_seed.append(float(np.mean(v)))
-            if per_seed:
-                entry[k] = {"mean": float(np.mean(per_seed)), "min": min(per_seed),
-                            "max": max(per_seed), "per_seed": per_seed}
-        # the tag accuracies pooled over every held-out part of a seed's categories: the mean
-        # over categories weighs guitar's 7 held-out parts as much as car's 464
-        for k in POOLED:
-            per_seed = []
-            for s in seeds:
-                v = [r for r in mine if r["seed"] == s and k in r and r[k] == r[k]]
-                if len(v) == len(cats):
+                v = [r for r in mine if r["seed"] == s and base in r and r[base] == r[base]]
+                if len(v) != len(cats):  # a seed counts only once every category has it
+                    continue
+                if k == base:
+                    per_seed.append(float(np.mean([r[k] for r in v])))
+                else:  # pooled over every held-out part: the mean over categories weighs
+                    # guitar's 7 held-out parts as much as car's 464
                     n = sum(r["n_heldout"] for r in v)
-                    per_seed.append(float(sum(r[k] * r["n_heldout"] for r in v) / n) if n else float("nan"))
+                    per_seed.append(float(sum(r[base] * r["n_heldout"] for r in v) / n) if n else float("nan"))
             if per_seed:
-                entry[f"{k}_pooled"] = {"mean": float(np.mean(per_seed)), "min": min(per_seed),
-                                        "max": max(per_seed), "per_seed": per_seed}
+                entry[k] = spread(per_seed)
         out[name] = entry
     return out
 

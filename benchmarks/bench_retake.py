@@ -140,6 +140,12 @@ def profile_split(lab, par, si, n_labels, excl, overlap=0.5, min_share=0.2, min_
     return new, splits
 
 
+def tree_excluded(model, par) -> np.ndarray:
+    """(N,) bool: the nodes the fit's tree does not count, its fragments and root soups."""
+    soup = model._tree_excluded(par)
+    return model._fragments(par) | (soup if soup is not None else False)
+
+
 def retake(cell: dict, variant: dict):
     """The dumped model with its outputs taken again under ``variant``; returns the model and
     the ground-truth labels to score it against."""
@@ -170,8 +176,7 @@ def retake(cell: dict, variant: dict):
                                       m.hierarchy_, m.lambda_c).argmax(1)
         m.labels_cluster_ = lc
         m.labels_ = m._node_labels(lc, par, frag, com)
-        soup = m._tree_excluded(par)
-        excl = frag | (soup if soup is not None else False)
+        excl = tree_excluded(m, par)
         if "_profile_split" in variant:
             L = m.hierarchy_.n_labels
             new, splits = profile_split(m.labels_, par, si, L, excl, **variant["_profile_split"])
@@ -247,8 +252,7 @@ def fit_criteria(cell: dict) -> dict:
     par = d.parent
     lab = np.where(par < 0, 0, np.asarray(m.labels_))
     tree = m.hierarchy_.parent
-    soup = m._tree_excluded(par)
-    excl = m._fragments(par) | (soup if soup is not None else False)
+    excl = tree_excluded(m, par)
     ok = (par >= 0) & ~excl & (lab >= 0)
     agree = lab[np.maximum(par, 0)] == tree[np.maximum(lab, 0)]
     inner = ok & (par[np.maximum(par, 0)] >= 0)

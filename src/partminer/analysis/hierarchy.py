@@ -569,7 +569,7 @@ def build_hierarchy(M, node_cluster, node_tag, tag_names, min_parts: int = 1,
                 if merge_min_rate is not None and \
                         col[t] / max(sizes[k], 1) < merge_min_rate * counts[t, j] / max(sizes[j], 1):
                     continue
-                merged[k] = tag_cluster[t]
+                merged[k] = j
     own = np.array([k for k in used.tolist() if k not in merged], np.int64)
     names = [ROOT] + [tag_map.get(int(k), f"cluster_{int(k)}") for k in own]
     cluster_to_label = np.full(D, -1, np.int64)
