@@ -93,7 +93,7 @@ def run_cell(ws_path: str, synth: str, n: int, epochs: int, seed: int, overrides
     # the same fit's tree from M of Eq. eqn:optm on every shape's final p, instead of the
     # stochastic M (which with η = 0.5 mostly reflects the last batches)
     # (the conditional rule counts the nodes the fit saw, as fit does: fragments out)
-    keep = np.flatnonzero(~model._fragments(data.parent))
+    keep = np.flatnonzero(~model._fragments(data.parent, data.features))
     _, fit_shape, fit_parent, _ = _subset({}, data.shape_index, data.parent, tags, keep)
 
     def retree(m_bar, merge):

@@ -69,7 +69,7 @@ def main(argv=None) -> int:
         raise SystemExit(f"{a.workspace}: the stored labels do not cover the workspace's nodes")
     lab = lab.astype(np.int64)
     par, si, com = data.parent, data.shape_index, data.features["com"]
-    frag = model._fragments(par)
+    frag = model._fragments(par, data.features)
     soup = model._tree_excluded(par)
     excl = frag | (soup if soup is not None else False)
     L = model.hierarchy_.n_labels

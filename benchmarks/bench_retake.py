@@ -62,7 +62,7 @@ HERE = Path(__file__).resolve().parent
 
 
 def dump_cell(ws_path: str, synth: str, n: int, epochs: int, seed: int, out: str,
-              fit_seed: int | None = None) -> str:
+              fit_seed: int | None = None, config: dict | None = None) -> str:
     import torch
 
     from partminer.analysis import collect_part_data
@@ -77,18 +77,18 @@ def dump_cell(ws_path: str, synth: str, n: int, epochs: int, seed: int, out: str
     tags[held] = -1
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        model = P._fit(data, tags, list(data.tag_names), AnalysisConfig(n_epochs=epochs),
+        model = P._fit(data, tags, list(data.tag_names), AnalysisConfig(n_epochs=epochs, **(config or {})),
                        seed if fit_seed is None else fit_seed)
     gt = P.ground_truth_labels(ws, data, synth)
     g = P.ground_truth_evaluation(ws, data, model, gt=gt)
-    rows = np.flatnonzero(model._fragments(data.parent))
+    rows = np.flatnonzero(model._fragments(data.parent, data.features))
     frag_dist = None
     if len(rows):
         fx = model._embed(data.features, rows)
         frag_dist = model._dist(fx, torch.from_numpy(np.asarray(model.cluster_centers_, np.float32)))[:, 1:]
     model.proba_ = model.init_proba_ = None  # not needed again; the dump stays small
-    # the centres of mass: the position split's only feature
-    cell = {"model": model, "data": dataclasses.replace(data, features={"com": data.features["com"]}),
+    # the centres of mass (the position split's only feature) and the areas (the fragments')
+    cell = {"model": model, "data": dataclasses.replace(data, features={k: data.features[k] for k in ("com", "area")}),
             "tags": tags,
             "held": held, "gt": gt, "frag_dist": frag_dist,
             "parents": g["parent_recovery"], "node": g["node_accuracy"]}
@@ -140,10 +140,29 @@ def profile_split(lab, par, si, n_labels, excl, overlap=0.5, min_share=0.2, min_
     return new, splits
 
 
-def tree_excluded(model, par) -> np.ndarray:
+def group_split(lab, par, si, n_labels, excl, min_share=0.1, min_children=2, min_shapes=3):
+    """The ``_group_split`` experiment: (new labels, list of (label, new label))."""
+    ok = (par >= 0) & ~excl & (lab >= 0)
+    nch = np.bincount(par[ok], minlength=len(lab))
+    new, nxt, splits = lab.copy(), n_labels, []
+    for v in range(1, n_labels):
+        mine = (lab == v) & ~excl & (par >= 0)
+        inner = np.flatnonzero(mine & (nch >= min_children))
+        leaves = np.flatnonzero(mine & (nch == 0))
+        n = mine.sum()
+        if (len(inner) < min_share * n or len(leaves) < min_share * n
+                or len(np.unique(si[inner])) < min_shapes):
+            continue
+        new[inner] = nxt
+        splits.append((v, nxt))
+        nxt += 1
+    return new, splits
+
+
+def tree_excluded(model, par, features=None) -> np.ndarray:
     """(N,) bool: the nodes the fit's tree does not count, its fragments and root soups."""
     soup = model._tree_excluded(par)
-    return model._fragments(par) | (soup if soup is not None else False)
+    return model._fragments(par, features) | (soup if soup is not None else False)
 
 
 def retake(cell: dict, variant: dict):
@@ -162,7 +181,7 @@ def retake(cell: dict, variant: dict):
     old_prior = H.SHARE_PRIOR
     H.SHARE_PRIOR = float(variant.get("_share_prior", old_prior))
     try:
-        frag = m._fragments(par)
+        frag = m._fragments(par, d.features)
         keep = np.flatnonzero(~frag)
         _, si_k, par_k, tg_k = subset_shapes({}, si, par, cell["tags"], keep)
         lc = cell["labels_cluster"].copy()
@@ -176,10 +195,13 @@ def retake(cell: dict, variant: dict):
                                       m.hierarchy_, m.lambda_c).argmax(1)
         m.labels_cluster_ = lc
         m.labels_ = m._node_labels(lc, par, frag, com)
-        excl = tree_excluded(m, par)
-        if "_profile_split" in variant:
+        excl = tree_excluded(m, par, d.features)
+        if "_profile_split" in variant or "_group_split" in variant:
             L = m.hierarchy_.n_labels
-            new, splits = profile_split(m.labels_, par, si, L, excl, **variant["_profile_split"])
+            if "_group_split" in variant:
+                new, splits = group_split(m.labels_, par, si, L, excl, **variant["_group_split"])
+            else:
+                new, splits = profile_split(m.labels_, par, si, L, excl, **variant["_profile_split"])
             if splits:
                 tree = H.hierarchy_parent_conditional(
                     H.conditional_statistics(np.where(excl, -1, new), par, si, L + len(splits)),
@@ -252,7 +274,7 @@ def fit_criteria(cell: dict) -> dict:
     par = d.parent
     lab = np.where(par < 0, 0, np.asarray(m.labels_))
     tree = m.hierarchy_.parent
-    excl = tree_excluded(m, par)
+    excl = tree_excluded(m, par, d.features)
     ok = (par >= 0) & ~excl & (lab >= 0)
     agree = lab[np.maximum(par, 0)] == tree[np.maximum(lab, 0)]
     inner = ok & (par[np.maximum(par, 0)] >= 0)
@@ -322,6 +344,7 @@ def main(argv=None) -> int:
     d.add_argument("--jobs", type=int, default=1)
     d.add_argument("--fit-seed", type=int, default=None,
                    help="the fits' random_state (restarts of one split); default: the split's seed")
+    d.add_argument("--config", default="{}", help="JSON of AnalysisConfig fields for the fits (default: the defaults)")
     d.add_argument("--dump", type=Path, required=True)
     s = sub.add_parser("score", help="take every dump's outputs again under each variant")
     s.add_argument("--dump", type=Path, required=True)
@@ -344,7 +367,7 @@ def main(argv=None) -> int:
         print(f"{len(todo)} cells to fit", flush=True)
         with ProcessPoolExecutor(max_workers=max(1, a.jobs)) as pool:
             futs = {pool.submit(dump_cell, *cats[c], a.n, a.epochs, s, str(a.dump / f"{c}_{s}.pkl"),
-                                a.fit_seed): (c, s)
+                                a.fit_seed, json.loads(a.config)): (c, s)
                     for c, s in todo}
             for i, fut in enumerate(as_completed(futs), 1):
                 c, s = futs[fut]

@@ -14,7 +14,8 @@ import pytest
 
 from partminer.analysis.em import PartAnalyzer
 from partminer.analysis.fragments import (
-    candidate_clusters, fragment_nodes, fragment_proba, fragment_proba_naive,
+    FRAGMENT_MIN_OVERLAP, candidate_clusters, fragment_nodes, fragment_proba, fragment_proba_naive,
+    voxel_overlap,
 )
 from partminer.analysis.hierarchy import CanonicalHierarchy
 from partminer.errors import ConfigError, ConvergenceWarning
@@ -37,6 +38,55 @@ def test_fragment_nodes_exact():
     assert np.flatnonzero(fragment_nodes(par, 5)).tolist() == [3, 4, 5, 6, 7]
     assert np.flatnonzero(fragment_nodes(par, 2)).tolist() == [3, 4, 5, 6, 7, 9, 10]
     assert not fragment_nodes(par, 6).any()
+
+
+def _voxel_overlap_naive(parent, area):
+    out = []
+    for j in range(len(parent)):
+        kids = [k for k in range(len(parent)) if parent[k] == j]
+        out.append(sum(area[k] for k in kids) / area[j] if kids and area[j] > 0 else np.nan)
+    return np.array(out)
+
+
+def test_voxel_overlap_against_a_loop():
+    par = _forest()
+    rng = np.random.default_rng(3)
+    area = rng.uniform(0.01, 0.2, len(par))
+    area[2] = 0.0  # a node that occupies no voxel: nan
+    got = voxel_overlap(par, area[:, None])
+    np.testing.assert_allclose(got, _voxel_overlap_naive(par, area), equal_nan=True)
+    assert np.isnan(got[[2, 3, 9]]).all()  # no voxel; leaves
+    # node 8: children 9, 10
+    assert got[8] == pytest.approx((area[9] + area[10]) / area[8])
+
+
+def test_fragment_nodes_keep_a_group_of_side_by_side_parts():
+    """Node 1's five leaves overlap 1.25 times its voxels (a group of parts, e.g. a bus body's
+    shell, windows and doors): at the default 1.35 they are no fragments; at 1.2 they are. A
+    container without voxels (area 0) is decided by the count alone."""
+    par = _forest()
+    area = np.full(len(par), 0.1)
+    area[1] = 0.4  # five children of 0.1: 0.5 / 0.4 = 1.25
+    assert FRAGMENT_MIN_OVERLAP == 1.35
+    assert np.flatnonzero(fragment_nodes(par, 5)).tolist() == [3, 4, 5, 6, 7]
+    assert not fragment_nodes(par, 5, area=area, min_overlap=1.35).any()
+    assert np.flatnonzero(fragment_nodes(par, 5, area=area, min_overlap=1.2)).tolist() == [3, 4, 5, 6, 7]
+    assert np.flatnonzero(fragment_nodes(par, 5, area=area)).tolist() == [3, 4, 5, 6, 7]  # no threshold
+    # node 8 (two leaves of 0.1 over 0.1: overlap 2) stays a container at min_children 2
+    assert np.flatnonzero(fragment_nodes(par, 2, area=area, min_overlap=1.35)).tolist() == [9, 10]
+    area[1] = 0.0
+    assert np.flatnonzero(fragment_nodes(par, 5, area=area, min_overlap=1.35)).tolist() == [3, 4, 5, 6, 7]
+    # the analyzer reads the area from the part features, and only with its threshold set
+    area[1] = 0.4
+    feats = {"area": area[:, None]}
+    assert not PartAnalyzer(fragment_min_children=5)._fragments(par, feats).any()
+    exploded = PartAnalyzer(fragment_min_children=5, fragment_min_overlap=None)._fragments(par, feats)
+    assert np.flatnonzero(exploded).tolist() == [3, 4, 5, 6, 7]
+    # no features: the count decides
+    assert np.flatnonzero(PartAnalyzer(fragment_min_children=5)._fragments(par)).tolist() == [3, 4, 5, 6, 7]
+    for bad in (0.5, -1, "1.3", True, float("nan")):
+        with pytest.raises(ConfigError, match="fragment_min_overlap"):
+            PartAnalyzer(fragment_min_overlap=bad)._check_params()
 
 
 def test_fragment_nodes_of_a_soup_under_the_root():
@@ -202,10 +252,13 @@ def test_a_soup_under_the_root_left_out_of_the_em_takes_the_nearest_centre(tmp_p
     np.testing.assert_array_equal(PartAnalyzer.load(tmp_path / "m").predict(f2, s2, p2),
                                   a.predict(f2, s2, p2))
     doc = json.loads((tmp_path / "m" / "model.json").read_text())
-    del doc["config"]["root_soup"], doc["folded_labels"]
+    assert doc["config"]["fragment_min_overlap"] == 1.35
+    del doc["config"]["root_soup"], doc["folded_labels"], doc["config"]["fragment_min_overlap"]
     (tmp_path / "m" / "model.json").write_text(json.dumps(doc))
     old = PartAnalyzer.load(tmp_path / "m")
     assert old.root_soup == "keep" and old.folded_labels_ == {}
+    # and one saved before session 19 takes its exploded parts by the count alone
+    assert old.fragment_min_overlap is None
 
 
 def test_fragments_parameter_is_checked():

@@ -281,6 +281,12 @@ def analyze_cmd(
         help="Keep a tagged label whole even when its tags all sit in one of two places; by "
              "default the untagged place splits off as <label>_twin (taillights that look "
              "like headlights). --paper-tree implies it."),
+    fragments_by_count: bool = typer.Option(
+        False, "--fragments-by-count",
+        help="Take every node with 8 or more children, all leaves, for an exploded part, as "
+             "before session 19; by default its children must also overlap in the voxel grid "
+             "(summed area >= 1.35 times its own), so a group of side-by-side parts (a bus "
+             "body's shell, windows and doors) keeps its parts."),
     merge_any_rate: bool = typer.Option(
         False, "--merge-any-rate",
         help="Fold a cluster into a tag's label whenever most of its tagged parts carry that "
@@ -321,6 +327,8 @@ def analyze_cmd(
             cfg = cfg.replace(position_split=None)
         if merge_any_rate:
             cfg = cfg.replace(merge_min_rate=None)
+        if fragments_by_count:
+            cfg = cfg.replace(fragment_min_overlap=None)
         model = run_analysis(workspace, cfg, seed=seed, epochs=epochs, clusters=clusters_v,
                              callback=show, whole_as_root=not keep_whole)
     except PartminerError as e:

@@ -56,7 +56,7 @@ from .estep import (  # noqa: F401  (re-exported: public kernels of this module)
     m_statistics, median_centers, normc, optimal_m, tree_levels,
 )
 from .fragments import (
-    FRAGMENT_MIN_CHILDREN, ROOT_SOUP_MIN_CHILDREN, fragment_nodes, fragment_proba, root_soup_leaves,
+    FRAGMENT_MIN_CHILDREN, FRAGMENT_MIN_OVERLAP, ROOT_SOUP_MIN_CHILDREN, fragment_nodes, fragment_proba, root_soup_leaves,
 )
 from .hierarchy import MERGE_MIN_RATE, ROOT
 from .inputs import check_part_inputs  # noqa: F401  (re-exported)
@@ -340,6 +340,12 @@ class PartAnalyzer:
         every node in the EM (the paper).
     fragment_min_children : int
         The smallest number of leaf children that makes a node an exploded part (default 8).
+    fragment_min_overlap : float or None
+        Beyond the paper: a node with enough leaf children is an exploded part only if its
+        children's occupied voxels overlap, the sum of their ``area`` features being at least
+        this many times its own (:func:`~partminer.analysis.fragments.voxel_overlap`); a bus
+        body holding its shell, windows and doors side by side sums to about 1.3 and stays a
+        group of parts. None: the count alone decides (until session 19).
     root_soup : "tree", "keep" or "inherit"
         Beyond the paper: what becomes of the leaves of a *soup under the root* (a root with
         at least ``root_soup_min_children`` leaf children: a polygon soup exported flat, one
@@ -410,6 +416,7 @@ class PartAnalyzer:
         edge_weight: str = "one",
         fragments: str = "inherit",
         fragment_min_children: int = FRAGMENT_MIN_CHILDREN,
+        fragment_min_overlap: float | None = FRAGMENT_MIN_OVERLAP,
         root_soup: str = "tree",
         root_soup_min_children: int = ROOT_SOUP_MIN_CHILDREN,
         tol: float = 1e-2,
@@ -464,6 +471,7 @@ class PartAnalyzer:
         self.position_split = position_split
         self.fragments = fragments
         self.fragment_min_children = fragment_min_children
+        self.fragment_min_overlap = fragment_min_overlap
         self.root_soup = root_soup
         self.root_soup_min_children = root_soup_min_children
         self.tol = tol
@@ -484,7 +492,7 @@ class PartAnalyzer:
         "d_sibling_leaves", "d_sampling", "d_margin", "merge_tagged", "merge_min_rate", "embedding_norm",
         "linear_skip", "skip_trainable", "skip_init", "standardize", "root_weight", "hierarchy_rule", "nest_share",
         "alike_overlap", "position_split", "edge_weight",
-        "fragments", "fragment_min_children", "root_soup", "root_soup_min_children", "tol", "n_threads", "random_state",
+        "fragments", "fragment_min_children", "fragment_min_overlap", "root_soup", "root_soup_min_children", "tol", "n_threads", "random_state",
     )
 
     def get_params(self, deep: bool = True) -> dict[str, Any]:
@@ -540,6 +548,10 @@ class PartAnalyzer:
                 and self.fragment_min_children >= 2):
             raise ConfigError(f"fragment_min_children must be an integer >= 2, "
                               f"got {self.fragment_min_children!r}")
+        fo = self.fragment_min_overlap
+        if fo is not None and (isinstance(fo, bool) or not isinstance(fo, (int, float, np.number))
+                               or not np.isfinite(fo) or fo < 1):
+            raise ConfigError(f"fragment_min_overlap must be None or a number >= 1, got {fo!r}")
         if self.root_soup not in ("tree", "keep", "inherit"):
             raise ConfigError(f"root_soup must be 'tree', 'keep' or 'inherit', got {self.root_soup!r}")
         rm = self.root_soup_min_children
@@ -704,7 +716,7 @@ class PartAnalyzer:
         tag_names = [str(t) for t in tag_names]
         if len(tag_names) < n_tags:
             raise ValidationError("part data", [f"tag index {n_tags - 1} but only {len(tag_names)} tag names"])
-        frag = self._fragments(par)
+        frag = self._fragments(par, feats)
         keep = np.flatnonzero(~frag)
         fit_arrays = (feats, si, par, tg) if not frag.any() else _subset(feats, si, par, tg, keep)
         if self.n_clusters == "auto":
@@ -737,13 +749,17 @@ class PartAnalyzer:
         return self
 
     # ------------------------------------------------------------------ inference
-    def _fragments(self, par) -> np.ndarray:
-        """(N,) bool: the nodes left out of the EM (``fragments="inherit"``), else all False."""
+    def _fragments(self, par, features=None) -> np.ndarray:
+        """(N,) bool: the nodes left out of the EM (``fragments="inherit"``), else all False.
+        ``features``: the part features; their ``area`` decides ``fragment_min_overlap``'s
+        test (without it the count alone decides)."""
         if self.fragments != "inherit":
             return np.zeros(len(par), bool)
         soup = getattr(self, "root_soup", "keep") == "inherit"
+        mo = getattr(self, "fragment_min_overlap", None)  # absent from models pickled before session 19
+        area = None if features is None or mo is None else features.get("area")
         return fragment_nodes(par, self.fragment_min_children,
-                              self.root_soup_min_children if soup else None)
+                              self.root_soup_min_children if soup else None, area, mo)
 
     def _tree_excluded(self, par) -> np.ndarray | None:
         """(N,) bool: the nodes left out of the tree's counts (``root_soup="tree"``), or None."""
@@ -807,7 +823,7 @@ class PartAnalyzer:
         self._check_fitted()
         feats, si, par, _, depth = check_part_inputs(features, shape_index, parent)
         self._check_groups(feats)
-        frag = self._fragments(par)
+        frag = self._fragments(par, feats)
         if not frag.any():
             return self._predict_proba_arrays(feats, si, par, depth)[:, 1:]
         keep = np.flatnonzero(~frag)
@@ -821,7 +837,7 @@ class PartAnalyzer:
         par = np.asarray(parent)
         # clusters pruned from the hierarchy (no training part) never win
         p = np.where(self.cluster_to_label_[None, :] >= 0, p, -1.0)
-        return self._node_labels(np.where(par >= 0, p.argmax(1), -1), par, self._fragments(par),
+        return self._node_labels(np.where(par >= 0, p.argmax(1), -1), par, self._fragments(par, features),
                                  _com(features))
 
     def _node_labels(self, cluster, par, frag=None, com=None) -> np.ndarray:

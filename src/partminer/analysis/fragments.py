@@ -28,6 +28,13 @@ import numpy as np
 #: an inner, non-root node with at least this many children, all of them leaves, is an
 #: exploded part and its children are its fragments
 FRAGMENT_MIN_CHILDREN = 8
+#: a container is an exploded part only if its children's occupied voxels overlap: the sum of
+#: their ``area`` features (each the share of the whole shape's 30x30x30 grid a node occupies)
+#: is at least this many times the container's own. The patches of one surface share voxels;
+#: the parts of a group (a bus body's shell, windows, doors, lights) lie side by side and sum
+#: to little more than the container (synthetic repositories, session 19: a median of 1.27
+#: for bus containers of several parts, 4.7 for exploded ones; docs/analysis.md)
+FRAGMENT_MIN_OVERLAP = 1.35
 #: a root with at least this many leaf children holds a polygon soup (one node per patch):
 #: those leaves are fragments too (a flat export of a car puts at most ~90 parts under the
 #: root in the synthetic repositories, a soup hundreds of patches)
@@ -42,15 +49,34 @@ def _children(parent):
     return parent, nr, n_children, n_children == 0
 
 
+def voxel_overlap(parent, area) -> np.ndarray:
+    """(n,) float: for every node, the sum of its children's ``area`` (occupied-voxel share)
+    over its own; ``nan`` for leaves and for nodes that occupy no voxel."""
+    parent, nr, _, _ = _children(parent)
+    area = np.asarray(area, np.float64).reshape(len(parent), -1)[:, 0]
+    total = np.bincount(parent[nr], weights=area[nr], minlength=len(parent))
+    has = np.bincount(parent[nr], minlength=len(parent)) > 0
+    out = np.full(len(parent), np.nan)
+    ok = has & (area > 0)
+    out[ok] = total[ok] / area[ok]
+    return out
+
+
 def fragment_nodes(parent, min_children: int = FRAGMENT_MIN_CHILDREN,
-                   root_min_children: int | None = None) -> np.ndarray:
+                   root_min_children: int | None = None, area=None,
+                   min_overlap: float | None = None) -> np.ndarray:
     """(n,) bool: the leaf children of every non-root node that has ``min_children`` or more
-    children, all of them leaves. A root's children are fragments only when it has
+    children, all of them leaves (and, with ``area`` and ``min_overlap``, whose children's
+    voxel overlap, :func:`voxel_overlap`, is at least ``min_overlap``: a group of side-by-side
+    parts is no exploded part). A root's children are fragments only when it has
     ``root_min_children`` or more *leaf* children (a polygon soup exported flat; None: never,
     since a flat export puts every part under the root); then all its leaf children are."""
     parent, nr, n_children, leaf = _children(parent)
     n_inner_children = np.bincount(parent[nr & ~leaf], minlength=len(parent))
     container = nr & (n_children >= min_children) & (n_inner_children == 0)
+    if min_overlap is not None and area is not None:
+        ov = voxel_overlap(parent, area)
+        container &= ~(ov < min_overlap)  # nan (no voxel to compare): stays a container
     out = nr & container[np.maximum(parent, 0)]
     if root_min_children is not None:
         out |= root_soup_leaves(parent, root_min_children)

@@ -81,6 +81,8 @@ def load_analyzer(cls, folder: str | Path):
     config.setdefault("root_soup", "keep")
     # and before session 18 merged a tag's clusters whatever their tag rates
     config.setdefault("merge_min_rate", None)
+    # and before session 19 took every node with enough leaf children for an exploded part
+    config.setdefault("fragment_min_overlap", None)
     model = cls(**config)
     w = torch.load(wp, map_location="cpu", weights_only=True)
     model.feature_groups_ = list(meta["feature_groups"])

@@ -390,7 +390,7 @@ def ground_truth_evaluation(workspace, data, model, synth_root=None, gt=None) ->
     oracle = {f"{w:g}": oracle_parent_recovery(gt_label, data.parent, gt_h, w)
               for w in sorted({0.1, 1.0, float(getattr(model, "root_weight", 1.0))})}
     # the conditional tree on the nodes the fit saw (fragments out with fragments="inherit")
-    frag = model._fragments(data.parent) if hasattr(model, "_fragments") else None
+    frag = model._fragments(data.parent, data.features) if hasattr(model, "_fragments") else None
     soup = model._tree_excluded(data.parent) if hasattr(model, "_tree_excluded") else None
     if soup is not None:  # and the soups under the root, as the fit's tree does
         frag = soup if frag is None else frag | soup
