@@ -274,7 +274,7 @@ def fit_criteria(cell: dict) -> dict:
     par = d.parent
     lab = np.where(par < 0, 0, np.asarray(m.labels_))
     tree = m.hierarchy_.parent
-    excl = tree_excluded(m, par, d.features)
+    excl = tree_excluded(m, par, getattr(d, "features", None))
     ok = (par >= 0) & ~excl & (lab >= 0)
     agree = lab[np.maximum(par, 0)] == tree[np.maximum(lab, 0)]
     inner = ok & (par[np.maximum(par, 0)] >= 0)

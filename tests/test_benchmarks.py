@@ -40,7 +40,7 @@ def test_fit_criteria_on_a_hand_made_fit():
     lab = np.array([-1, 1, 2, 3, 3, -1, 2, 1])  # node 4: a hub under a body; node 7: a body under a wheel
     model = SimpleNamespace(
         labels_=lab, hierarchy_=CanonicalHierarchy(["root", "body", "wheel", "hub"], [-1, 0, 0, 2]),
-        _fragments=lambda p: np.zeros(len(p), bool), _tree_excluded=lambda p: None)
+        _fragments=lambda p, features=None: np.zeros(len(p), bool), _tree_excluded=lambda p: None)
     tags = np.array([-1, 0, -1, 2, -1, -1, -1, 2])
     cell = {"model": model, "data": SimpleNamespace(parent=par, tag_names=["body", "wheel", "hub"]),
             "tags": tags}
