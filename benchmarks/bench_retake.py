@@ -20,6 +20,12 @@ synthetic ground truth (``ground_truth_evaluation``), writing means per category
         "prior_0.06": {"_share_prior": 0.06}, "match_tree_nodes": {"_match_tree_nodes": true},
         "split_0.35": {"_profile_split": {"overlap": 0.35, "min_share": 0.35}}}'
 
+Configurations fitted apart (``dump --config '{"fragment_min_overlap": null}'``) are compared
+by ``compare``, every fit scored as it was fitted (session 19):
+
+    python benchmarks/bench_retake.py compare --out cmp.json --configs '{
+        "count": ["D_none", "D_none_f1001"], "overlap": ["D_new", "D_new_f1001"]}'
+
 Restarts: ``dump --fit-seed K`` fits every cell with ``random_state`` K on the split of its
 seed (one dump directory per K), and ``restarts`` scores unsupervised criteria of each fit
 (:func:`fit_criteria`) against its right parents (session 18: none tells the better tree):
@@ -292,6 +298,48 @@ def fit_criteria(cell: dict) -> dict:
 
 
 CRITERIA = ("agree_all", "agree_inner", "agree_label", "tag_agree")
+KEYS = ("parents", "node", "purity", "never_named")
+
+
+def compare_summary(rows: list[dict]) -> dict:
+    """Per configuration: the mean of each measure over the fits of a category, then over the
+    categories (each category counts once, however many fits it has), and the number of fits.
+    ``rows``: one dict per fit with ``config``, ``category`` and the measures of :data:`KEYS`."""
+    out = {}
+    for name in dict.fromkeys(r["config"] for r in rows):
+        per = {}
+        for r in rows:
+            if r["config"] == name:
+                per.setdefault(r["category"], []).append(r)
+        cats = {c: {"fits": len(v), **{k: float(np.mean([r[k] for r in v])) for k in KEYS}}
+                for c, v in sorted(per.items())}
+        out[name] = {"categories": cats,
+                     "mean": {k: float(np.mean([c[k] for c in cats.values()])) for k in KEYS}}
+    return out
+
+
+def compare(configs: dict) -> dict:
+    """Fits made under different configurations (``dump --config``), each scored as it was
+    fitted: ``configs`` maps a configuration's name to its dump directories (e.g. one per
+    ``--fit-seed``); every cell of every directory is one fit."""
+    from partminer.evaluation import protocols as P
+
+    rows = []
+    for name, dumps in configs.items():
+        for dump in dumps:
+            for path in sorted(Path(dump).glob("*.pkl")):
+                cat, seed = path.stem.rsplit("_", 1)
+                cell = load(path)
+                m, gt = retake(cell, {})
+                g = P.ground_truth_evaluation(None, cell["data"], m, gt=gt)
+                rows.append({"config": name, "category": cat, "seed": int(seed), "dump": Path(dump).name,
+                             "parents": g["parent_recovery"], "node": g["node_accuracy"],
+                             "purity": g["node_purity"], "never_named": g["never_named_found"]})
+    summary = compare_summary(rows)
+    for name, e in summary.items():
+        print(f"{name}: right parents {e['mean']['parents']:.4f}, node accuracy {e['mean']['node']:.4f}  "
+              + " ".join(f"{c} {v['parents']:.3f} ({v['fits']})" for c, v in e["categories"].items()), flush=True)
+    return {"fits": rows, "summary": summary}
 
 
 def restarts(dumps: list[Path]) -> dict:
@@ -354,6 +402,10 @@ def main(argv=None) -> int:
     r.add_argument("--dumps", type=Path, nargs="+", required=True,
                    help="dump directories of the same cells, one per --fit-seed")
     r.add_argument("--out", type=Path, required=True)
+    c = sub.add_parser("compare", help="fits of different configurations, each as fitted")
+    c.add_argument("--configs", required=True,
+                   help='JSON {name: [dump directories]}, e.g. {"before": ["D_old"], "after": ["D_new"]}')
+    c.add_argument("--out", type=Path, required=True)
     a = ap.parse_args(argv)
     if a.step == "dump":
         sys.path.insert(0, str(HERE))
@@ -380,8 +432,8 @@ def main(argv=None) -> int:
     from partminer.runinfo import atomic_write_json
 
     t0 = time.perf_counter()
-    if a.step == "restarts":
-        res = restarts(a.dumps)
+    if a.step in ("restarts", "compare"):
+        res = restarts(a.dumps) if a.step == "restarts" else compare(json.loads(a.configs))
         atomic_write_json(a.out, {"command": " ".join(["benchmarks/bench_retake.py", *sys.argv[1:]]),
                                   "version": __version__, "seconds": time.perf_counter() - t0, **res})
         return 0

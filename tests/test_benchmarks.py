@@ -50,3 +50,19 @@ def test_fit_criteria_on_a_hand_made_fit():
     assert c["agree_inner"] == pytest.approx(1 / 3)
     assert c["agree_label"] == pytest.approx((1 / 2 + 1 + 1 / 2) / 3)  # body, wheel, hub
     assert c["tag_agree"] == pytest.approx(2 / 3)  # node 7's hub tag is labeled body
+
+
+def test_compare_summary_weighs_each_category_once():
+    import bench_retake as retake
+
+    def row(cfg, cat, parents):
+        return {"config": cfg, "category": cat, "parents": parents, "node": 0.5, "purity": 0.5,
+                "never_named": 1.0}
+
+    rows = [row("a", "bus", 0.2), row("a", "bus", 0.4), row("a", "bus", 0.6), row("a", "car", 1.0),
+            row("b", "car", 0.5)]
+    s = retake.compare_summary(rows)
+    assert s["a"]["categories"]["bus"] == {"fits": 3, "parents": pytest.approx(0.4), "node": 0.5,
+                                           "purity": 0.5, "never_named": 1.0}
+    assert s["a"]["mean"]["parents"] == pytest.approx(0.7)  # (0.4 + 1.0) / 2, not 2.2 / 4
+    assert list(s) == ["a", "b"] and s["b"]["mean"]["parents"] == 0.5
