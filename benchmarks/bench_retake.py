@@ -146,25 +146,6 @@ def profile_split(lab, par, si, n_labels, excl, overlap=0.5, min_share=0.2, min_
     return new, splits
 
 
-def group_split(lab, par, si, n_labels, excl, min_share=0.1, min_children=2, min_shapes=3):
-    """The ``_group_split`` experiment: (new labels, list of (label, new label))."""
-    ok = (par >= 0) & ~excl & (lab >= 0)
-    nch = np.bincount(par[ok], minlength=len(lab))
-    new, nxt, splits = lab.copy(), n_labels, []
-    for v in range(1, n_labels):
-        mine = (lab == v) & ~excl & (par >= 0)
-        inner = np.flatnonzero(mine & (nch >= min_children))
-        leaves = np.flatnonzero(mine & (nch == 0))
-        n = mine.sum()
-        if (len(inner) < min_share * n or len(leaves) < min_share * n
-                or len(np.unique(si[inner])) < min_shapes):
-            continue
-        new[inner] = nxt
-        splits.append((v, nxt))
-        nxt += 1
-    return new, splits
-
-
 def tree_excluded(model, par, features=None) -> np.ndarray:
     """(N,) bool: the nodes the fit's tree does not count, its fragments and root soups."""
     soup = model._tree_excluded(par)
@@ -202,12 +183,9 @@ def retake(cell: dict, variant: dict):
         m.labels_cluster_ = lc
         m.labels_ = m._node_labels(lc, par, frag, com)
         excl = tree_excluded(m, par, d.features)
-        if "_profile_split" in variant or "_group_split" in variant:
+        if "_profile_split" in variant:
             L = m.hierarchy_.n_labels
-            if "_group_split" in variant:
-                new, splits = group_split(m.labels_, par, si, L, excl, **variant["_group_split"])
-            else:
-                new, splits = profile_split(m.labels_, par, si, L, excl, **variant["_profile_split"])
+            new, splits = profile_split(m.labels_, par, si, L, excl, **variant["_profile_split"])
             if splits:
                 tree = H.hierarchy_parent_conditional(
                     H.conditional_statistics(np.where(excl, -1, new), par, si, L + len(splits)),
