@@ -56,7 +56,8 @@ from .estep import (  # noqa: F401  (re-exported: public kernels of this module)
     m_statistics, median_centers, normc, optimal_m, tree_levels,
 )
 from .fragments import (
-    FRAGMENT_MIN_CHILDREN, FRAGMENT_MIN_OVERLAP, ROOT_SOUP_MIN_CHILDREN, fragment_nodes, fragment_proba, root_soup_leaves,
+    FRAGMENT_MIN_CHILDREN, FRAGMENT_MIN_OVERLAP, ROOT_SOUP_MIN_CHILDREN, fragment_nodes, fragment_proba,
+    root_soup_leaves,
 )
 from .hierarchy import MERGE_MIN_RATE, ROOT
 from .inputs import check_part_inputs  # noqa: F401  (re-exported)
@@ -492,7 +493,8 @@ class PartAnalyzer:
         "d_sibling_leaves", "d_sampling", "d_margin", "merge_tagged", "merge_min_rate", "embedding_norm",
         "linear_skip", "skip_trainable", "skip_init", "standardize", "root_weight", "hierarchy_rule", "nest_share",
         "alike_overlap", "position_split", "edge_weight",
-        "fragments", "fragment_min_children", "fragment_min_overlap", "root_soup", "root_soup_min_children", "tol", "n_threads", "random_state",
+        "fragments", "fragment_min_children", "fragment_min_overlap", "root_soup", "root_soup_min_children",
+        "tol", "n_threads", "random_state",
     )
 
     def get_params(self, deep: bool = True) -> dict[str, Any]:
@@ -837,8 +839,8 @@ class PartAnalyzer:
         par = np.asarray(parent)
         # clusters pruned from the hierarchy (no training part) never win
         p = np.where(self.cluster_to_label_[None, :] >= 0, p, -1.0)
-        return self._node_labels(np.where(par >= 0, p.argmax(1), -1), par, self._fragments(par, features),
-                                 _com(features))
+        return self._node_labels(np.where(par >= 0, p.argmax(1), -1), par,
+                                 self._fragments(par, features), _com(features))
 
     def _node_labels(self, cluster, par, frag=None, com=None) -> np.ndarray:
         """(N,) hierarchy labels from argmax clusters (``-1`` for roots), with the outer labels

@@ -52,12 +52,11 @@ def _children(parent):
 def voxel_overlap(parent, area) -> np.ndarray:
     """(n,) float: for every node, the sum of its children's ``area`` (occupied-voxel share)
     over its own; ``nan`` for leaves and for nodes that occupy no voxel."""
-    parent, nr, _, _ = _children(parent)
+    parent, nr, n_children, _ = _children(parent)
     area = np.asarray(area, np.float64).reshape(len(parent), -1)[:, 0]
     total = np.bincount(parent[nr], weights=area[nr], minlength=len(parent))
-    has = np.bincount(parent[nr], minlength=len(parent)) > 0
     out = np.full(len(parent), np.nan)
-    ok = has & (area > 0)
+    ok = (n_children > 0) & (area > 0)
     out[ok] = total[ok] / area[ok]
     return out
 
