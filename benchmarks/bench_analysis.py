@@ -248,7 +248,6 @@ def main(argv=None) -> int:
                 print(f"  node acc {g['node_accuracy']:.3f} parents {g['parent_recovery']:.3f} "
                       f"never-named found {g['never_named_found']}", flush=True)
             results["_summary"] = summarise(results)
-            a.out.parent.mkdir(parents=True, exist_ok=True)
             _write(a.out, results)
         if a.real is not None:
             t0 = time.perf_counter()
@@ -259,7 +258,6 @@ def main(argv=None) -> int:
             results["real_vehicles"] = res
             print("real_vehicles", json.dumps({k: res.get(k) for k in ("tag_accuracy", "nmi", "tag_frequency")}))
     results["_summary"] = summarise(results)
-    a.out.parent.mkdir(parents=True, exist_ok=True)
     _write(a.out, results)
     print(json.dumps(results["_summary"], indent=2))
     return 0

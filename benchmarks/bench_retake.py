@@ -209,6 +209,12 @@ def load(path: Path) -> dict:
     return cell
 
 
+def gt_measures(g: dict) -> dict:
+    """The measures of :data:`KEYS` from a ``ground_truth_evaluation`` result."""
+    return {"parents": g["parent_recovery"], "node": g["node_accuracy"],
+            "purity": g["node_purity"], "never_named": g["never_named_found"]}
+
+
 def score(dump: Path, variants: dict) -> dict:
     from partminer.evaluation import protocols as P
 
@@ -223,8 +229,7 @@ def score(dump: Path, variants: dict) -> dict:
             g = P.ground_truth_evaluation(None, cell["data"], m, gt=gt)
             d, held = cell["data"], cell["held"]
             per.setdefault(cat, {})[int(seed)] = {
-                "parents": g["parent_recovery"], "node": g["node_accuracy"],
-                "purity": g["node_purity"], "never_named": g["never_named_found"],
+                **gt_measures(g),
                 # the fitted labeling's own tag accuracy on the held-out parts (ours_label)
                 "labeling": float((P._model_tags(m, list(d.tag_names))[held] == d.tags[held]).mean()),
                 "fit_parents": cell["parents"], "n_labels": int(m.hierarchy_.n_labels)}
@@ -311,8 +316,7 @@ def compare(configs: dict) -> dict:
                 m, gt = retake(cell, {})
                 g = P.ground_truth_evaluation(None, cell["data"], m, gt=gt)
                 rows.append({"config": name, "category": cat, "seed": int(seed), "dump": Path(dump).name,
-                             "parents": g["parent_recovery"], "node": g["node_accuracy"],
-                             "purity": g["node_purity"], "never_named": g["never_named_found"]})
+                             **gt_measures(g)})
     summary = compare_summary(rows)
     for name, e in summary.items():
         print(f"{name}: right parents {e['mean']['parents']:.4f}, node accuracy {e['mean']['node']:.4f}  "
@@ -410,15 +414,14 @@ def main(argv=None) -> int:
     from partminer.runinfo import atomic_write_json
 
     t0 = time.perf_counter()
-    if a.step in ("restarts", "compare"):
-        res = restarts(a.dumps) if a.step == "restarts" else compare(json.loads(a.configs))
-        atomic_write_json(a.out, {"command": " ".join(["benchmarks/bench_retake.py", *sys.argv[1:]]),
-                                  "version": __version__, "seconds": time.perf_counter() - t0, **res})
-        return 0
-    res = score(a.dump, json.loads(a.variants))
+    if a.step == "restarts":
+        res = restarts(a.dumps)
+    elif a.step == "compare":
+        res = compare(json.loads(a.configs))
+    else:
+        res = {"variants": score(a.dump, json.loads(a.variants))}
     atomic_write_json(a.out, {"command": " ".join(["benchmarks/bench_retake.py", *sys.argv[1:]]),
-                              "version": __version__, "seconds": time.perf_counter() - t0,
-                              "variants": res})
+                              "version": __version__, "seconds": time.perf_counter() - t0, **res})
     return 0
 
 

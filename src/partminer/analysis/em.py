@@ -562,18 +562,10 @@ class PartAnalyzer:
         if self.hierarchy_rule not in ("paper", "conditional"):
             raise ConfigError(f"hierarchy_rule must be 'paper' or 'conditional', "
                               f"got {self.hierarchy_rule!r}")
-        ns = self.nest_share
-        if not (ns is None or (isinstance(ns, (int, float, np.floating)) and 0 <= ns <= 1)):
-            raise ConfigError(f"nest_share must be None or a number in [0, 1], got {ns!r}")
-        ao = self.alike_overlap
-        if not (ao is None or (isinstance(ao, (int, float, np.floating)) and 0 <= ao <= 1)):
-            raise ConfigError(f"alike_overlap must be None or a number in [0, 1], got {ao!r}")
-        mr = self.merge_min_rate
-        if not (mr is None or (isinstance(mr, (int, float, np.floating)) and 0 <= mr <= 1)):
-            raise ConfigError(f"merge_min_rate must be None or a number in [0, 1], got {mr!r}")
-        ps = self.position_split
-        if not (ps is None or (isinstance(ps, (int, float, np.floating)) and 0 <= ps <= 1)):
-            raise ConfigError(f"position_split must be None or a number in [0, 1], got {ps!r}")
+        for name in ("nest_share", "alike_overlap", "merge_min_rate", "position_split"):
+            v = getattr(self, name)  # the post-fit rules' shares
+            if not (v is None or (isinstance(v, (int, float, np.floating)) and 0 <= v <= 1)):
+                raise ConfigError(f"{name} must be None or a number in [0, 1], got {v!r}")
         if self.edge_weight not in ("one", "inverse_children"):
             raise ConfigError(f"edge_weight must be 'one' or 'inverse_children', "
                               f"got {self.edge_weight!r}")
@@ -822,25 +814,28 @@ class PartAnalyzer:
         containers' labels as in :meth:`fit`).
 
         Root rows are all zero (the root label is fixed)."""
+        return self._proba_and_fragments(features, shape_index, parent)[0]
+
+    def _proba_and_fragments(self, features, shape_index, parent):
+        """:meth:`predict_proba` and the fragment mask it used (for :meth:`predict`)."""
         self._check_fitted()
         feats, si, par, _, depth = check_part_inputs(features, shape_index, parent)
         self._check_groups(feats)
         frag = self._fragments(par, feats)
         if not frag.any():
-            return self._predict_proba_arrays(feats, si, par, depth)[:, 1:]
+            return self._predict_proba_arrays(feats, si, par, depth)[:, 1:], frag
         keep = np.flatnonzero(~frag)
         f2, s2, p2, _ = _subset(feats, si, par, np.full(len(par), -1), keep)
         return self._with_fragment_rows(feats, par, keep, frag,
-                                        self._predict_proba_arrays(f2, s2, p2, depth[keep])[:, 1:])
+                                        self._predict_proba_arrays(f2, s2, p2, depth[keep])[:, 1:]), frag
 
     def predict(self, features, shape_index, parent):
         """(N,) hierarchy label index of every node (0 for roots), by argmax p (Sec. 4.3)."""
-        p = self.predict_proba(features, shape_index, parent)
+        p, frag = self._proba_and_fragments(features, shape_index, parent)
         par = np.asarray(parent)
         # clusters pruned from the hierarchy (no training part) never win
         p = np.where(self.cluster_to_label_[None, :] >= 0, p, -1.0)
-        return self._node_labels(np.where(par >= 0, p.argmax(1), -1), par,
-                                 self._fragments(par, features), _com(features))
+        return self._node_labels(np.where(par >= 0, p.argmax(1), -1), par, frag, _com(features))
 
     def _node_labels(self, cluster, par, frag=None, com=None) -> np.ndarray:
         """(N,) hierarchy labels from argmax clusters (``-1`` for roots), with the outer labels
