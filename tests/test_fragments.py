@@ -62,12 +62,12 @@ def test_voxel_overlap_against_a_loop():
 
 def test_fragment_nodes_keep_a_group_of_side_by_side_parts():
     """Node 1's five leaves overlap 1.25 times its voxels (a group of parts, e.g. a bus body's
-    shell, windows and doors): at the default 1.35 they are no fragments; at 1.2 they are. A
+    shell, windows and doors): at the default 1.5 (and at 1.35) they are no fragments; at 1.2 they are. A
     container without voxels (area 0) is decided by the count alone."""
     par = _forest()
     area = np.full(len(par), 0.1)
     area[1] = 0.4  # five children of 0.1: 0.5 / 0.4 = 1.25
-    assert FRAGMENT_MIN_OVERLAP == 1.35
+    assert FRAGMENT_MIN_OVERLAP == 1.5
     assert np.flatnonzero(fragment_nodes(par, 5)).tolist() == [3, 4, 5, 6, 7]
     assert not fragment_nodes(par, 5, area=area, min_overlap=1.35).any()
     assert np.flatnonzero(fragment_nodes(par, 5, area=area, min_overlap=1.2)).tolist() == [3, 4, 5, 6, 7]
@@ -76,6 +76,10 @@ def test_fragment_nodes_keep_a_group_of_side_by_side_parts():
     assert np.flatnonzero(fragment_nodes(par, 2, area=area, min_overlap=1.35)).tolist() == [9, 10]
     area[1] = 0.0
     assert np.flatnonzero(fragment_nodes(par, 5, area=area, min_overlap=1.35)).tolist() == [3, 4, 5, 6, 7]
+    # 0.5 / 0.35 = 1.43: fragments under session 19's 1.35, a group under the default 1.5
+    area[1] = 0.35
+    assert np.flatnonzero(fragment_nodes(par, 5, area=area, min_overlap=1.35)).tolist() == [3, 4, 5, 6, 7]
+    assert not fragment_nodes(par, 5, area=area, min_overlap=FRAGMENT_MIN_OVERLAP).any()
     # the analyzer reads the area from the part features, and only with its threshold set
     area[1] = 0.4
     feats = {"area": area[:, None]}
@@ -252,7 +256,7 @@ def test_a_soup_under_the_root_left_out_of_the_em_takes_the_nearest_centre(tmp_p
     np.testing.assert_array_equal(PartAnalyzer.load(tmp_path / "m").predict(f2, s2, p2),
                                   a.predict(f2, s2, p2))
     doc = json.loads((tmp_path / "m" / "model.json").read_text())
-    assert doc["config"]["fragment_min_overlap"] == 1.35
+    assert doc["config"]["fragment_min_overlap"] == 1.5
     del doc["config"]["root_soup"], doc["folded_labels"], doc["config"]["fragment_min_overlap"]
     (tmp_path / "m" / "model.json").write_text(json.dumps(doc))
     old = PartAnalyzer.load(tmp_path / "m")

@@ -238,7 +238,7 @@ def test_cli_analyze_hierarchy(toy_workspace):
     assert r.exit_code == 0, r.output
     cfg = json.loads(rec.read_text())["config"]
     assert cfg["merge_min_rate"] is None and cfg["merge_tagged"] is True
-    assert cfg["fragment_min_overlap"] == 1.35
+    assert cfg["fragment_min_overlap"] == 1.5
     r = CliRunner().invoke(app, ["analyze", str(toy_workspace), "--epochs", "1", "--clusters", "3",
                                  "--fragments-by-count"])
     assert r.exit_code == 0, r.output

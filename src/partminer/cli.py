@@ -285,7 +285,7 @@ def analyze_cmd(
         False, "--fragments-by-count",
         help="Take every node with 8 or more children, all leaves, for an exploded part, as "
              "before session 19; by default its children must also overlap in the voxel grid "
-             "(summed area >= 1.35 times its own), so a group of side-by-side parts (a bus "
+             "(summed area >= 1.5 times its own), so a group of side-by-side parts (a bus "
              "body's shell, windows and doors) keeps its parts."),
     merge_any_rate: bool = typer.Option(
         False, "--merge-any-rate",

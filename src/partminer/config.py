@@ -416,9 +416,10 @@ class AnalysisConfig(StageConfig):
     #: afterwards ("fit" = every node in the EM, the paper)
     fragments: str = "inherit"
     fragment_min_children: int = 8
-    #: beyond the paper (session 19): such a node is an exploded part only if its children's
-    #: occupied voxels overlap (their summed area >= this times its own); None: the count alone
-    fragment_min_overlap: Any = 1.35
+    #: beyond the paper (session 19; 1.35 then, 1.5 since session 20): such a node is an exploded
+    #: part only if its children's occupied voxels overlap (their summed area >= this times its
+    #: own); None: the count alone
+    fragment_min_overlap: Any = 1.5
     #: beyond the paper: the leaves of a root with at least root_soup_min_children leaf children
     #: (a polygon soup exported flat) are left out of the tree's counts ("tree"), counted
     #: ("keep", until session 13) or also left out of the EM ("inherit"; analysis/fragments.py)

@@ -346,7 +346,8 @@ class PartAnalyzer:
         children's occupied voxels overlap, the sum of their ``area`` features being at least
         this many times its own (:func:`~partminer.analysis.fragments.voxel_overlap`); a bus
         body holding its shell, windows and doors side by side sums to about 1.3 and stays a
-        group of parts. None: the count alone decides (until session 19).
+        group of parts. Default 1.5 (1.35 in session 19). None: the count alone decides (until
+        session 19).
     root_soup : "tree", "keep" or "inherit"
         Beyond the paper: what becomes of the leaves of a *soup under the root* (a root with
         at least ``root_soup_min_children`` leaf children: a polygon soup exported flat, one

@@ -33,8 +33,9 @@ FRAGMENT_MIN_CHILDREN = 8
 #: is at least this many times the container's own. The patches of one surface share voxels;
 #: the parts of a group (a bus body's shell, windows, doors, lights) lie side by side and sum
 #: to little more than the container (synthetic repositories, session 19: a median of 1.27
-#: for bus containers of several parts, 4.7 for exploded ones; docs/analysis.md)
-FRAGMENT_MIN_OVERLAP = 1.35
+#: for bus containers of several parts, 4.7 for exploded ones). 1.35 until session 20; 1.5
+#: fitted better on the categories it changes (docs/analysis.md, "Groups of side-by-side parts")
+FRAGMENT_MIN_OVERLAP = 1.5
 #: a root with at least this many leaf children holds a polygon soup (one node per patch):
 #: those leaves are fragments too (a flat export of a car puts at most ~90 parts under the
 #: root in the synthetic repositories, a soup hundreds of patches)
