@@ -62,8 +62,8 @@ def test_voxel_overlap_against_a_loop():
 
 def test_fragment_nodes_keep_a_group_of_side_by_side_parts():
     """Node 1's five leaves overlap 1.25 times its voxels (a group of parts, e.g. a bus body's
-    shell, windows and doors): at the default 1.5 (and at 1.35) they are no fragments; at 1.2 they are. A
-    container without voxels (area 0) is decided by the count alone."""
+    shell, windows and doors): at the default 1.5, and at 1.35, they are no fragments; at 1.2
+    they are. A container without voxels (area 0) is decided by the count alone."""
     par = _forest()
     area = np.full(len(par), 0.1)
     area[1] = 0.4  # five children of 0.1: 0.5 / 0.4 = 1.25
