@@ -209,6 +209,21 @@ def load(path: Path) -> dict:
     return cell
 
 
+def dump_cells(dump: Path):
+    """``(category, seed, cell)`` of every cell of a dump directory, loaded one at a time."""
+    for path in sorted(Path(dump).glob("*.pkl")):
+        cat, seed = path.stem.rsplit("_", 1)
+        yield cat, int(seed), load(path)
+
+
+def scored(cell: dict, variant: dict):
+    """:func:`retake` of ``cell`` under ``variant``, and its ``ground_truth_evaluation``."""
+    from partminer.evaluation import protocols as P
+
+    m, gt = retake(cell, variant)
+    return m, P.ground_truth_evaluation(None, cell["data"], m, gt=gt)
+
+
 def gt_measures(g: dict) -> dict:
     """The measures of :data:`KEYS` from a ``ground_truth_evaluation`` result."""
     return {"parents": g["parent_recovery"], "node": g["node_accuracy"],
@@ -218,17 +233,13 @@ def gt_measures(g: dict) -> dict:
 def score(dump: Path, variants: dict) -> dict:
     from partminer.evaluation import protocols as P
 
-    cells = sorted(dump.glob("*.pkl"))
     out = {}
     for name, variant in variants.items():
         per = {}
-        for path in cells:
-            cat, seed = path.stem.rsplit("_", 1)
-            cell = load(path)
-            m, gt = retake(cell, variant)
-            g = P.ground_truth_evaluation(None, cell["data"], m, gt=gt)
+        for cat, seed, cell in dump_cells(dump):
+            m, g = scored(cell, variant)
             d, held = cell["data"], cell["held"]
-            per.setdefault(cat, {})[int(seed)] = {
+            per.setdefault(cat, {})[seed] = {
                 **gt_measures(g),
                 # the fitted labeling's own tag accuracy on the held-out parts (ours_label)
                 "labeling": float((P._model_tags(m, list(d.tag_names))[held] == d.tags[held]).mean()),
@@ -305,18 +316,12 @@ def compare(configs: dict) -> dict:
     """Fits made under different configurations (``dump --config``), each scored as it was
     fitted: ``configs`` maps a configuration's name to its dump directories (e.g. one per
     ``--fit-seed``); every cell of every directory is one fit."""
-    from partminer.evaluation import protocols as P
-
     rows = []
     for name, dumps in configs.items():
         for dump in dumps:
-            for path in sorted(Path(dump).glob("*.pkl")):
-                cat, seed = path.stem.rsplit("_", 1)
-                cell = load(path)
-                m, gt = retake(cell, {})
-                g = P.ground_truth_evaluation(None, cell["data"], m, gt=gt)
-                rows.append({"config": name, "category": cat, "seed": int(seed), "dump": Path(dump).name,
-                             **gt_measures(g)})
+            for cat, seed, cell in dump_cells(dump):
+                rows.append({"config": name, "category": cat, "seed": seed, "dump": Path(dump).name,
+                             **gt_measures(scored(cell, {})[1])})
     summary = compare_summary(rows)
     for name, e in summary.items():
         print(f"{name}: right parents {e['mean']['parents']:.4f}, node accuracy {e['mean']['node']:.4f}  "
@@ -332,10 +337,8 @@ def restarts(dumps: list[Path]) -> dict:
 
     rows = []
     for dump in dumps:
-        for path in sorted(dump.glob("*.pkl")):
-            cat, seed = path.stem.rsplit("_", 1)
-            cell = load(path)
-            rows.append({"category": cat, "seed": int(seed), "dump": dump.name,
+        for cat, seed, cell in dump_cells(dump):
+            rows.append({"category": cat, "seed": seed, "dump": dump.name,
                          "parents": cell["parents"], "node": cell["node"], **fit_criteria(cell)})
     out = {"fits": rows, "criteria": {}}
     groups = {}

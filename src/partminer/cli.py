@@ -15,6 +15,10 @@ from typing import Optional
 import typer
 
 from . import __version__
+from .config import AnalysisConfig
+
+#: the analysis defaults the help texts quote
+_ANALYSIS = AnalysisConfig()
 
 app = typer.Typer(
     name="partminer",
@@ -259,8 +263,8 @@ def analyze_cmd(
              "does; by default they are taken as the whole object."),
     fit_fragments: bool = typer.Option(
         False, "--fit-fragments",
-        help="Fit the fragments of exploded parts (leaf children of a node with 8 or more "
-             "children, all leaves) in the EM, as the paper does; by default they are left "
+        help="Fit the fragments of exploded parts (leaf children of a node with "
+             f"{_ANALYSIS.fragment_min_children} or more children, all leaves) in the EM, as the paper does; by default they are left "
              "out and take their container's label."),
     paper_tree: bool = typer.Option(
         False, "--paper-tree",
@@ -283,22 +287,22 @@ def analyze_cmd(
              "like headlights). --paper-tree implies it."),
     fragments_by_count: bool = typer.Option(
         False, "--fragments-by-count",
-        help="Take every node with 8 or more children, all leaves, for an exploded part, as "
-             "before session 19; by default its children must also overlap in the voxel grid "
-             "(summed area >= 1.5 times its own), so a group of side-by-side parts (a bus "
+        help=f"Take every node with {_ANALYSIS.fragment_min_children} or more children, all "
+             "leaves, for an exploded part, as before session 19; by default its children must "
+             f"also overlap in the voxel grid (summed area >= {_ANALYSIS.fragment_min_overlap:g} "
+             "times its own), so a group of side-by-side parts (a bus "
              "body's shell, windows and doors) keeps its parts."),
     merge_any_rate: bool = typer.Option(
         False, "--merge-any-rate",
         help="Fold a cluster into a tag's label whenever most of its tagged parts carry that "
-             "tag, as before session 18; by default it must also carry the tag at 0.2 "
-             "times the rate of the tag's own cluster (a few wrong names do not rename a part)."),
+             "tag, as before session 18; by default it must also carry the tag at "
+             f"{_ANALYSIS.merge_min_rate:g} times the rate of the tag's own cluster (a few wrong names do not rename a part)."),
 ):
     """Part-based analysis (Sec. 4): learn clusters, canonical hierarchy and a label per node.
 
     Prints the objective's terms after every epoch; writes WS/models/analysis/.
     """
     from .analysis import run_analysis
-    from .config import AnalysisConfig
     from .errors import PartminerError
 
     def show(epoch, rec):
