@@ -1,0 +1,193 @@
+"""The NMI experiment (Table ``tab:embedeva``) over several seeds and configurations, cheaply.
+
+``nmi_experiment`` fits one analysis per fold of test tags; ``bench_analysis_sweep.py --nmi``
+adds those fits to every sweep cell, and the paper's tables (``bench_analysis.py``) take
+them at one seed. Session 21 found the nine-category mean of one seed moving by 0.05–0.1
+between seeds (the test parts of a fold are 22–800 nodes at 500 shapes), so an embedding
+variant has to be judged over several seeds. This script fits the folds only, keeps what
+the scores need, and scores them in a second step.
+
+Step 1 fits every (category, seed, fold) as ``nmi_experiment`` does (the folds of
+``tag_folds(n_tags, 3, seed)``, the test tags removed from the fit, ``random_state`` =
+seed) and saves f(x), x, the LFD, the tags, the ground-truth labels and the fit's argmax
+clusters of the fold's test parts to ``DUMP/<category>_<seed>_f<fold>.npz`` (atomic;
+resumable: a fold already there is skipped):
+
+    python benchmarks/bench_nmi.py dump --work W --n 500 --seeds 0 1 2 --jobs 2 \\
+        --config '{"standardize": false}' --dump D_nostd
+
+Step 2 scores dump directories against each other:
+
+    python benchmarks/bench_nmi.py score --dumps default=D0 nostd=D_nostd --out nmi.json
+
+For every fold: the NMI against the test tags of k-means (k = the fold's number of test tags,
+``n_init=10``, ``random_state`` = seed, as ``nmi_experiment``) on ``x``, ``lfd`` and f
+(``ours``), the same k-means against the ground truth (``*_gt``), the NMI of the fit's own
+clusters (``clusters``: D of them, not k, so not a row of the paper's table), and how
+compact the test tags are (``spread_x``, ``spread_f``: the median over tags of the mean L1
+distance of a tag's parts to the tag's median, over the median L1 distance between tag
+medians). A category's figure is the mean over its folds, as ``nmi_experiment``'s; the
+summary gives, per name, the mean over categories at every seed and the mean over seeds.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+import warnings
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+SCORES = ("x", "lfd", "ours", "x_gt", "ours_gt", "clusters", "spread_x", "spread_f")
+
+
+def dump_cell(ws_path: str, synth: str, n: int, epochs: int, seed: int, out_dir: str,
+              config: dict) -> str:
+    from partminer.analysis import collect_part_data
+    from partminer.config import AnalysisConfig
+    from partminer.evaluation import protocols as P
+    from partminer.workspace import Workspace
+
+    ws = Workspace.open(ws_path, check_tables=False)
+    data = collect_part_data(ws, shape_ids=ws.shape_ids()[:n])
+    gt = P.ground_truth_labels(ws, data, synth)[0]
+    names = list(data.tag_names)
+    cfg = AnalysisConfig(n_epochs=epochs).replace(**config)
+    cat, done = Path(ws_path).name, []
+    for fi, test in enumerate(P.tag_folds(len(names), 3, seed)):
+        path = Path(out_dir) / f"{cat}_{seed}_f{fi}.npz"
+        # the fold's test parts and training tags, exactly as nmi_experiment takes them
+        test_set = np.isin(data.tags, test)
+        idx = np.flatnonzero(test_set & (data.parent >= 0))
+        if path.is_file() or len(np.unique(data.tags[idx])) < 2:
+            continue
+        train_tags = [t for t in range(len(names)) if t not in test]
+        remap = np.full(len(names) + 1, -1, np.int64)
+        remap[train_tags] = np.arange(len(train_tags))
+        tags = np.where(data.tags >= 0, remap[data.tags], -1)
+        tags[test_set] = -1
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            m = P._fit(data, tags, [names[t] for t in train_tags], cfg, seed)
+        fx = m.transform({g: v[idx] for g, v in data.features.items()})
+        tmp = path.with_name(path.stem + ".tmp.npz")
+        np.savez_compressed(tmp, seed=seed, fold=fi, f=fx, x=P._x(data)[idx],
+                            lfd=data.features["lfd"][idx], tag=data.tags[idx], gt=gt[idx],
+                            cluster=m.labels_cluster_[idx], config=json.dumps(config))
+        tmp.replace(path)  # atomic: a fold is either whole or absent
+        done.append(fi)
+    return f"{cat} seed {seed}: folds {done} fitted"
+
+
+def _spread(feat, tag):
+    """Mean L1 distance of a tag's parts to the tag's median (median over tags), over the
+    median L1 distance between the tags' medians."""
+    u = np.unique(tag)
+    med = np.stack([np.median(feat[tag == t], 0) for t in u])
+    within = np.median([np.abs(feat[tag == t] - med[i]).sum(1).mean() for i, t in enumerate(u)])
+    between = np.median([np.abs(med[i] - med[j]).sum() for i in range(len(u)) for j in range(i + 1, len(u))])
+    return float(within / between)
+
+
+def score_fold(z) -> dict:
+    from sklearn.cluster import KMeans
+
+    from partminer.evaluation.metrics import nmi
+
+    t, gt, seed = z["tag"], z["gt"], int(z["seed"])
+    k, ok = len(np.unique(t)), gt > 0
+
+    def km(feat):
+        return KMeans(n_clusters=k, n_init=10, random_state=seed).fit_predict(np.asarray(feat, np.float64))
+
+    zx, zf = km(z["x"]), km(z["f"])
+    return {"x": nmi(zx, t), "lfd": nmi(km(z["lfd"]), t), "ours": nmi(zf, t),
+            "x_gt": nmi(zx[ok], gt[ok]) if ok.any() else float("nan"),
+            "ours_gt": nmi(zf[ok], gt[ok]) if ok.any() else float("nan"),
+            "clusters": nmi(z["cluster"], t), "spread_x": _spread(z["x"], t),
+            "spread_f": _spread(z["f"], t), "n_parts": len(t), "k": k}
+
+
+def score(dumps: dict[str, Path]) -> dict:
+    out = {}
+    for name, d in dumps.items():
+        folds = {}
+        for p in sorted(Path(d).glob("*_f*.npz")):
+            if p.name.endswith(".tmp.npz"):
+                continue
+            cat, seed, _ = p.stem.rsplit("_", 2)
+            with np.load(p) as z:
+                folds.setdefault((cat, int(seed)), []).append(score_fold(z))
+        cells = {f"{c}_{s}": {k: float(np.nanmean([f[k] for f in v])) for k in SCORES}
+                 | {"n_parts": [f["n_parts"] for f in v]} for (c, s), v in sorted(folds.items())}
+        seeds = sorted({s for _, s in folds})
+        cats = sorted({c for c, _ in folds})
+        per_seed = {}
+        for s in seeds:
+            have = [c for c in cats if f"{c}_{s}" in cells]
+            if len(have) == len(cats):  # a seed counts only once every category has it
+                per_seed[s] = {k: float(np.mean([cells[f"{c}_{s}"][k] for c in cats])) for k in SCORES}
+        out[name] = {"dump": str(d), "categories": cats, "seeds": seeds, "per_seed": per_seed,
+                     "mean": {k: float(np.mean([v[k] for v in per_seed.values()])) for k in SCORES}
+                     if per_seed else {}, "cells": cells}
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = ap.add_subparsers(dest="step", required=True)
+    d = sub.add_parser("dump", help="fit every fold once and save what the scores need")
+    d.add_argument("--work", nargs="+", required=True, help="bench_analysis.py work directories")
+    d.add_argument("--categories", nargs="*", default=None)
+    d.add_argument("--n", type=int, default=500)
+    d.add_argument("--epochs", type=int, default=4)
+    d.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    d.add_argument("--jobs", type=int, default=1)
+    d.add_argument("--config", default="{}", help="JSON of AnalysisConfig fields (default: the defaults)")
+    d.add_argument("--dump", type=Path, required=True)
+    s = sub.add_parser("score", help="score dump directories")
+    s.add_argument("--dumps", nargs="+", required=True, help="NAME=DIR, one per configuration")
+    s.add_argument("--out", type=Path, required=True)
+    a = ap.parse_args(argv)
+    if a.step == "dump":
+        sys.path.insert(0, str(HERE))
+        from bench_analysis_sweep import categories
+
+        cats = categories(a.work)
+        if a.categories:
+            cats = {c: cats[c] for c in a.categories}
+        a.dump.mkdir(parents=True, exist_ok=True)
+        todo = [(c, s) for s in a.seeds for c in cats]
+        print(f"{len(todo)} cells (category, seed) to fit", flush=True)
+        with ProcessPoolExecutor(max_workers=max(1, a.jobs)) as pool:
+            futs = {pool.submit(dump_cell, *cats[c], a.n, a.epochs, s, str(a.dump), json.loads(a.config)): (c, s)
+                    for c, s in todo}
+            for i, fut in enumerate(as_completed(futs), 1):
+                c, s = futs[fut]
+                try:
+                    print(f"[{i}/{len(todo)}] {fut.result()}", flush=True)
+                except Exception as e:  # noqa: BLE001 (one failed cell must not lose the others)
+                    print(f"[{i}/{len(todo)}] {c} seed {s}: FAILED {type(e).__name__}: {e}", flush=True)
+        return 0
+    from partminer import __version__
+    from partminer.runinfo import atomic_write_json
+
+    t0 = time.perf_counter()
+    dumps = dict(x.split("=", 1) for x in a.dumps)
+    res = score({k: Path(v) for k, v in dumps.items()})
+    atomic_write_json(a.out, {"command": " ".join(["benchmarks/bench_nmi.py", *sys.argv[1:]]),
+                              "version": __version__, "seconds": time.perf_counter() - t0,
+                              "results": res})
+    for name, r in res.items():
+        line = " ".join(f"{k}={v:.3f}" for k, v in r["mean"].items())
+        print(f"{name}: seeds {list(r['per_seed'])}: {line}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
