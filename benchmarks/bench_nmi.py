@@ -37,7 +37,6 @@ import json
 import sys
 import time
 import warnings
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 import numpy as np
@@ -139,15 +138,13 @@ def score(dumps: dict[str, Path]) -> dict:
 
 
 def main(argv=None) -> int:
+    sys.path.insert(0, str(HERE))
+    from bench_retake import add_cell_arguments, cell_workspaces, run_cells
+
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = ap.add_subparsers(dest="step", required=True)
     d = sub.add_parser("dump", help="fit every fold once and save what the scores need")
-    d.add_argument("--work", nargs="+", required=True, help="bench_analysis.py work directories")
-    d.add_argument("--categories", nargs="*", default=None)
-    d.add_argument("--n", type=int, default=500)
-    d.add_argument("--epochs", type=int, default=4)
-    d.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
-    d.add_argument("--jobs", type=int, default=1)
+    add_cell_arguments(d)
     d.add_argument("--config", default="{}", help="JSON of AnalysisConfig fields (default: the defaults)")
     d.add_argument("--dump", type=Path, required=True)
     s = sub.add_parser("score", help="score dump directories")
@@ -155,24 +152,13 @@ def main(argv=None) -> int:
     s.add_argument("--out", type=Path, required=True)
     a = ap.parse_args(argv)
     if a.step == "dump":
-        sys.path.insert(0, str(HERE))
-        from bench_analysis_sweep import categories
-
-        cats = categories(a.work)
-        if a.categories:
-            cats = {c: cats[c] for c in a.categories}
+        cats = cell_workspaces(a)
         a.dump.mkdir(parents=True, exist_ok=True)
         todo = [(c, s) for s in a.seeds for c in cats]
         print(f"{len(todo)} cells (category, seed) to fit", flush=True)
-        with ProcessPoolExecutor(max_workers=max(1, a.jobs)) as pool:
-            futs = {pool.submit(dump_cell, *cats[c], a.n, a.epochs, s, str(a.dump), json.loads(a.config)): (c, s)
-                    for c, s in todo}
-            for i, fut in enumerate(as_completed(futs), 1):
-                c, s = futs[fut]
-                try:
-                    print(f"[{i}/{len(todo)}] {fut.result()}", flush=True)
-                except Exception as e:  # noqa: BLE001 (one failed cell must not lose the others)
-                    print(f"[{i}/{len(todo)}] {c} seed {s}: FAILED {type(e).__name__}: {e}", flush=True)
+        config = json.loads(a.config)
+        run_cells(lambda pool, c, s: pool.submit(dump_cell, *cats[c], a.n, a.epochs, s, str(a.dump), config),
+                  todo, a.jobs)
         return 0
     from partminer import __version__
     from partminer.runinfo import atomic_write_json

@@ -365,16 +365,46 @@ def restarts(dumps: list[Path]) -> dict:
     return out
 
 
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    sub = ap.add_subparsers(dest="step", required=True)
-    d = sub.add_parser("dump", help="fit every cell once and pickle it")
+def add_cell_arguments(d) -> None:
+    """The options of a ``dump`` step that fits (category, seed) cells of the sweeps'
+    workspaces (shared with ``bench_nmi.py``)."""
     d.add_argument("--work", nargs="+", required=True, help="bench_analysis.py work directories")
     d.add_argument("--categories", nargs="*", default=None)
     d.add_argument("--n", type=int, default=500)
     d.add_argument("--epochs", type=int, default=4)
     d.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     d.add_argument("--jobs", type=int, default=1)
+
+
+def cell_workspaces(a) -> dict:
+    """``{category: (workspace, synthetic repository)}`` of the parsed ``--work`` and
+    ``--categories``."""
+    sys.path.insert(0, str(HERE))
+    from bench_analysis_sweep import categories
+
+    cats = categories(a.work)
+    return {c: cats[c] for c in a.categories} if a.categories else cats
+
+
+def run_cells(submit, todo, jobs: int) -> None:
+    """Run ``submit(pool, category, seed)`` for every (category, seed) of ``todo`` in a pool of
+    ``jobs`` processes, printing each cell's result as it ends; a failed cell is reported and
+    the others go on."""
+    with ProcessPoolExecutor(max_workers=max(1, jobs)) as pool:
+        futs = {submit(pool, c, s): (c, s) for c, s in todo}
+        for i, fut in enumerate(as_completed(futs), 1):
+            c, s = futs[fut]
+            try:
+                print(f"[{i}/{len(todo)}] {fut.result()}", flush=True)
+            except Exception as e:  # one failed cell must not lose the others
+                print(f"[{i}/{len(todo)}] {c} seed {s}: FAILED {type(e).__name__}: {e}", flush=True)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = ap.add_subparsers(dest="step", required=True)
+    d = sub.add_parser("dump", help="fit every cell once and pickle it")
+    add_cell_arguments(d)
     d.add_argument("--fit-seed", type=int, default=None,
                    help="the fits' random_state (restarts of one split); default: the split's seed")
     d.add_argument("--config", default="{}", help="JSON of AnalysisConfig fields for the fits (default: the defaults)")
@@ -393,25 +423,14 @@ def main(argv=None) -> int:
     c.add_argument("--out", type=Path, required=True)
     a = ap.parse_args(argv)
     if a.step == "dump":
-        sys.path.insert(0, str(HERE))
-        from bench_analysis_sweep import categories
-
-        cats = categories(a.work)
-        if a.categories:
-            cats = {c: cats[c] for c in a.categories}
+        cats = cell_workspaces(a)
         a.dump.mkdir(parents=True, exist_ok=True)
         todo = [(c, s) for s in a.seeds for c in cats if not (a.dump / f"{c}_{s}.pkl").is_file()]
         print(f"{len(todo)} cells to fit", flush=True)
-        with ProcessPoolExecutor(max_workers=max(1, a.jobs)) as pool:
-            futs = {pool.submit(dump_cell, *cats[c], a.n, a.epochs, s, str(a.dump / f"{c}_{s}.pkl"),
-                                a.fit_seed, json.loads(a.config)): (c, s)
-                    for c, s in todo}
-            for i, fut in enumerate(as_completed(futs), 1):
-                c, s = futs[fut]
-                try:
-                    print(f"[{i}/{len(todo)}] {fut.result()}", flush=True)
-                except Exception as e:  # one failed cell must not lose the others
-                    print(f"[{i}/{len(todo)}] {c} seed {s}: FAILED {type(e).__name__}: {e}", flush=True)
+        config = json.loads(a.config)
+        run_cells(lambda pool, c, s: pool.submit(dump_cell, *cats[c], a.n, a.epochs, s,
+                                                 str(a.dump / f"{c}_{s}.pkl"), a.fit_seed, config),
+                  todo, a.jobs)
         return 0
     from partminer import __version__
     from partminer.runinfo import atomic_write_json
