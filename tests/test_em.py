@@ -540,6 +540,34 @@ def test_standardised_inputs_by_hand(toy_fit):
     assert raw.input_mean_ == {} and raw.input_scale_ == {}
 
 
+def test_clipped_standardised_inputs_by_hand(toy_fit, tmp_path):
+    """input_clip clips the standardised inputs at ±c on both paths; None leaves them alone."""
+    import copy
+
+    a, (feats, si, par, tg, typ) = toy_fit
+    c = copy.copy(a)
+    c.input_clip = 0.5
+    f32 = {g: np.asarray(feats[g], np.float32) for g in feats}
+    idx = np.array([0, 2, 5])
+    for k in a.feature_groups_:
+        v = np.asarray(feats[k], np.float64)
+        sd = v.std(0)
+        z = (v - v.mean(0)) / np.where(sd > 1e-8, sd, 1.0)
+        assert np.abs(z).max() > 0.5  # the clip has work to do
+        np.testing.assert_allclose(c._tensors(f32, idx)[k].numpy(), np.clip(z[idx], -0.5, 0.5),
+                                   rtol=1e-4, atol=1e-4)
+        np.testing.assert_allclose(c._tensors(f32)[k].numpy(), np.clip(z, -0.5, 0.5), rtol=1e-4, atol=1e-4)
+    assert not np.array_equal(c.transform(feats), a.transform(feats))
+    c.save(tmp_path / "m")
+    b = PartAnalyzer.load(tmp_path / "m")
+    assert b.input_clip == 0.5
+    np.testing.assert_allclose(b.transform(feats), c.transform(feats), atol=1e-5)
+    from partminer.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="input_clip"):
+        PartAnalyzer(input_clip=-1.0)._check_params()
+
+
 def test_chunked_column_mean_std_equals_numpy():
     from partminer.analysis.em import _column_mean_std
 

@@ -381,6 +381,9 @@ class AnalysisConfig(StageConfig):
     skip_init: str = "gaussian"
     #: beyond the paper: standardise the network's inputs per dimension (False = the paper's raw x)
     standardize: bool = True
+    #: beyond the paper (session 22): with standardize, clip the standardised inputs to
+    #: [-input_clip, input_clip] (None = off)
+    input_clip: Any = None
     #: weight of "parent = whole object" evidence in the hierarchy (1 = the paper; 0.1 measured
     #: worse with learned labels in session 4, docs/analysis.md)
     root_weight: float = 1.0

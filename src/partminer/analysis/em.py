@@ -269,6 +269,11 @@ class PartAnalyzer:
         different scales (HOG cells ~0.1, the voxel area ~1e-3), and unscaled the towers of the
         small ones barely move. Tag accuracy on 150 synthetic cars, 8 epochs: 0.556 -> 0.621
         (seed 0), 0.411 -> 0.565 (seed 1) (docs/analysis.md).
+    input_clip : float or None
+        Beyond the paper (session 22, default None = off): with ``standardize``, clip every
+        standardised input to [-input_clip, input_clip], so that a few far-out parts (wheels
+        3.5 standard deviations wide) do not get embeddings far from the rest of their part
+        (docs/analysis.md, "What session 22 measured").
     root_weight : float
         The weight of "parent = whole object" evidence when the canonical hierarchy is taken
         from M (:func:`~partminer.analysis.hierarchy.hierarchy_parent_from_m`; default 1 = the
@@ -410,6 +415,7 @@ class PartAnalyzer:
         skip_trainable: bool = True,
         skip_init: str = "gaussian",
         standardize: bool = True,
+        input_clip: float | None = None,
         root_weight: float = 1.0,
         hierarchy_rule: str = "conditional",
         nest_share: float | None = NEST_SHARE,
@@ -465,6 +471,7 @@ class PartAnalyzer:
         self.skip_trainable = skip_trainable
         self.skip_init = skip_init
         self.standardize = standardize
+        self.input_clip = input_clip
         self.root_weight = root_weight
         self.edge_weight = edge_weight
         self.hierarchy_rule = hierarchy_rule
@@ -492,7 +499,7 @@ class PartAnalyzer:
         "learning_rate", "center_learning_rate", "m_steps", "warmup_steps", "init_centers",
         "near_groups", "seed_power", "seed_inner_share", "tag_clamp", "d_weight", "center_update", "s_balance", "s_mix", "d_lineage",
         "d_sibling_leaves", "d_sampling", "d_margin", "merge_tagged", "merge_min_rate", "embedding_norm",
-        "linear_skip", "skip_trainable", "skip_init", "standardize", "root_weight", "hierarchy_rule", "nest_share",
+        "linear_skip", "skip_trainable", "skip_init", "standardize", "input_clip", "root_weight", "hierarchy_rule", "nest_share",
         "alike_overlap", "position_split", "edge_weight",
         "fragments", "fragment_min_children", "fragment_min_overlap", "root_soup", "root_soup_min_children",
         "tol", "n_threads", "random_state",
@@ -536,6 +543,9 @@ class PartAnalyzer:
         if self.center_update not in ("adam", "median", "median_batch"):
             raise ConfigError(f"center_update must be 'adam', 'median' or 'median_batch', "
                               f"got {self.center_update!r}")
+        if self.input_clip is not None and not (isinstance(self.input_clip, (int, float))
+                                                and self.input_clip > 0):
+            raise ConfigError(f"input_clip must be None or > 0, got {self.input_clip!r}")
         if self.embedding_norm is not None and not (isinstance(self.embedding_norm, (int, float))
                                                     and self.embedding_norm > 0):
             raise ConfigError(f"embedding_norm must be None or > 0, got {self.embedding_norm!r}")
@@ -600,6 +610,8 @@ class PartAnalyzer:
         if not mean:
             return {k: torch.from_numpy(np.ascontiguousarray(rows[k])) for k in self.feature_groups_}
         sc = self.input_scale_
+        clip = getattr(self, "input_clip", None)
+        clip = None if clip is None else np.float32(clip)
         if inplace or idx is not None:
             out = {}
             for k in self.feature_groups_:
@@ -608,9 +620,14 @@ class PartAnalyzer:
                     r = np.array(r, dtype=np.float32, order="C")  # a copy
                 np.subtract(r, mean[k], out=r)
                 np.divide(r, sc[k], out=r)
+                if clip is not None:
+                    np.clip(r, -clip, clip, out=r)
                 out[k] = torch.from_numpy(r)
             return out
-        return {k: torch.from_numpy((rows[k] - mean[k]) / sc[k]) for k in self.feature_groups_}
+        if clip is None:
+            return {k: torch.from_numpy((rows[k] - mean[k]) / sc[k]) for k in self.feature_groups_}
+        return {k: torch.from_numpy(np.clip((rows[k] - mean[k]) / sc[k], -clip, clip))
+                for k in self.feature_groups_}
 
     @staticmethod
     def _rows(feats, idx):
