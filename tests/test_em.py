@@ -544,7 +544,7 @@ def test_clipped_standardised_inputs_by_hand(toy_fit, tmp_path):
     """input_clip clips the standardised inputs at ±c on both paths; None leaves them alone."""
     import copy
 
-    a, (feats, si, par, tg, typ) = toy_fit
+    a, (feats, *_) = toy_fit
     c = copy.copy(a)
     c.input_clip = 0.5
     f32 = {g: np.asarray(feats[g], np.float32) for g in feats}
