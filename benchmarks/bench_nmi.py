@@ -60,19 +60,12 @@ def dump_cell(ws_path: str, synth: str, n: int, epochs: int, seed: int, out_dir:
     cat, done = Path(ws_path).name, []
     for fi, test in enumerate(P.tag_folds(len(names), 3, seed)):
         path = Path(out_dir) / f"{cat}_{seed}_f{fi}.npz"
-        # the fold's test parts and training tags, exactly as nmi_experiment takes them
-        test_set = np.isin(data.tags, test)
-        idx = np.flatnonzero(test_set & (data.parent >= 0))
+        idx, tags, tnames = P.nmi_fold(data, test)  # exactly nmi_experiment's fold
         if path.is_file() or len(np.unique(data.tags[idx])) < 2:
             continue
-        train_tags = [t for t in range(len(names)) if t not in test]
-        remap = np.full(len(names) + 1, -1, np.int64)
-        remap[train_tags] = np.arange(len(train_tags))
-        tags = np.where(data.tags >= 0, remap[data.tags], -1)
-        tags[test_set] = -1
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            m = P._fit(data, tags, [names[t] for t in train_tags], cfg, seed)
+            m = P._fit(data, tags, tnames, cfg, seed)
         fx = m.transform({g: v[idx] for g, v in data.features.items()})
         tmp = path.with_name(path.stem + ".tmp.npz")
         np.savez_compressed(tmp, seed=seed, fold=fi, f=fx, x=P._x(data)[idx],

@@ -543,12 +543,10 @@ class PartAnalyzer:
         if self.center_update not in ("adam", "median", "median_batch"):
             raise ConfigError(f"center_update must be 'adam', 'median' or 'median_batch', "
                               f"got {self.center_update!r}")
-        if self.input_clip is not None and not (isinstance(self.input_clip, (int, float))
-                                                and self.input_clip > 0):
-            raise ConfigError(f"input_clip must be None or > 0, got {self.input_clip!r}")
-        if self.embedding_norm is not None and not (isinstance(self.embedding_norm, (int, float))
-                                                    and self.embedding_norm > 0):
-            raise ConfigError(f"embedding_norm must be None or > 0, got {self.embedding_norm!r}")
+        for k in ("input_clip", "embedding_norm"):
+            v = getattr(self, k)
+            if v is not None and not (isinstance(v, (int, float)) and v > 0):
+                raise ConfigError(f"{k} must be None or > 0, got {v!r}")
         if self.linear_skip is not None and not (isinstance(self.linear_skip, (int, float))
                                                  and not isinstance(self.linear_skip, bool)
                                                  and self.linear_skip > 0):

@@ -212,6 +212,21 @@ def tag_folds(n_tags: int, n_folds: int = 3, seed: int = 0) -> list[list[int]]:
     return [sorted(f) for f in merged]
 
 
+def nmi_fold(data, test):
+    """One fold of :func:`nmi_experiment`: ``(idx, tags, tag_names)``, the non-root nodes
+    tagged with a test tag, and the training tags (test tags removed, the others renumbered)
+    with their names, as the fold's fit sees them."""
+    names = list(data.tag_names)
+    test_set = np.isin(data.tags, test)
+    idx = np.flatnonzero(test_set & (data.parent >= 0))
+    train_tags = [t for t in range(len(names)) if t not in test]
+    remap = np.full(len(names) + 1, -1, np.int64)
+    remap[train_tags] = np.arange(len(train_tags))
+    tags = np.where(data.tags >= 0, remap[data.tags], -1)
+    tags[test_set] = -1
+    return idx, tags, [names[t] for t in train_tags]
+
+
 def nmi_experiment(data, config=None, seed: int = 0, n_folds: int = 3, rows=ROWS,
                    gt_label=None) -> dict:
     """NMI of k-means on the parts with test tags (Table ``tab:embedeva``), mean over folds.
@@ -228,18 +243,11 @@ def nmi_experiment(data, config=None, seed: int = 0, n_folds: int = 3, rows=ROWS
     scores = {r: [] for r in rows}
     gt_scores = {r: [] for r in rows}
     for fi, test in enumerate(folds):
-        test_set = np.isin(data.tags, test)
-        idx = np.flatnonzero(test_set & (data.parent >= 0))
+        idx, tags, tnames = nmi_fold(data, test)
         k = len(np.unique(data.tags[idx]))
         if k < 2:
             continue
         truth = data.tags[idx]
-        train_tags = [t for t in range(len(names)) if t not in test]
-        remap = np.full(len(names) + 1, -1, np.int64)
-        remap[train_tags] = np.arange(len(train_tags))
-        tags = np.where(data.tags >= 0, remap[data.tags], -1)
-        tags[test_set] = -1
-        tnames = [names[t] for t in train_tags]
 
         gt = None if gt_label is None else np.asarray(gt_label)[idx]
         gt_ok = None if gt is None else gt > 0
