@@ -35,6 +35,11 @@ seed (one dump directory per K), and ``restarts`` scores unsupervised criteria o
     done
     python benchmarks/bench_retake.py restarts --dumps D_f0 D_f1001 D_f1002 D_f1003 D_f1004 --out restarts.json
 
+Fits scored already (the rows of sweeps, the fits of ``compare``) are pooled by ``pool``, each
+category counted once however many fits it has (session 23):
+
+    python benchmarks/bench_retake.py pool --results sweep.json cmp.json --configs default clip2 --out pooled.json
+
 A variant's keys are ``PartAnalyzer`` attributes set before the outputs are taken again, and
 these experiments (not in the library):
 
@@ -329,6 +334,27 @@ def compare(configs: dict) -> dict:
     return {"fits": rows, "summary": summary}
 
 
+def pool_fits(results: list[Path], configs: list[str] | None = None) -> dict:
+    """Fits already scored, pooled: the rows of ``bench_analysis_sweep.py`` outputs (``rows``)
+    and of ``compare`` outputs (``fits``), one per fit, kept by configuration name (only those
+    in ``configs`` when given) and summarised by :func:`compare_summary`, so that a sweep's
+    cells and the restarts of split 0 count together, each category once (session 23)."""
+    rows = []
+    for path in results:
+        data = json.loads(Path(path).read_text())
+        for r in data.get("rows", data.get("fits", [])):
+            if configs and r["config"] not in configs:
+                continue
+            rows.append({"config": r["config"], "category": r["category"], "seed": r["seed"],
+                         "source": Path(path).name, **{k: r[k] for k in KEYS}})
+    summary = compare_summary(rows)
+    for name, e in summary.items():
+        print(f"{name}: right parents {e['mean']['parents']:.4f}, node accuracy {e['mean']['node']:.4f}, "
+              f"purity {e['mean']['purity']:.4f}, never-named {e['mean']['never_named']:.4f}  "
+              + " ".join(f"{c} {v['parents']:.3f} ({v['fits']})" for c, v in e["categories"].items()), flush=True)
+    return {"fits": rows, "summary": summary}
+
+
 def restarts(dumps: list[Path]) -> dict:
     """Each criterion of :func:`fit_criteria` against the fits' right parents, over the
     restarts of a cell (one dump directory per ``--fit-seed``): Spearman's rho per category,
@@ -421,6 +447,11 @@ def main(argv=None) -> int:
     c.add_argument("--configs", required=True,
                    help='JSON {name: [dump directories]}, e.g. {"before": ["D_old"], "after": ["D_new"]}')
     c.add_argument("--out", type=Path, required=True)
+    q = sub.add_parser("pool", help="scored fits of sweeps and compares, pooled per configuration")
+    q.add_argument("--results", type=Path, nargs="+", required=True,
+                   help="bench_analysis_sweep.py and bench_retake.py compare outputs (JSON)")
+    q.add_argument("--configs", nargs="+", default=None, help="the configurations kept (default: all)")
+    q.add_argument("--out", type=Path, required=True)
     a = ap.parse_args(argv)
     if a.step == "dump":
         cats = cell_workspaces(a)
@@ -440,6 +471,8 @@ def main(argv=None) -> int:
         res = restarts(a.dumps)
     elif a.step == "compare":
         res = compare(json.loads(a.configs))
+    elif a.step == "pool":
+        res = pool_fits(a.results, a.configs)
     else:
         res = {"variants": score(a.dump, json.loads(a.variants))}
     atomic_write_json(a.out, {"command": " ".join(["benchmarks/bench_retake.py", *sys.argv[1:]]),

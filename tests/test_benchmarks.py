@@ -66,3 +66,29 @@ def test_compare_summary_weighs_each_category_once():
                                            "purity": 0.5, "never_named": 1.0}
     assert s["a"]["mean"]["parents"] == pytest.approx(0.7)  # (0.4 + 1.0) / 2, not 2.2 / 4
     assert list(s) == ["a", "b"] and s["b"]["mean"]["parents"] == 0.5
+
+
+def test_pool_fits_counts_sweep_rows_and_compare_fits_together(tmp_path):
+    import json
+
+    import bench_retake as retake
+
+    def row(cfg, cat, seed, parents, node=0.5):
+        return {"config": cfg, "category": cat, "seed": seed, "parents": parents, "node": node,
+                "purity": 0.75, "never_named": 0.0, "x": 0.9}
+
+    sweep = tmp_path / "sweep.json"
+    sweep.write_text(json.dumps({"rows": [row("default", "bus", 1, 0.6), row("clip3", "bus", 1, 0.0),
+                                          row("default", "car", 1, 1.0, node=0.25)]}))
+    cmp = tmp_path / "cmp.json"
+    cmp.write_text(json.dumps({"fits": [row("default", "bus", 0, 0.8), row("default", "bus", 0, 1.0)]}))
+    out = retake.pool_fits([sweep, cmp], configs=["default"])
+    assert [(r["source"], r["category"], r["parents"]) for r in out["fits"]] == [
+        ("sweep.json", "bus", 0.6), ("sweep.json", "car", 1.0), ("cmp.json", "bus", 0.8), ("cmp.json", "bus", 1.0)]
+    s = out["summary"]
+    assert list(s) == ["default"]  # clip3 left out
+    assert s["default"]["categories"]["bus"]["fits"] == 3
+    assert s["default"]["categories"]["bus"]["parents"] == pytest.approx(0.8)
+    assert s["default"]["mean"]["parents"] == pytest.approx(0.9)  # (0.8 + 1.0) / 2
+    assert s["default"]["mean"]["node"] == pytest.approx(0.375)
+    assert "x" not in out["fits"][0]
