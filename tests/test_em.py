@@ -568,6 +568,38 @@ def test_clipped_standardised_inputs_by_hand(toy_fit, tmp_path):
         PartAnalyzer(input_clip=-1.0)._check_params()
 
 
+def test_match_min_share_is_validated_saved_and_used_by_the_naming(toy_fit, tmp_path):
+    """match_min_share reaches build_hierarchy through take_hierarchy, survives save/load (a
+    model saved before it loads as None) and is checked like the other shares."""
+    import copy
+    import json
+
+    from partminer.analysis.training import take_hierarchy
+    from partminer.errors import ConfigError
+
+    a, (feats, si, par, tg, _) = toy_fit
+    assert a.n_fragments_ == 0  # take_hierarchy sees every node, as fit did
+    # 20 wheel-cluster parts wrongly tagged "body": wheel is 74 of the cluster's 94 tags
+    wheel_k = next(k for k, t in a.tag_map_.items() if t == "wheel")
+    tg2 = tg.copy()
+    tg2[np.flatnonzero((a.labels_cluster_ == wheel_k) & (tg < 0))[:20]] = list(a.tag_names_).index("body")
+    b, c = copy.copy(a), copy.copy(a)
+    take_hierarchy(b, tg2, par, si, feats.get("com"))
+    c.match_min_share = 0.9
+    take_hierarchy(c, tg2, par, si, feats.get("com"))
+    assert b.tag_map_ == a.tag_map_  # the paper's naming keeps wheel
+    assert c.tag_map_ == {k: t for k, t in a.tag_map_.items() if t != "wheel"}
+    assert "wheel" not in c.hierarchy_.labels and f"cluster_{wheel_k}" in c.hierarchy_.labels
+    c.save(tmp_path / "m")
+    assert PartAnalyzer.load(tmp_path / "m").match_min_share == 0.9
+    meta = json.loads((tmp_path / "m" / "model.json").read_text())
+    del meta["config"]["match_min_share"]
+    (tmp_path / "m" / "model.json").write_text(json.dumps(meta))
+    assert PartAnalyzer.load(tmp_path / "m").match_min_share is None
+    with pytest.raises(ConfigError, match="match_min_share"):
+        PartAnalyzer(match_min_share=1.5)._check_params()
+
+
 def test_chunked_column_mean_std_equals_numpy():
     from partminer.analysis.em import _column_mean_std
 

@@ -80,6 +80,55 @@ def test_assign_tags_equals_brute_force(seed):
     assert all(c[t, k] > 0 for k, t in got.items())
 
 
+@pytest.mark.parametrize("seed", range(6))
+def test_assign_tags_min_share_equals_brute_force_over_admissible_pairs(seed):
+    rng = np.random.default_rng(100 + seed)
+    T, K = 3, 5
+    c = rng.integers(0, 10, (T, K))
+    c[rng.random((T, K)) < 0.3] = 0
+    share = 0.3
+    ok = c >= share * c.sum(axis=0)  # naive: tag t is >= 30% of cluster k's tags
+    got = assign_tags(c, min_share=share)
+
+    def total(perm):
+        return sum(c[t, k] for t, k in enumerate(perm) if ok[t, k])
+
+    best = max(total(perm) for perm in itertools.permutations(range(K), T))
+    assert sum(c[t, k] for k, t in got.items()) == best
+    assert all(ok[t, k] and c[t, k] > 0 for k, t in got.items())
+    assert len(set(got.values())) == len(got)
+
+
+def test_assign_tags_min_share_leaves_a_stray_tag_unmatched():
+    # cluster 0: 98 wheel tags; cluster 1: 60 wheel tags and 3 (wrong) seat tags; cluster 2:
+    # 50 seats and 73 gas tanks. gastank takes cluster 2, so the paper's assignment gives seat
+    # the second wheel cluster for its 3 tags
+    c = np.array([[98, 60, 0],    # wheel
+                  [0, 3, 50],     # seat
+                  [0, 0, 73]])    # gastank
+    assert assign_tags(c) == {0: 0, 1: 1, 2: 2}
+    # seat is 5% of cluster 1's tags and 41% of cluster 2's (taken): it stays unmatched
+    assert assign_tags(c, min_share=0.25) == {0: 0, 2: 2}
+    assert assign_tags(c, min_share=0.04) == {0: 0, 1: 1, 2: 2}
+    # the same through build_hierarchy: the second wheel cluster is no longer named seat, and
+    # merge_tagged folds it into wheel
+    node_cluster = np.repeat([0, 1, 2], [120, 70, 140])
+    node_tag = np.full(len(node_cluster), -1)
+    pos = 0
+    for k, n_k in enumerate([120, 70, 140]):
+        rows = np.arange(pos, pos + n_k)
+        fill = np.repeat(np.arange(3), c[:, k])
+        node_tag[rows[:len(fill)]] = fill
+        pos += n_k
+    M = np.full((4, 4), 1e-6)
+    M[0, 1:] = 1.0
+    h, c2l, tmap = build_hierarchy(M, node_cluster, node_tag, ["wheel", "seat", "gastank"],
+                                   merge_tagged=True, match_min_share=0.25)
+    assert tmap == {0: "wheel", 2: "gastank"}
+    assert h.labels == ["root", "wheel", "gastank"]
+    np.testing.assert_array_equal(c2l, [1, 1, 2])
+
+
 def test_build_hierarchy_names_prunes_and_parents():
     # clusters: 0 body, 1 wheel, 2 spoiler (untagged), 3 empty; labels = cluster + 1
     M = np.full((5, 5), 1e-6)

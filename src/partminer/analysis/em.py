@@ -240,6 +240,11 @@ class PartAnalyzer:
         45 fits (nine categories, five restarts): right parents 0.803 -> 0.829, purity 0.720
         -> 0.743, labeling 0.840 -> 0.824; the 27 cells of the sweeps: right parents 0.848 ->
         0.857, labeling 0.809 -> 0.786 (docs/analysis.md, "A tag's rare strays kept apart").
+    match_min_share : float or None
+        Beyond the paper (session 23; None = the paper): a tag is matched only to a cluster of
+        whose input tags it is at least this share, so that a tag whose own clusters went to
+        other tags does not name a free cluster of another part that holds one or two of its
+        wrong tags (:func:`~partminer.analysis.hierarchy.assign_tags`).
     embedding_norm : float or None
         Beyond the paper (default None = the paper's plain last layer): every f(x) is scaled to
         this Euclidean norm, so Ed can no longer satisfy its margin by inflating the embedding.
@@ -410,6 +415,7 @@ class PartAnalyzer:
         d_margin: str = "fixed",
         merge_tagged: bool = True,
         merge_min_rate: float | None = MERGE_MIN_RATE,
+        match_min_share: float | None = None,
         embedding_norm: float | None = None,
         linear_skip: float | None = 1.0,
         skip_trainable: bool = True,
@@ -466,6 +472,7 @@ class PartAnalyzer:
         self.d_margin = d_margin
         self.merge_tagged = merge_tagged
         self.merge_min_rate = merge_min_rate
+        self.match_min_share = match_min_share
         self.embedding_norm = embedding_norm
         self.linear_skip = linear_skip
         self.skip_trainable = skip_trainable
@@ -498,7 +505,7 @@ class PartAnalyzer:
         "n_sweeps", "eta", "eps", "batch_shapes", "n_pairs", "max_d_pairs", "n_epochs",
         "learning_rate", "center_learning_rate", "m_steps", "warmup_steps", "init_centers",
         "near_groups", "seed_power", "seed_inner_share", "tag_clamp", "d_weight", "center_update", "s_balance", "s_mix", "d_lineage",
-        "d_sibling_leaves", "d_sampling", "d_margin", "merge_tagged", "merge_min_rate", "embedding_norm",
+        "d_sibling_leaves", "d_sampling", "d_margin", "merge_tagged", "merge_min_rate", "match_min_share", "embedding_norm",
         "linear_skip", "skip_trainable", "skip_init", "standardize", "input_clip", "root_weight", "hierarchy_rule", "nest_share",
         "alike_overlap", "position_split", "edge_weight",
         "fragments", "fragment_min_children", "fragment_min_overlap", "root_soup", "root_soup_min_children",
@@ -571,7 +578,7 @@ class PartAnalyzer:
         if self.hierarchy_rule not in ("paper", "conditional"):
             raise ConfigError(f"hierarchy_rule must be 'paper' or 'conditional', "
                               f"got {self.hierarchy_rule!r}")
-        for name in ("nest_share", "alike_overlap", "merge_min_rate", "position_split"):
+        for name in ("nest_share", "alike_overlap", "merge_min_rate", "match_min_share", "position_split"):
             v = getattr(self, name)  # the post-fit rules' shares
             if not (v is None or (isinstance(v, (int, float, np.floating)) and 0 <= v <= 1)):
                 raise ConfigError(f"{name} must be None or a number in [0, 1], got {v!r}")

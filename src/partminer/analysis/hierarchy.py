@@ -438,25 +438,34 @@ def hierarchy_parent_conditional_naive(label, parent, shape_index, n_labels,
     return directed_mst(W, root=0), ConditionalStatistics(C, N, groups, inner, held_by, n_shapes)
 
 
-def assign_tags(counts) -> dict[int, int]:
+def assign_tags(counts, min_share: float | None = None) -> dict[int, int]:
     """Tags <-> clusters by linear assignment (Sec. 4.3).
 
     Parameters
     ----------
     counts : (T, K) int
         ``counts[t, k]``: input parts tagged ``t`` whose label is cluster ``k``.
+    min_share : float or None
+        Beyond the paper (session 23): tag ``t`` may be matched to cluster ``k`` only if ``t``
+        is at least this share of ``k``'s input tags, ``counts[t, k] >= min_share *
+        counts[:, k].sum()``; the assignment is taken over the admissible pairs only. Without
+        it a tag whose own clusters are all taken goes to whatever free cluster holds one or
+        two of its (wrong) tags: a cluster of 3,261 motorbike wheels with 98 ``wheel`` tags
+        and 3 ``seat`` tags was named ``seat``. None: every pair admissible (the paper).
 
     Returns
     -------
     dict cluster -> tag
-        One-to-one, maximising the number of agreeing input tags; pairs with zero agreement are
-        left unmatched (such clusters get ``cluster_N`` names).
+        One-to-one, maximising the number of agreeing input tags; pairs with zero agreement
+        (or not admissible) are left unmatched (such clusters get ``cluster_N`` names).
     """
     from scipy.optimize import linear_sum_assignment
 
     c = np.asarray(counts, dtype=np.float64)
     if c.size == 0:
         return {}
+    if min_share is not None:
+        c = np.where(c >= float(min_share) * c.sum(axis=0, keepdims=True), c, 0.0)
     rows, cols = linear_sum_assignment(c, maximize=True)
     return {int(k): int(t) for t, k in zip(rows, cols) if c[t, k] > 0}
 
@@ -485,7 +494,7 @@ def _same_kind(k, j, stats, sizes) -> bool:
 def build_hierarchy(M, node_cluster, node_tag, tag_names, min_parts: int = 1,
                     root_weight: float = 1.0, merge_tagged: bool = False, m_bar=None,
                     rule: str = "paper", node_parent=None, node_shape=None, tree_exclude=None,
-                    merge_min_rate: float | None = None):
+                    merge_min_rate: float | None = None, match_min_share: float | None = None):
     """The outputs of Sec. 4.3 from a fitted model.
 
     Parameters
@@ -516,6 +525,9 @@ def build_hierarchy(M, node_cluster, node_tag, tag_names, min_parts: int = 1,
         (bus body groups named ``wheel``) are a majority of its few tags, but a far smaller
         share of its nodes than the tag's own cluster has (:data:`MERGE_MIN_RATE`, the
         estimator's default).
+    match_min_share : float or None
+        A tag is matched only to a cluster of whose input tags it is at least this share
+        (:func:`assign_tags`; None: any cluster, the paper).
     m_bar : (D+1, D+1) float, optional
         Sufficient statistics of M (Eq. ``eqn:updatecm_minibatch``); needed for merging (when
         absent, ``M`` scaled by the cluster sizes stands in).
@@ -548,7 +560,7 @@ def build_hierarchy(M, node_cluster, node_tag, tag_names, min_parts: int = 1,
     T = len(tag_names)
     m = nr & (node_tag >= 0)
     counts = count_pairs(node_tag[m], node_cluster[m], T, D)
-    tmap = assign_tags(counts[:, used])
+    tmap = assign_tags(counts[:, used], match_min_share)
     tag_map = {int(used[k]): tag_names[t] for k, t in tmap.items()}
     merged: dict[int, int] = {}  # cluster -> the matched cluster it joins
     if m_bar is None:

@@ -81,6 +81,8 @@ def load_analyzer(cls, folder: str | Path):
     config.setdefault("root_soup", "keep")
     # and before session 18 merged a tag's clusters whatever their tag rates
     config.setdefault("merge_min_rate", None)
+    # and before session 23 matched a tag to any cluster holding one of its tags
+    config.setdefault("match_min_share", None)
     # and before session 19 took every node with enough leaf children for an exploded part
     config.setdefault("fragment_min_overlap", None)
     model = cls(**config)

@@ -379,6 +379,7 @@ def take_hierarchy(model, tg, par, si, com=None) -> None:
         model.M_, model.labels_cluster_, tg, model.tag_names_, root_weight=model.root_weight,
         merge_tagged=model.merge_tagged, m_bar=m_bar, rule=model.hierarchy_rule,
         merge_min_rate=getattr(model, "merge_min_rate", None),  # absent from models pickled before session 18
+        match_min_share=getattr(model, "match_min_share", None),  # and before session 23
         node_parent=par, node_shape=si, tree_exclude=soup)
     model.nest_outer_ = None
     model.folded_labels_ = {}
