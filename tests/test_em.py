@@ -584,6 +584,7 @@ def test_match_min_share_is_validated_saved_and_used_by_the_naming(toy_fit, tmp_
     tg2 = tg.copy()
     tg2[np.flatnonzero((a.labels_cluster_ == wheel_k) & (tg < 0))[:20]] = list(a.tag_names_).index("body")
     b, c = copy.copy(a), copy.copy(a)
+    b.match_min_share = None
     take_hierarchy(b, tg2, par, si, feats.get("com"))
     c.match_min_share = 0.9
     take_hierarchy(c, tg2, par, si, feats.get("com"))

@@ -238,7 +238,12 @@ def test_cli_analyze_hierarchy(toy_workspace):
     assert r.exit_code == 0, r.output
     cfg = json.loads(rec.read_text())["config"]
     assert cfg["merge_min_rate"] is None and cfg["merge_tagged"] is True
-    assert cfg["fragment_min_overlap"] == 1.5
+    assert cfg["fragment_min_overlap"] == 1.5 and cfg["match_min_share"] == 0.25
+    r = CliRunner().invoke(app, ["analyze", str(toy_workspace), "--epochs", "1", "--clusters", "3",
+                                 "--match-any-share"])
+    assert r.exit_code == 0, r.output
+    cfg = json.loads(rec.read_text())["config"]
+    assert cfg["match_min_share"] is None and cfg["merge_min_rate"] == 0.2
     r = CliRunner().invoke(app, ["analyze", str(toy_workspace), "--epochs", "1", "--clusters", "3",
                                  "--fragments-by-count"])
     assert r.exit_code == 0, r.output

@@ -285,6 +285,12 @@ def analyze_cmd(
         help="Keep a tagged label whole even when its tags all sit in one of two places; by "
              "default the untagged place splits off as <label>_twin (taillights that look "
              "like headlights). --paper-tree implies it."),
+    match_any_share: bool = typer.Option(
+        False, "--match-any-share",
+        help="Let a tag name any cluster that holds one of its input tags, as the paper's "
+             "linear assignment does (and before session 23); by default a tag names only a "
+             f"cluster of whose input tags it is at least {_ANALYSIS.match_min_share:g} "
+             "(a few wrong tags do not name a cluster of another part)."),
     fragments_by_count: bool = typer.Option(
         False, "--fragments-by-count",
         help=f"Take every node with {_ANALYSIS.fragment_min_children} or more children, all "
@@ -331,6 +337,8 @@ def analyze_cmd(
             cfg = cfg.replace(position_split=None)
         if merge_any_rate:
             cfg = cfg.replace(merge_min_rate=None)
+        if match_any_share:
+            cfg = cfg.replace(match_min_share=None)
         if fragments_by_count:
             cfg = cfg.replace(fragment_min_overlap=None)
         model = run_analysis(workspace, cfg, seed=seed, epochs=epochs, clusters=clusters_v,

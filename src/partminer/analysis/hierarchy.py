@@ -470,6 +470,10 @@ def assign_tags(counts, min_share: float | None = None) -> dict[int, int]:
     return {int(k): int(t) for t, k in zip(rows, cols) if c[t, k] > 0}
 
 
+#: the naming's share guard (default of ``PartAnalyzer(match_min_share=...)``; session 23): a
+#: tag is matched only to a cluster of whose input tags it is at least this share
+MATCH_MIN_SHARE = 0.25
+
 #: merge_tagged's rate guard (default of ``build_hierarchy(merge_min_rate=...)`` and
 #: ``PartAnalyzer(merge_min_rate=...)``; session 18): a cluster joins tag t's label only if its
 #: share of t-tagged nodes is at least this times the share in the cluster matched to t
