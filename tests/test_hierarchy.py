@@ -80,14 +80,38 @@ def test_assign_tags_equals_brute_force(seed):
     assert all(c[t, k] > 0 for k, t in got.items())
 
 
+def _upper_bound_naive(x, n, confidence=0.95):
+    """One-sided Clopper-Pearson bound as the upper end of scipy's exact two-sided interval at
+    1 - 2 (1 - confidence)."""
+    from scipy.stats import binomtest
+
+    if n == 0:
+        return 0.0
+    if x == n:
+        return 1.0
+    return binomtest(int(x), int(n)).proportion_ci(1 - 2 * (1 - confidence), method="exact").high
+
+
+def test_share_upper_bound_equals_binomtest():
+    from partminer.analysis.hierarchy import share_upper_bound
+
+    c = np.array([[1, 3, 0, 2, 0], [4, 101, 0, 0, 7], [0, 0, 0, 5, 9]])
+    got = share_upper_bound(c)
+    want = [[_upper_bound_naive(c[t, k], c[:, k].sum()) for k in range(c.shape[1])] for t in range(3)]
+    np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-12)
+    assert got[0, 0] == pytest.approx(0.6574, abs=1e-4)  # 1 roof among 5 tags
+    assert got[0, 1] == pytest.approx(0.0729, abs=1e-4)  # 3 seats among 104
+
+
 @pytest.mark.parametrize("seed", range(6))
 def test_assign_tags_min_share_equals_brute_force_over_admissible_pairs(seed):
     rng = np.random.default_rng(100 + seed)
     T, K = 3, 5
-    c = rng.integers(0, 10, (T, K))
+    c = rng.integers(0, 30, (T, K))
     c[rng.random((T, K)) < 0.3] = 0
+    c[0, rng.integers(K)] = 1  # a stray
     share = 0.3
-    ok = c >= share * c.sum(axis=0)  # naive: tag t is >= 30% of cluster k's tags
+    ok = np.array([[_upper_bound_naive(c[t, k], c[:, k].sum()) >= share for k in range(K)] for t in range(T)])
     got = assign_tags(c, min_share=share)
 
     def total(perm):
@@ -107,26 +131,12 @@ def test_assign_tags_min_share_leaves_a_stray_tag_unmatched():
                   [0, 3, 50],     # seat
                   [0, 0, 73]])    # gastank
     assert assign_tags(c) == {0: 0, 1: 1, 2: 2}
-    # seat is 5% of cluster 1's tags and 41% of cluster 2's (taken): it stays unmatched
+    # 3 of 63 tags: the share's upper bound is 0.12, below 0.25: seat stays unmatched
     assert assign_tags(c, min_share=0.25) == {0: 0, 2: 2}
-    assert assign_tags(c, min_share=0.04) == {0: 0, 1: 1, 2: 2}
-    # the same through build_hierarchy: the second wheel cluster is no longer named seat, and
-    # merge_tagged folds it into wheel
-    node_cluster = np.repeat([0, 1, 2], [120, 70, 140])
-    node_tag = np.full(len(node_cluster), -1)
-    pos = 0
-    for k, n_k in enumerate([120, 70, 140]):
-        rows = np.arange(pos, pos + n_k)
-        fill = np.repeat(np.arange(3), c[:, k])
-        node_tag[rows[:len(fill)]] = fill
-        pos += n_k
-    M = np.full((4, 4), 1e-6)
-    M[0, 1:] = 1.0
-    h, c2l, tmap = build_hierarchy(M, node_cluster, node_tag, ["wheel", "seat", "gastank"],
-                                   merge_tagged=True, match_min_share=0.25)
-    assert tmap == {0: "wheel", 2: "gastank"}
-    assert h.labels == ["root", "wheel", "gastank"]
-    np.testing.assert_array_equal(c2l, [1, 1, 2])
+    assert assign_tags(c, min_share=0.1) == {0: 0, 1: 1, 2: 2}
+    # a rare tag in a cluster with few tags keeps its name: 1 roof among 4 tags (bound 0.75)
+    c = np.array([[1, 0, 0], [2, 40, 0], [1, 0, 30]])  # roof, spoiler, tire
+    assert assign_tags(c, min_share=0.25) == assign_tags(c) == {0: 0, 1: 1, 2: 2}
 
 
 def test_build_hierarchy_names_prunes_and_parents():

@@ -288,9 +288,9 @@ def analyze_cmd(
     match_any_share: bool = typer.Option(
         False, "--match-any-share",
         help="Let a tag name any cluster that holds one of its input tags, as the paper's "
-             "linear assignment does (and before session 23); by default a tag names only a "
-             f"cluster of whose input tags it is at least {_ANALYSIS.match_min_share:g} "
-             "(a few wrong tags do not name a cluster of another part)."),
+             "linear assignment does (and before session 23); by default a tag does not name a "
+             f"cluster whose input tags show it below {_ANALYSIS.match_min_share:g} of them "
+             "(95% upper bound: a few wrong tags do not name a cluster of another part)."),
     fragments_by_count: bool = typer.Option(
         False, "--fragments-by-count",
         help=f"Take every node with {_ANALYSIS.fragment_min_children} or more children, all "

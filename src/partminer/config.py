@@ -370,8 +370,9 @@ class AnalysisConfig(StageConfig):
     #: t's label only if its share of t-tagged nodes is at least this times the share in t's
     #: own cluster (None = no check)
     merge_min_rate: Any = 0.2
-    #: beyond the paper (default since session 23): a tag is matched only to a cluster of whose
-    #: input tags it is at least this share (None = any cluster with one of its tags, the paper)
+    #: beyond the paper (default since session 23): a tag is not matched to a cluster whose
+    #: input tags show (95% upper bound) that it is less than this share of them (None = any
+    #: cluster with one of its tags, the paper)
     match_min_share: Any = 0.25
     #: beyond the paper: f(x) scaled to this Euclidean norm (None = the paper's plain last layer)
     embedding_norm: Any = None

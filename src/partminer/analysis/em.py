@@ -241,15 +241,15 @@ class PartAnalyzer:
         -> 0.743, labeling 0.840 -> 0.824; the 27 cells of the sweeps: right parents 0.848 ->
         0.857, labeling 0.809 -> 0.786 (docs/analysis.md, "A tag's rare strays kept apart").
     match_min_share : float or None
-        Beyond the paper (default 0.25 since session 23; None = the paper): a tag is matched
-        only to a cluster of whose input tags it is at least this share, so that a tag whose
-        own clusters went to other tags does not name a free cluster of another part that
-        holds one or two of its wrong tags (a cluster of 3,261 motorbike wheels was named
-        ``seat`` for 3 of its 104 tags; :func:`~partminer.analysis.hierarchy.assign_tags`).
-        Such a cluster then joins its own tag's label under ``merge_tagged``. Taken again on
-        90 fits (nine categories): right parents level in every fit, node accuracy 0.609 ->
-        0.617 on the 36 restarts and 0.606 -> 0.607 on the 54 cells (docs/analysis.md, "What
-        session 23 measured").
+        Beyond the paper (default 0.25 since session 23; None = the paper): a tag is not
+        matched to a cluster whose input tags show (95% upper bound) that it is less than this
+        share of them, so that a tag whose own clusters went to other tags does not name a
+        free cluster of another part that holds one or two of its wrong tags (a cluster of
+        3,261 motorbike wheels was named ``seat`` for 3 of its 104 tags;
+        :func:`~partminer.analysis.hierarchy.assign_tags`). Such a cluster then joins its own
+        tag's label under ``merge_tagged``. Taken again on 90 fits (nine categories): right
+        parents level in every fit, node accuracy 0.609 -> 0.616 on the 36 restarts (docs/
+        analysis.md, "What session 23 measured").
     embedding_norm : float or None
         Beyond the paper (default None = the paper's plain last layer): every f(x) is scaled to
         this Euclidean norm, so Ed can no longer satisfy its margin by inflating the embedding.

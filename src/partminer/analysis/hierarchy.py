@@ -438,6 +438,25 @@ def hierarchy_parent_conditional_naive(label, parent, shape_index, n_labels,
     return directed_mst(W, root=0), ConditionalStatistics(C, N, groups, inner, held_by, n_shapes)
 
 
+#: the confidence of :func:`share_upper_bound` (one-sided)
+MATCH_CONFIDENCE = 0.95
+
+
+def share_upper_bound(counts, confidence: float = MATCH_CONFIDENCE) -> np.ndarray:
+    """(T, K): the one-sided Clopper-Pearson upper bound, at ``confidence``, of the share of
+    tag ``t`` among cluster ``k``'s tags, from ``counts[t, k]`` of ``counts[:, k].sum()``
+    (1 where the tag is all of them; 0 where the cluster has no tags)."""
+    from scipy.stats import beta
+
+    c = np.asarray(counts, dtype=np.float64)
+    n = np.broadcast_to(c.sum(axis=0, keepdims=True), c.shape)
+    out = np.ones_like(c)
+    part = c < n
+    out[part] = beta.ppf(confidence, c[part] + 1.0, n[part] - c[part])
+    out[n == 0] = 0.0
+    return out
+
+
 def assign_tags(counts, min_share: float | None = None) -> dict[int, int]:
     """Tags <-> clusters by linear assignment (Sec. 4.3).
 
@@ -446,12 +465,15 @@ def assign_tags(counts, min_share: float | None = None) -> dict[int, int]:
     counts : (T, K) int
         ``counts[t, k]``: input parts tagged ``t`` whose label is cluster ``k``.
     min_share : float or None
-        Beyond the paper (session 23): tag ``t`` may be matched to cluster ``k`` only if ``t``
-        is at least this share of ``k``'s input tags, ``counts[t, k] >= min_share *
-        counts[:, k].sum()``; the assignment is taken over the admissible pairs only. Without
-        it a tag whose own clusters are all taken goes to whatever free cluster holds one or
-        two of its (wrong) tags: a cluster of 3,261 motorbike wheels with 98 ``wheel`` tags
-        and 3 ``seat`` tags was named ``seat``. None: every pair admissible (the paper).
+        Beyond the paper (session 23): tag ``t`` may be matched to cluster ``k`` unless the
+        input tags show, with confidence :data:`MATCH_CONFIDENCE`, that ``t`` is less than this
+        share of ``k``'s tags: the one-sided Clopper-Pearson upper bound of the share, from
+        ``counts[t, k]`` of ``counts[:, k].sum()`` tags, must reach ``min_share``. The
+        assignment is taken over the admissible pairs only. Without it a tag whose own
+        clusters are all taken goes to whatever free cluster holds one or two of its (wrong)
+        tags: a cluster of 3,261 motorbike wheels with 98 ``wheel`` tags and 3 ``seat`` tags
+        (bound 0.07) was named ``seat``. A cluster with few tags keeps a rare tag's name (1
+        ``roof`` among 5 tags: bound 0.66). None: every pair admissible (the paper).
 
     Returns
     -------
@@ -465,13 +487,13 @@ def assign_tags(counts, min_share: float | None = None) -> dict[int, int]:
     if c.size == 0:
         return {}
     if min_share is not None:
-        c = np.where(c >= float(min_share) * c.sum(axis=0, keepdims=True), c, 0.0)
+        c = np.where(share_upper_bound(c) >= float(min_share), c, 0.0)
     rows, cols = linear_sum_assignment(c, maximize=True)
     return {int(k): int(t) for t, k in zip(rows, cols) if c[t, k] > 0}
 
 
 #: the naming's share guard (default of ``PartAnalyzer(match_min_share=...)``; session 23): a
-#: tag is matched only to a cluster of whose input tags it is at least this share
+#: tag is not matched to a cluster whose tags show it below this share (:func:`assign_tags`)
 MATCH_MIN_SHARE = 0.25
 
 #: merge_tagged's rate guard (default of ``build_hierarchy(merge_min_rate=...)`` and
@@ -530,7 +552,7 @@ def build_hierarchy(M, node_cluster, node_tag, tag_names, min_parts: int = 1,
         share of its nodes than the tag's own cluster has (:data:`MERGE_MIN_RATE`, the
         estimator's default).
     match_min_share : float or None
-        A tag is matched only to a cluster of whose input tags it is at least this share
+        A tag is not matched to a cluster whose input tags show it below this share of them
         (:func:`assign_tags`; None: any cluster, the paper).
     m_bar : (D+1, D+1) float, optional
         Sufficient statistics of M (Eq. ``eqn:updatecm_minibatch``); needed for merging (when
