@@ -44,6 +44,8 @@ A variant's keys are ``PartAnalyzer`` attributes set before the outputs are take
 these experiments (not in the library):
 
 * ``_share_prior``: the conditional tree's prior ``hierarchy.SHARE_PRIOR`` (parts per shape);
+* ``_twin_p_value``: the position split's binomial threshold ``placement.TWIN_P_VALUE``
+  (session 23);
 * ``_match_tree_nodes``: the evaluation matches learned to ground-truth labels on the nodes
   that the tree counts only (fragments and root soups left out of the matching);
 * ``_profile_split``: split a label by what its nodes hold (session 14, not adopted): its inner
@@ -172,6 +174,13 @@ def retake(cell: dict, variant: dict):
             setattr(m, k, v)
     old_prior = H.SHARE_PRIOR
     H.SHARE_PRIOR = float(variant.get("_share_prior", old_prior))
+    import partminer.analysis.placement as PL
+
+    old_split_defaults = PL.position_splits.__defaults__
+    if "_twin_p_value" in variant:  # position_splits(p_value=...): the 2nd of its defaults
+        defaults = list(old_split_defaults)
+        defaults[1] = float(variant["_twin_p_value"])
+        PL.position_splits.__defaults__ = tuple(defaults)
     try:
         frag = m._fragments(par, d.features)
         keep = np.flatnonzero(~frag)
@@ -201,6 +210,7 @@ def retake(cell: dict, variant: dict):
                 m.labels_ = new
     finally:
         H.SHARE_PRIOR = old_prior
+        PL.position_splits.__defaults__ = old_split_defaults
     gt_label, gt_h = cell["gt"]
     if variant.get("_match_tree_nodes"):
         gt_label = np.where(excl, 0, gt_label)
