@@ -172,15 +172,11 @@ def retake(cell: dict, variant: dict):
     for k, v in variant.items():
         if not k.startswith("_"):
             setattr(m, k, v)
-    old_prior = H.SHARE_PRIOR
-    H.SHARE_PRIOR = float(variant.get("_share_prior", old_prior))
     import partminer.analysis.placement as PL
 
-    old_split_defaults = PL.position_splits.__defaults__
-    if "_twin_p_value" in variant:  # position_splits(p_value=...): the 2nd of its defaults
-        defaults = list(old_split_defaults)
-        defaults[1] = float(variant["_twin_p_value"])
-        PL.position_splits.__defaults__ = tuple(defaults)
+    old_prior, old_p = H.SHARE_PRIOR, PL.TWIN_P_VALUE
+    H.SHARE_PRIOR = float(variant.get("_share_prior", old_prior))
+    PL.TWIN_P_VALUE = float(variant.get("_twin_p_value", old_p))
     try:
         frag = m._fragments(par, d.features)
         keep = np.flatnonzero(~frag)
@@ -209,8 +205,7 @@ def retake(cell: dict, variant: dict):
                     names, tree, np.concatenate([m.hierarchy_.cluster, np.full(len(splits), -1)]))
                 m.labels_ = new
     finally:
-        H.SHARE_PRIOR = old_prior
-        PL.position_splits.__defaults__ = old_split_defaults
+        H.SHARE_PRIOR, PL.TWIN_P_VALUE = old_prior, old_p
     gt_label, gt_h = cell["gt"]
     if variant.get("_match_tree_nodes"):
         gt_label = np.where(excl, 0, gt_label)
@@ -327,6 +322,17 @@ def compare_summary(rows: list[dict]) -> dict:
     return out
 
 
+def print_summary(summary: dict) -> dict:
+    """One line per configuration of a :func:`compare_summary` (means, then right parents and
+    fits per category); returns ``summary``."""
+    for name, e in summary.items():
+        mean = e["mean"]
+        print(f"{name}: right parents {mean['parents']:.4f}, node accuracy {mean['node']:.4f}, "
+              f"purity {mean['purity']:.4f}, never-named {mean['never_named']:.4f}  "
+              + " ".join(f"{c} {v['parents']:.3f} ({v['fits']})" for c, v in e["categories"].items()), flush=True)
+    return summary
+
+
 def compare(configs: dict) -> dict:
     """Fits made under different configurations (``dump --config``), each scored as it was
     fitted: ``configs`` maps a configuration's name to its dump directories (e.g. one per
@@ -337,11 +343,7 @@ def compare(configs: dict) -> dict:
             for cat, seed, cell in dump_cells(dump):
                 rows.append({"config": name, "category": cat, "seed": seed, "dump": Path(dump).name,
                              **gt_measures(scored(cell, {})[1])})
-    summary = compare_summary(rows)
-    for name, e in summary.items():
-        print(f"{name}: right parents {e['mean']['parents']:.4f}, node accuracy {e['mean']['node']:.4f}  "
-              + " ".join(f"{c} {v['parents']:.3f} ({v['fits']})" for c, v in e["categories"].items()), flush=True)
-    return {"fits": rows, "summary": summary}
+    return {"fits": rows, "summary": print_summary(compare_summary(rows))}
 
 
 def pool_fits(results: list[Path], configs: list[str] | None = None) -> dict:
@@ -357,12 +359,7 @@ def pool_fits(results: list[Path], configs: list[str] | None = None) -> dict:
                 continue
             rows.append({"config": r["config"], "category": r["category"], "seed": r["seed"],
                          "source": Path(path).name, **{k: r[k] for k in KEYS}})
-    summary = compare_summary(rows)
-    for name, e in summary.items():
-        print(f"{name}: right parents {e['mean']['parents']:.4f}, node accuracy {e['mean']['node']:.4f}, "
-              f"purity {e['mean']['purity']:.4f}, never-named {e['mean']['never_named']:.4f}  "
-              + " ".join(f"{c} {v['parents']:.3f} ({v['fits']})" for c, v in e["categories"].items()), flush=True)
-    return {"fits": rows, "summary": summary}
+    return {"fits": rows, "summary": print_summary(compare_summary(rows))}
 
 
 def restarts(dumps: list[Path]) -> dict:

@@ -438,6 +438,9 @@ def hierarchy_parent_conditional_naive(label, parent, shape_index, n_labels,
     return directed_mst(W, root=0), ConditionalStatistics(C, N, groups, inner, held_by, n_shapes)
 
 
+#: the naming's share guard (default of ``PartAnalyzer(match_min_share=...)``; session 23): a
+#: tag is not matched to a cluster whose tags show it below this share (:func:`assign_tags`)
+MATCH_MIN_SHARE = 0.25
 #: the confidence of :func:`share_upper_bound` (one-sided)
 MATCH_CONFIDENCE = 0.95
 
@@ -491,10 +494,6 @@ def assign_tags(counts, min_share: float | None = None) -> dict[int, int]:
     rows, cols = linear_sum_assignment(c, maximize=True)
     return {int(k): int(t) for t, k in zip(rows, cols) if c[t, k] > 0}
 
-
-#: the naming's share guard (default of ``PartAnalyzer(match_min_share=...)``; session 23): a
-#: tag is not matched to a cluster whose tags show it below this share (:func:`assign_tags`)
-MATCH_MIN_SHARE = 0.25
 
 #: merge_tagged's rate guard (default of ``build_hierarchy(merge_min_rate=...)`` and
 #: ``PartAnalyzer(merge_min_rate=...)``; session 18): a cluster joins tag t's label only if its

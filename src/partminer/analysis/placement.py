@@ -64,7 +64,7 @@ def two_means(points, seed: int = 0, n_init: int = 4):
 
 
 def position_splits(label, com, tagged, shape_index, n_labels: int, ratio: float = TWIN_RATIO,
-                    p_value: float = TWIN_P_VALUE, min_share: float = TWIN_MIN_SHARE,
+                    p_value: float | None = None, min_share: float = TWIN_MIN_SHARE,
                     min_shapes: int = TWIN_MIN_SHAPES, min_tagged: int = TWIN_MIN_TAGGED,
                     families=None, seed: int = 0):
     """The labels to split by position, and where their two groups sit.
@@ -98,6 +98,7 @@ def position_splits(label, com, tagged, shape_index, n_labels: int, ratio: float
     """
     from scipy.stats import binom
 
+    p_value = TWIN_P_VALUE if p_value is None else float(p_value)  # read when called
     label = np.asarray(label, np.int64)
     com = np.asarray(com, np.float64)
     tagged = np.asarray(tagged, bool)
