@@ -15,7 +15,7 @@ rules need into ``DUMP/<category>_<seed>.pkl`` (resumable: a cell already there 
 Step 2 takes each dump's outputs again under each variant and scores them against the
 synthetic ground truth (``ground_truth_evaluation``), writing means per category and overall:
 
-    python benchmarks/bench_retake.py score --dump D --out retake.json --variants '{
+    python benchmarks/bench_retake.py score --dump D [D2 ...] --out retake.json --variants '{
         "default": {}, "one_to_one": {"merge_tagged": false},
         "prior_0.06": {"_share_prior": 0.06}, "match_tree_nodes": {"_match_tree_nodes": true},
         "split_0.35": {"_profile_split": {"overlap": 0.35, "min_share": 0.35}}}'
@@ -100,8 +100,10 @@ def dump_cell(ws_path: str, synth: str, n: int, epochs: int, seed: int, out: str
         fx = model._embed(data.features, rows)
         frag_dist = model._dist(fx, torch.from_numpy(np.asarray(model.cluster_centers_, np.float32)))[:, 1:]
     model.proba_ = model.init_proba_ = None  # not needed again; the dump stays small
-    # the centres of mass (the position split's only feature) and the areas (the fragments')
-    cell = {"model": model, "data": dataclasses.replace(data, features={k: data.features[k] for k in ("com", "area")}),
+    # the centres of mass (the position split's only feature), the areas (the fragments') and
+    # the diameters (the sibling split's; since session 24)
+    cell = {"model": model, "data": dataclasses.replace(
+                data, features={k: data.features[k] for k in ("com", "area", "diameter")}),
             "tags": tags,
             "held": held, "gt": gt, "frag_dist": frag_dist,
             "parents": g["parent_recovery"], "node": g["node_accuracy"]}
@@ -165,6 +167,7 @@ def retake(cell: dict, variant: dict):
     import partminer.analysis.hierarchy as H
     from partminer.analysis.fragments import fragment_proba
     from partminer.analysis.inputs import subset_shapes
+    from partminer.analysis.siblings import log_size
     from partminer.analysis.training import take_hierarchy
 
     m, d = cell["model"], cell["data"]
@@ -184,14 +187,17 @@ def retake(cell: dict, variant: dict):
         lc = cell["labels_cluster"].copy()
         m.labels_cluster_ = lc[keep]
         com = d.features.get("com")  # absent in dumps before session 16: no position split
-        take_hierarchy(m, tg_k, par_k, si_k, None if com is None else com[keep])  # as fit does
+        # absent in dumps before session 24 unless score's --work filled it in: no sibling split
+        size = None if "diameter" not in d.features else log_size(d.features["diameter"])
+        take_hierarchy(m, tg_k, par_k, si_k, None if com is None else com[keep],
+                       None if size is None else size[keep])  # as fit does
         if frag.any():  # the fragments' labels from their containers, as fit does
             rows = np.flatnonzero(frag)
             container = np.where(par[par[rows]] >= 0, lc[par[rows]], -1)
             lc[rows] = fragment_proba(cell["frag_dist"], container, m.cluster_to_label_,
                                       m.hierarchy_, m.lambda_c).argmax(1)
         m.labels_cluster_ = lc
-        m.labels_ = m._node_labels(lc, par, frag, com)
+        m.labels_ = m._node_labels(lc, par, frag, com, size)
         excl = tree_excluded(m, par, d.features)
         if "_profile_split" in variant:
             L = m.hierarchy_.n_labels
@@ -219,11 +225,39 @@ def load(path: Path) -> dict:
     return cell
 
 
-def dump_cells(dump: Path):
-    """``(category, seed, cell)`` of every cell of a dump directory, loaded one at a time."""
+def dump_cells(dump: Path, workspaces: dict | None = None):
+    """``(category, seed, cell)`` of every cell of a dump directory, loaded one at a time.
+    ``workspaces`` ({category: (workspace, synthetic repository)}): the diameters of dumps
+    made before session 24, which lack them, are read from the category's workspace."""
     for path in sorted(Path(dump).glob("*.pkl")):
         cat, seed = path.stem.rsplit("_", 1)
-        yield cat, int(seed), load(path)
+        cell = load(path)
+        if workspaces and "diameter" not in cell["data"].features and cat in workspaces:
+            add_diameters(cell, workspaces[cat][0])
+        yield cat, int(seed), cell
+
+
+_DIAMETERS: dict = {}
+
+
+def add_diameters(cell: dict, ws_path) -> None:
+    """Put the ``diameter`` group of the cell's nodes, read from the workspace (the first
+    shapes, as many as the cell has), into ``cell["data"].features``."""
+    from partminer.analysis import collect_part_data
+    from partminer.workspace import Workspace
+
+    d = cell["data"]
+    n = len(np.unique(d.shape_index))
+    key = (str(ws_path), n)
+    if key not in _DIAMETERS:
+        ws = Workspace.open(ws_path, check_tables=False)
+        full = collect_part_data(ws, shape_ids=ws.shape_ids()[:n])
+        _DIAMETERS.clear()
+        _DIAMETERS[key] = (full.parent, np.asarray(full.features["diameter"]))
+    par, diam = _DIAMETERS[key]
+    if len(par) != len(d.parent) or not np.array_equal(par, d.parent):
+        raise ValueError(f"{ws_path}: its first {n} shapes are not the dumped cell's nodes")
+    cell["data"] = dataclasses.replace(d, features={**d.features, "diameter": diam})
 
 
 def scored(cell: dict, variant: dict):
@@ -240,20 +274,26 @@ def gt_measures(g: dict) -> dict:
             "purity": g["node_purity"], "never_named": g["never_named_found"]}
 
 
-def score(dump: Path, variants: dict) -> dict:
+def score(dumps, variants: dict, workspaces: dict | None = None) -> dict:
+    """Every cell of the dump directories ``dumps`` (one path or several) taken again under
+    each variant and scored; a category's means are over all its cells (keyed by seed, or by
+    ``<dump>/<seed>`` with several dumps), the overall means over the categories."""
     from partminer.evaluation import protocols as P
 
+    dumps = [Path(dumps)] if isinstance(dumps, (str, Path)) else [Path(p) for p in dumps]
     out = {}
     for name, variant in variants.items():
         per = {}
-        for cat, seed, cell in dump_cells(dump):
-            m, g = scored(cell, variant)
-            d, held = cell["data"], cell["held"]
-            per.setdefault(cat, {})[seed] = {
-                **gt_measures(g),
-                # the fitted labeling's own tag accuracy on the held-out parts (ours_label)
-                "labeling": float((P._model_tags(m, list(d.tag_names))[held] == d.tags[held]).mean()),
-                "fit_parents": cell["parents"], "n_labels": int(m.hierarchy_.n_labels)}
+        for dump in dumps:
+            for cat, seed, cell in dump_cells(dump, workspaces):
+                m, g = scored(cell, variant)
+                d, held = cell["data"], cell["held"]
+                key = seed if len(dumps) == 1 else f"{dump.name}/{seed}"
+                per.setdefault(cat, {})[key] = {
+                    **gt_measures(g),
+                    # the fitted labeling's own tag accuracy on the held-out parts (ours_label)
+                    "labeling": float((P._model_tags(m, list(d.tag_names))[held] == d.tags[held]).mean()),
+                    "fit_parents": cell["parents"], "n_labels": int(m.hierarchy_.n_labels)}
         keys = ("parents", "node", "purity", "never_named", "labeling")
         cats = {c: {k: float(np.mean([r[k] for r in v.values()])) for k in keys}
                 for c, v in sorted(per.items())}
@@ -443,7 +483,11 @@ def main(argv=None) -> int:
     d.add_argument("--config", default="{}", help="JSON of AnalysisConfig fields for the fits (default: the defaults)")
     d.add_argument("--dump", type=Path, required=True)
     s = sub.add_parser("score", help="take every dump's outputs again under each variant")
-    s.add_argument("--dump", type=Path, required=True)
+    s.add_argument("--dump", type=Path, nargs="+", required=True,
+                   help="dump directories (several: their cells pooled per category)")
+    s.add_argument("--work", nargs="+", default=None,
+                   help="bench_analysis.py work directories: the diameters of dumps made before "
+                        "session 24 (the sibling split's feature) are read from their workspaces")
     s.add_argument("--variants", default='{"default": {}}', help="JSON {name: {attribute: value}}")
     s.add_argument("--out", type=Path, required=True)
     r = sub.add_parser("restarts", help="unsupervised criteria against right parents over restarts")
@@ -481,7 +525,11 @@ def main(argv=None) -> int:
     elif a.step == "pool":
         res = pool_fits(a.results, a.configs)
     else:
-        res = {"variants": score(a.dump, json.loads(a.variants))}
+        ws = None
+        if a.work:
+            a.categories = None
+            ws = cell_workspaces(a)
+        res = {"variants": score(a.dump, json.loads(a.variants), ws)}
     atomic_write_json(a.out, {"command": " ".join(["benchmarks/bench_retake.py", *sys.argv[1:]]),
                               "version": __version__, "seconds": time.perf_counter() - t0, **res})
     return 0

@@ -62,11 +62,13 @@ class PrototypeRepository:
         self.rows = {g: [] for g in DIMS}
         self.si, self.par, self.tags, self.kind = [], [], [], []
 
-    def add(self, shape, kind, parent, tag, proto=None, com=None):
+    def add(self, shape, kind, parent, tag, proto=None, com=None, diameter=None):
         """Append a node of ``kind`` (features of ``proto``, default ``kind``; its centre of
-        mass ``com`` instead of the prototype's when given); its index."""
+        mass ``com`` and its ``diameter`` instead of the prototype's when given); its index."""
+        given = {"com": com, "diameter": None if diameter is None else [diameter]}
         for g, d in DIMS.items():
-            base = self.proto[proto or kind][g] if g != "com" or com is None else np.asarray(com, float)
+            own = given.get(g)
+            base = self.proto[proto or kind][g] if own is None else np.asarray(own, float)
             self.rows[g].append(base + self.rng.normal(0, self.noise, d))
         self.si.append(shape)
         self.par.append(parent)

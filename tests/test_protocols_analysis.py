@@ -220,7 +220,7 @@ def test_cli_analyze_hierarchy(toy_workspace):
     assert r.exit_code == 0, r.output
     cfg = json.loads(rec.read_text())["config"]
     assert cfg["hierarchy_rule"] == "paper" and cfg["nest_share"] is None and cfg["alike_overlap"] is None
-    assert cfg["position_split"] is None
+    assert cfg["position_split"] is None and cfg["sibling_split"] is None
     r = CliRunner().invoke(app, ["analyze", str(toy_workspace), "--epochs", "1", "--clusters", "3",
                                  "--no-alike-merge"])
     assert r.exit_code == 0, r.output
@@ -232,7 +232,12 @@ def test_cli_analyze_hierarchy(toy_workspace):
     assert r.exit_code == 0, r.output
     cfg = json.loads(rec.read_text())["config"]
     assert cfg["position_split"] is None and cfg["alike_overlap"] == 0.5
-    assert cfg["merge_min_rate"] == 0.2
+    assert cfg["merge_min_rate"] == 0.2 and cfg["sibling_split"] == 0.9
+    r = CliRunner().invoke(app, ["analyze", str(toy_workspace), "--epochs", "1", "--clusters", "3",
+                                 "--no-sibling-split"])
+    assert r.exit_code == 0, r.output
+    cfg = json.loads(rec.read_text())["config"]
+    assert cfg["sibling_split"] is None and cfg["position_split"] == 0.25
     r = CliRunner().invoke(app, ["analyze", str(toy_workspace), "--epochs", "1", "--clusters", "3",
                                  "--merge-any-rate"])
     assert r.exit_code == 0, r.output

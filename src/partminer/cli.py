@@ -285,6 +285,12 @@ def analyze_cmd(
         help="Keep a tagged label whole even when its tags all sit in one of two places; by "
              "default the untagged place splits off as <label>_twin (taillights that look "
              "like headlights). --paper-tree implies it."),
+    no_sibling_split: bool = typer.Option(
+        False, "--no-sibling-split",
+        help="Keep a label whole even when the two nodes of it that one parent holds are "
+             "nearly always one large and one small; by default the less tagged size splits "
+             "off as <label>_large or <label>_small (a guitar's headstock and neck shaft). "
+             "--paper-tree implies it."),
     match_any_share: bool = typer.Option(
         False, "--match-any-share",
         help="Let a tag name any cluster that holds one of its input tags, as the paper's "
@@ -335,6 +341,8 @@ def analyze_cmd(
             cfg = cfg.replace(alike_overlap=None)
         if paper_tree or no_position_split:
             cfg = cfg.replace(position_split=None)
+        if paper_tree or no_sibling_split:
+            cfg = cfg.replace(sibling_split=None)
         if merge_any_rate:
             cfg = cfg.replace(merge_min_rate=None)
         if match_any_share:
@@ -350,11 +358,17 @@ def analyze_cmd(
                f"converged={model.converged_}; written to {Path(workspace) / 'models' / 'analysis'}")
     for a, b in (getattr(model, "folded_labels_", None) or {}).items():
         typer.echo(f"folded {a} into {b} (group labels of one role)")
+    ss = getattr(model, "sibling_splits_", None)
+    n_sib = 0 if ss is None else len(ss["split"])
     ps = getattr(model, "position_splits_", None)
     for i, st in enumerate([] if ps is None else ps["stats"]):
-        twin = h.labels[h.n_labels - len(ps["split"]) + i]
+        twin = h.labels[h.n_labels - n_sib - len(ps["split"]) + i]
         typer.echo(f"split {twin} off {h.labels[st['label']]} by position ({st['twin_nodes']} of "
                    f"{st['nodes']} nodes, {st['twin_tagged']} of {st['tagged'] + st['twin_tagged']} tags)")
+    for i, st in enumerate([] if ss is None else ss["stats"]):
+        new = h.labels[h.n_labels - n_sib + i]
+        typer.echo(f"split {new} off {h.labels[st['label']]} by size ({st['split_nodes']} of "
+                   f"{st['nodes']} nodes; {st['pair_rate']:.0%} of {st['pairs']} sibling pairs apart)")
 
 
 @app.command("hierarchy")

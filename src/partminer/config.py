@@ -408,6 +408,11 @@ class AnalysisConfig(StageConfig):
     #: other group has at most this times their tag rate splits that group off as
     #: <name>_twin (None = off; analysis/placement.py)
     position_split: Any = 0.25
+    #: beyond the paper (default since session 24, with hierarchy_rule="conditional"): a label
+    #: at least this share of whose sibling pairs (two of its nodes with one parent) fall on
+    #: the two sides of a 2-means split of the log diameters splits its less tagged side off
+    #: as <name>_large or <name>_small (None = off; analysis/siblings.py)
+    sibling_split: Any = 0.9
     #: with init_centers="kmeans++" or "kmeans": the power of the L1 distance that weights the
     #: draws (2 = the classic k-means++), and the share of untagged centres drawn among inner
     #: nodes only

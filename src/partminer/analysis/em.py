@@ -70,6 +70,7 @@ from .pairs import (  # noqa: F401  (re-exported)
 )
 from .persist import load_analyzer, save_analyzer
 from .placement import TWIN_RATIO, apply_position_splits
+from .siblings import SIBLING_MIN_RATE, apply_sibling_splits, log_size
 from .training import fit_em, local_parent
 
 logger = logging.getLogger(__name__)
@@ -80,6 +81,12 @@ FEATURE_GROUPS: tuple[str, ...] = tuple(PART_TOWERS)
 def _com(features):
     """The centres of mass (App. A's ``com`` group) of a feature mapping, None without one."""
     return None if "com" not in features else np.asarray(features["com"])
+
+
+def _size(features):
+    """The log diameters (:func:`~.siblings.log_size` of App. A's ``diameter`` group) of a
+    feature mapping, None without one."""
+    return None if "diameter" not in features else log_size(features["diameter"])
 
 
 # ============================================================================ the estimator
@@ -337,6 +344,16 @@ class PartAnalyzer:
         look like them, which no one tags, become ``headlight`` and ``headlight_twin``.
         ``position_splits_`` records the splits; a node takes a twin by the nearer of the two
         groups' centres. None or 0: off.
+    sibling_split : float or None
+        Beyond the paper (default 0.9 since session 24; with ``hierarchy_rule="conditional"``
+        and a ``diameter`` feature group only): after the position split, a label is split in
+        two by its nodes' log diameters (2-means) when at least this share of its sibling pairs
+        (two nodes of the label with one parent; at least 20 pairs) have one node on each side
+        and each side holds at least a tenth of its nodes. The side with the lower tag rate
+        becomes ``<name>_large`` or ``<name>_small`` and the tree is taken again
+        (:mod:`~partminer.analysis.siblings`): a guitar's headstock and neck shaft, one
+        cluster, become ``neck_part`` and ``neck_part_large``. ``sibling_splits_`` records the
+        splits; a node takes a side by its diameter, a fragment its container's. None or 0: off.
     edge_weight : str
         Beyond the paper: the weight of a parent-child edge in Em and in M's statistics
         (:func:`~partminer.analysis.estep.edge_weights`). ``"one"`` (default) is the paper;
@@ -432,6 +449,7 @@ class PartAnalyzer:
         nest_share: float | None = NEST_SHARE,
         alike_overlap: float | None = ALIKE_OVERLAP,
         position_split: float | None = TWIN_RATIO,
+        sibling_split: float | None = SIBLING_MIN_RATE,
         edge_weight: str = "one",
         fragments: str = "inherit",
         fragment_min_children: int = FRAGMENT_MIN_CHILDREN,
@@ -490,6 +508,7 @@ class PartAnalyzer:
         self.nest_share = nest_share
         self.alike_overlap = alike_overlap
         self.position_split = position_split
+        self.sibling_split = sibling_split
         self.fragments = fragments
         self.fragment_min_children = fragment_min_children
         self.fragment_min_overlap = fragment_min_overlap
@@ -512,7 +531,7 @@ class PartAnalyzer:
         "near_groups", "seed_power", "seed_inner_share", "tag_clamp", "d_weight", "center_update", "s_balance", "s_mix", "d_lineage",
         "d_sibling_leaves", "d_sampling", "d_margin", "merge_tagged", "merge_min_rate", "match_min_share", "embedding_norm",
         "linear_skip", "skip_trainable", "skip_init", "standardize", "input_clip", "root_weight", "hierarchy_rule", "nest_share",
-        "alike_overlap", "position_split", "edge_weight",
+        "alike_overlap", "position_split", "sibling_split", "edge_weight",
         "fragments", "fragment_min_children", "fragment_min_overlap", "root_soup", "root_soup_min_children",
         "tol", "n_threads", "random_state",
     )
@@ -583,7 +602,8 @@ class PartAnalyzer:
         if self.hierarchy_rule not in ("paper", "conditional"):
             raise ConfigError(f"hierarchy_rule must be 'paper' or 'conditional', "
                               f"got {self.hierarchy_rule!r}")
-        for name in ("nest_share", "alike_overlap", "merge_min_rate", "match_min_share", "position_split"):
+        for name in ("nest_share", "alike_overlap", "merge_min_rate", "match_min_share", "position_split",
+                     "sibling_split"):
             v = getattr(self, name)  # the post-fit rules' shares
             if not (v is None or (isinstance(v, (int, float, np.floating)) and 0 <= v <= 1)):
                 raise ConfigError(f"{name} must be None or a number in [0, 1], got {v!r}")
@@ -800,7 +820,7 @@ class PartAnalyzer:
         init[frag] = P[frag]
         self.init_proba_ = init
         self.labels_cluster_ = np.where(par >= 0, P.argmax(1), -1)
-        self.labels_ = self._node_labels(self.labels_cluster_, par, frag, _com(feats))
+        self.labels_ = self._node_labels(self.labels_cluster_, par, frag, _com(feats), _size(feats))
 
     def _with_fragment_rows(self, feats, par, keep, frag, p_keep):
         """(N, D) probabilities: ``p_keep`` on the rows ``keep``, and each fragment's from its
@@ -863,16 +883,22 @@ class PartAnalyzer:
         par = np.asarray(parent)
         # clusters pruned from the hierarchy (no training part) never win
         p = np.where(self.cluster_to_label_[None, :] >= 0, p, -1.0)
-        return self._node_labels(np.where(par >= 0, p.argmax(1), -1), par, frag, _com(features))
+        return self._node_labels(np.where(par >= 0, p.argmax(1), -1), par, frag, _com(features),
+                                 _size(features))
 
-    def _node_labels(self, cluster, par, frag=None, com=None) -> np.ndarray:
+    def _node_labels(self, cluster, par, frag=None, com=None, size=None) -> np.ndarray:
         """(N,) hierarchy labels from argmax clusters (``-1`` for roots), with the outer labels
-        of the nest split (:func:`~.nesting.node_labels`) and the twins of the position split
+        of the nest split (:func:`~.nesting.node_labels`), the twins of the position split
         (:func:`~.placement.apply_position_splits`, from the nodes' centres of mass ``com``;
-        required when the model has twins)."""
-        return self._with_twins(
-            node_labels(cluster, par, self.cluster_to_label_, getattr(self, "nest_outer_", None), frag),
-            com)
+        required when the model has twins) and the labels of the sibling split
+        (:func:`~.siblings.apply_sibling_splits`, from the nodes' log diameters ``size``; the
+        fragments ``frag`` follow their containers; required when the model has such splits)."""
+        lab = node_labels(cluster, par, self.cluster_to_label_, getattr(self, "nest_outer_", None), frag)
+        return self._with_siblings(self._with_twins(lab, com), size, par, frag)
+
+    def _n_sibling_labels(self) -> int:
+        ss = getattr(self, "sibling_splits_", None)  # absent from models pickled before session 24
+        return 0 if ss is None else len(ss["split"])
 
     def _with_twins(self, lab, com) -> np.ndarray:
         """``lab`` with the twins of the position split applied (unchanged without twins)."""
@@ -882,8 +908,21 @@ class PartAnalyzer:
         if com is None:
             raise ValidationError("part data", [("the model splits labels by position and needs "
                                                  "the 'com' feature group")])
+        # the twins come after the labels of the fit and before those of the sibling split
         return apply_position_splits(lab, com, ps["split"], ps["centres"],
-                                     self.hierarchy_.n_labels - len(ps["split"]))
+                                     self.hierarchy_.n_labels - len(ps["split"]) - self._n_sibling_labels())
+
+    def _with_siblings(self, lab, size, par, frag=None) -> np.ndarray:
+        """``lab`` with the labels of the sibling split applied (unchanged without them)."""
+        k = self._n_sibling_labels()
+        if not k:
+            return lab
+        if size is None:
+            raise ValidationError("part data", [("the model splits labels by size and needs "
+                                                 "the 'diameter' feature group")])
+        ss = self.sibling_splits_
+        return apply_sibling_splits(lab, size, par, ss["split"], ss["threshold"], ss["large"],
+                                    self.hierarchy_.n_labels - k, follow=frag)
 
     def label_tags(self) -> list[str | None]:
         """The input tag every hierarchy label stands for, None for a discovered ``cluster_N``

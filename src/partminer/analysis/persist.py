@@ -25,6 +25,14 @@ def _splits_json(ps):
             "stats": ps.get("stats", [])}
 
 
+def _sibling_json(ss):
+    """``sibling_splits_`` as JSON (None stays None)."""
+    if ss is None:
+        return None
+    return {"split": np.asarray(ss["split"]).tolist(), "threshold": np.asarray(ss["threshold"]).tolist(),
+            "large": np.asarray(ss["large"], bool).tolist(), "stats": ss.get("stats", [])}
+
+
 def save_analyzer(model, folder: str | Path) -> Path:
     """Write ``model.json`` (config, version, category, hierarchy, tag map, history) and
     ``weights.pt`` (state dicts) into ``folder``."""
@@ -46,6 +54,7 @@ def save_analyzer(model, folder: str | Path) -> Path:
                        else np.asarray(model.nest_outer_).tolist()),
         "folded_labels": dict(getattr(model, "folded_labels_", {}) or {}),
         "position_splits": _splits_json(getattr(model, "position_splits_", None)),
+        "sibling_splits": _sibling_json(getattr(model, "sibling_splits_", None)),
         "hierarchy": model.hierarchy_.to_dict(),
         "converged": bool(model.converged_),
         "history": model.history_,
@@ -85,6 +94,8 @@ def load_analyzer(cls, folder: str | Path):
     config.setdefault("match_min_share", None)
     # and before session 19 took every node with enough leaf children for an exploded part
     config.setdefault("fragment_min_overlap", None)
+    # and before session 24 kept two parts of one parent together whatever their sizes
+    config.setdefault("sibling_split", None)
     model = cls(**config)
     w = torch.load(wp, map_location="cpu", weights_only=True)
     model.feature_groups_ = list(meta["feature_groups"])
@@ -113,6 +124,12 @@ def load_analyzer(cls, folder: str | Path):
         "split": np.asarray(ps["split"], np.int64),
         "centres": np.asarray(ps["centres"], np.float64).reshape(-1, 2, 3),
         "stats": list(ps.get("stats", []))}
+    ss = meta.get("sibling_splits")  # absent before session 24
+    model.sibling_splits_ = None if ss is None else {
+        "split": np.asarray(ss["split"], np.int64),
+        "threshold": np.asarray(ss["threshold"], np.float64),
+        "large": np.asarray(ss["large"], bool),
+        "stats": list(ss.get("stats", []))}
     model.converged_ = bool(meta.get("converged", False))
     model.history_ = list(meta.get("history", []))
     return model

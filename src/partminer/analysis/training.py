@@ -26,6 +26,7 @@ from .hierarchy import build_hierarchy
 from .nesting import label_tags, nest_hierarchy, nest_pairs, node_labels
 from .pairs import NearRelation, _unique_pairs, projection_basis
 from .placement import split_hierarchy, tagged_nodes
+from .siblings import log_size, split_siblings
 
 logger = logging.getLogger("partminer.analysis.em")
 
@@ -352,7 +353,8 @@ def fit_em(model, feats, si, par, tg, depth, tag_names, D, category):
     # final E-step over all shapes with the final parameters
     model.proba_ = model._predict_proba_arrays(feats, si, par, depth, P, fixed)[:, 1:]
     model.labels_cluster_ = np.where(nonroot, model.proba_.argmax(1), -1)
-    take_hierarchy(model, tg, par, si, feats.get("com"))
+    take_hierarchy(model, tg, par, si, feats.get("com"),
+                   None if "diameter" not in feats else log_size(feats["diameter"]))
     model.converged_ = converged
     model.fit_seconds_ = time.perf_counter() - t0
     if not converged:
@@ -361,14 +363,15 @@ def fit_em(model, feats, si, par, tg, depth, tag_names, D, category):
             f"objective above tol={model.tol}); increase n_epochs", ConvergenceWarning, stacklevel=3)
 
 
-def take_hierarchy(model, tg, par, si, com=None) -> None:
+def take_hierarchy(model, tg, par, si, com=None, size=None) -> None:
     """The outputs of Sec. 4.3 from a fitted model's ``M_``, ``m_bar_`` and final cluster
     labels ``labels_cluster_``: the canonical hierarchy, the naming, then the rules after the
-    fit (the nest split, the fold of group labels of one role, the position split), and
-    ``labels_`` of every node. ``tg``: the input tags the fit saw; ``par``, ``si``: parents
-    and shape indices; ``com``: the nodes' centres of mass (None: no position split).
+    fit (the nest split, the fold of group labels of one role, the position split, the sibling
+    split), and ``labels_`` of every node. ``tg``: the input tags the fit saw; ``par``,
+    ``si``: parents and shape indices; ``com``: the nodes' centres of mass (None: no position
+    split); ``size``: their log diameters (None: no sibling split).
 
-    Only the hard labels, M, the scene graphs and the centres of mass are used, so the outputs
+    Only the hard labels, M, the scene graphs, the centres of mass and the sizes are used, so the outputs
     can be taken again with other post-fit settings without fitting again
     (``benchmarks/bench_retake.py``).
     """
@@ -396,11 +399,15 @@ def take_hierarchy(model, tg, par, si, com=None) -> None:
             root_weight=model.root_weight, exclude=soup)
         model.hierarchy_, model.cluster_to_label_, model.nest_outer_ = h, c2l, outer
         model.folded_labels_ = folded
-    model.position_splits_ = None
+    model.position_splits_ = model.sibling_splits_ = None
     lab = model._node_labels(model.labels_cluster_, par)
     if model.position_split and model.hierarchy_rule == "conditional" and com is not None:
         split_by_position(model, lab, tg, par, si, com, exclude=soup)
-    model.labels_ = model._with_twins(lab, com)
+    lab = model._with_twins(lab, com)
+    if (getattr(model, "sibling_split", None) and model.hierarchy_rule == "conditional"
+            and size is not None):
+        split_by_size(model, lab, tg, par, si, size, exclude=soup)
+    model.labels_ = model._with_siblings(lab, size, par)
 
 
 def split_by_position(model, lab, tg, par, si, com, exclude=None) -> None:
@@ -415,6 +422,19 @@ def split_by_position(model, lab, tg, par, si, com, exclude=None) -> None:
         exclude=exclude, ratio=float(model.position_split), families=nest_pairs(model.nest_outer_))
     model.hierarchy_ = h
     model.position_splits_ = {"split": split, "centres": centres, "stats": stats}
+
+
+def split_by_size(model, lab, tg, par, si, size, exclude=None) -> None:
+    """The sibling split (:mod:`~.siblings`, ``model.sibling_split`` the least share of sibling
+    pairs split) of a model whose hierarchy and position split are taken: judged on the hard
+    labels ``lab`` (twins applied; ``-1``: left out) with the input tags ``tg`` and the log
+    diameters ``size``; sets ``hierarchy_`` and ``sibling_splits_``. ``exclude``: nodes left
+    out of the decision and the tree's counts (the soups)."""
+    tagged = tagged_nodes(lab, tg, model.tag_names_, label_tags(
+        model.hierarchy_.labels, model.tag_names_, model.nest_outer_))
+    model.hierarchy_, model.sibling_splits_ = split_siblings(
+        model.hierarchy_, lab, size, tagged, par, si, root_weight=model.root_weight,
+        exclude=exclude, rate=float(model.sibling_split))
 
 
 def warmup(model, feats, tg, par, shape_local, shape_nodes, N, rng):

@@ -1,0 +1,230 @@
+"""Two parts of one parent told apart by their sizes (analysis/siblings.py): the sibling split."""
+
+from __future__ import annotations
+
+import sys
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from partminer.analysis.em import PartAnalyzer
+from partminer.analysis.hierarchy import CanonicalHierarchy
+from partminer.analysis.siblings import (
+    apply_sibling_splits,
+    apply_sibling_splits_naive,
+    log_size,
+    sibling_names,
+    sibling_pairs,
+    sibling_pairs_naive,
+    sibling_splits,
+    split_siblings,
+)
+from partminer.errors import ConvergenceWarning, ValidationError
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _analysis_toy import PrototypeRepository, random_labeled_forest
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_sibling_pairs_equal_loop(seed):
+    rng = np.random.default_rng(seed)
+    lab, par, _ = random_labeled_forest(rng, n_shapes=8, n_labels=3, sizes=(2, 15))
+    for v in (1, 2):
+        a, b = sibling_pairs(lab, par, v)
+        ea, eb = sibling_pairs_naive(lab, par, v)
+        # the same pairs (the vectorised kernel orders them by parent, then by node)
+        assert sorted(zip(a.tolist(), b.tolist())) == sorted(zip(ea.tolist(), eb.tolist()))
+    # a parent with three children of the label gives two pairs, one with one child none
+    lab2 = np.array([0, 1, 1, 1, 0, 1, 2])
+    par2 = np.array([-1, 0, 0, 0, -1, 4, 4])
+    a, b = sibling_pairs(lab2, par2, 1)
+    assert a.tolist() == [1, 2] and b.tolist() == [2, 3]
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_apply_sibling_splits_equals_loop(seed):
+    rng = np.random.default_rng(seed)
+    lab, par, _ = random_labeled_forest(rng, n_shapes=10, n_labels=4, sizes=(3, 14))
+    size = rng.normal(0, 1, len(lab))
+    follow = rng.random(len(lab)) < 0.4
+    split, thr, large = np.array([1, 3]), np.array([0.1, -0.2]), np.array([True, False])
+    for fl in (None, follow):
+        got = apply_sibling_splits(lab, size, par, split, thr, large, 4, follow=fl)
+        np.testing.assert_array_equal(got, apply_sibling_splits_naive(lab, size, par, split, thr, large, 4, fl))
+    # by hand: label 1 above 0.1 moves to 4; a fragment (node 3) follows its container (node 2)
+    lab = np.array([0, 1, 1, 1, 1])
+    par = np.array([-1, 0, 0, 2, 0])
+    size = np.array([0.0, 0.5, -1.0, 0.9, 0.1])  # node 4 sits at the threshold: it stays
+    fr = np.array([False, False, False, True, False])
+    assert apply_sibling_splits(lab, size, par, [1], [0.1], [True], 2).tolist() == [0, 2, 1, 2, 1]
+    assert apply_sibling_splits(lab, size, par, [1], [0.1], [True], 2, follow=fr).tolist() == [0, 2, 1, 1, 1]
+    assert apply_sibling_splits(lab, size, par, [], [], [], 2).tolist() == lab.tolist()
+
+
+def _necks(n=30, seed=0):
+    """Label arrays of ``n`` guitars: a root, a neck (label 1) holding a headstock (diameter
+    0.3) and a shaft (0.9), both labeled 2, and two tuners of one size (label 3, diameters
+    0.05 to 0.3 from guitar to guitar). The shafts carry label 2's tag in half the guitars."""
+    rng = np.random.default_rng(seed)
+    par, lab, diam, tagged, kind = [], [], [], [], []
+
+    def add(p, v, d, t, k):
+        par.append(p)
+        lab.append(v)
+        diam.append(d * np.exp(rng.normal(0, 0.02)))
+        tagged.append(t)
+        kind.append(k)
+        return len(par) - 1
+
+    for s in range(n):
+        r = add(-1, 0, 1.0, False, "root")
+        neck = add(r, 1, 1.0, False, "neck")
+        add(neck, 2, 0.3, False, "headstock")
+        add(neck, 2, 0.9, s % 2 == 0, "shaft")
+        t = 0.05 + 0.25 * s / n
+        add(neck, 3, t, False, "tuner")
+        add(neck, 3, t, False, "tuner")
+    return (np.array(lab), np.log(np.array(diam)), np.array(tagged), np.array(par),
+            np.array(kind))
+
+
+def test_sibling_splits_by_hand():
+    lab, size, tagged, par, kind = _necks()
+    split, thr, large, stats = sibling_splits(lab, size, tagged, par, 4)
+    # label 2 splits (30 pairs, all apart); the tuners, pairs of one size, do not
+    assert split.tolist() == [2]
+    assert np.log(0.3) < thr[0] < np.log(0.9)
+    # the shafts hold the tags: they keep the label, the small headstocks split off
+    assert large.tolist() == [False]
+    assert stats == [{"label": 2, "nodes": 60, "split_nodes": 30, "pairs": 30, "pair_rate": 1.0,
+                      "tagged": 15, "split_tagged": 0}]
+    new = apply_sibling_splits(lab, size, par, split, thr, large, 4)
+    assert (new[kind == "headstock"] == 4).all() and (new[kind == "shaft"] == 2).all()
+    # without tags the larger side keeps the label; on a tie the small side
+    _, _, large2, _ = sibling_splits(lab, size, np.zeros_like(tagged), par, 4)
+    assert large2.tolist() == [True]
+    # too few pairs, or a rate above what they show, and nothing splits
+    assert not len(sibling_splits(lab, size, tagged, par, 4, min_pairs=31)[0])
+    # 5 of the 30 headstocks as large as their shafts: 25 of 30 pairs apart (0.83)
+    size_s = size.copy()
+    big = np.flatnonzero(kind == "headstock")[:5]
+    size_s[big] = size[big + 1]
+    assert not len(sibling_splits(lab, size_s, tagged, par, 4, rate=0.9)[0])
+    st = sibling_splits(lab, size_s, tagged, par, 4, rate=0.8)[3]
+    assert st[0]["pair_rate"] == pytest.approx(25 / 30) and st[0]["split_nodes"] == 25
+    lab_m = lab.copy()
+    lab_m[(kind == "headstock") & (np.arange(len(lab)) < 6 * 4)] = 1  # 4 headstocks now necks
+    lab_m[(kind == "headstock") & (np.arange(len(lab)) >= 6 * 4)] = -1  # the others left out
+    # every pair gone: label 2 holds shafts only
+    assert not len(sibling_splits(lab_m, size, tagged, par, 4)[0])
+    # a smaller side below min_share of the nodes is no split
+    assert not len(sibling_splits(lab, size, tagged, par, 4, min_share=0.6)[0])
+
+
+def test_split_siblings_retakes_the_tree_and_names():
+    lab, size, tagged, par, kind = _necks()
+    si = np.cumsum(par < 0) - 1
+    h = CanonicalHierarchy(["root", "neck", "neck_part", "tuner"], np.array([-1, 0, 1, 1]))
+    h2, rec = split_siblings(h, lab, size, tagged, par, si)
+    assert h2.labels == ["root", "neck", "neck_part", "tuner", "neck_part_small"]
+    assert h2.parent.tolist() == [-1, 0, 1, 1, 1]
+    assert h2.cluster.tolist()[-1] == -1 and rec["split"].tolist() == [2]
+    # excluded nodes (the soups) are out of the decision
+    h3, rec3 = split_siblings(h, lab, size, tagged, par, si, exclude=kind == "headstock")
+    assert h3 is h and not len(rec3["split"])
+    assert sibling_names(["a", "a_large"], [0, 0], [True, False]) == ["a", "a_large", "a_large_2", "a_small"]
+    assert log_size([[0.0], [np.e]]).tolist() == [np.log(1e-9), 1.0]
+
+
+def _guitar_repository(n_shapes=24, seed=0):
+    """Per shape: a body (tagged `body` in half the shapes) and a neck (tagged `neck` in
+    half) holding a headstock and a shaft of one look and two sizes (0.3 and 0.9), never
+    tagged."""
+    b = PrototypeRepository(("root", "body", "neck", "piece"), seed=seed, proto_seed=50)
+    for s in range(n_shapes):
+        r = b.add(s, "root", -1, -1, diameter=1.0)
+        b.add(s, "body", r, 0 if s % 2 else -1, diameter=0.6)
+        neck = b.add(s, "neck", r, 1 if s % 2 == 0 else -1, diameter=1.0)
+        b.add(s, "headstock", neck, -1, proto="piece", diameter=0.3)
+        b.add(s, "shaft", neck, -1, proto="piece", diameter=0.9)
+    return b.arrays()
+
+
+def _fit(sibling_split, data):
+    feats, si, par, tg, _ = data
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        return PartAnalyzer(n_clusters=3, n_epochs=6, n_pairs=2000, random_state=0,
+                            sibling_split=sibling_split).fit(feats, si, par, tg, ["body", "neck"])
+
+
+@pytest.fixture(scope="module")
+def guitar_data():
+    return _guitar_repository()
+
+
+def test_analyzer_splits_the_headstocks_off_and_predicts_them(guitar_data, tmp_path):
+    kind = guitar_data[4]
+    plain = _fit(None, guitar_data)
+    names = np.array(plain.hierarchy_.labels)
+    assert plain.sibling_splits_ is None
+    # without the split the headstock and the shaft share one label
+    piece = names[plain.labels_[kind == "shaft"][0]]
+    assert (names[plain.labels_[(kind == "shaft") | (kind == "headstock")]] == piece).all()
+
+    a = _fit(0.9, guitar_data)
+    h = a.hierarchy_
+    assert {h.labels[i]: h.labels[p] for i, p in enumerate(h.parent) if i} == {
+        "body": "root", "neck": "root", piece: "neck", f"{piece}_large": "neck"}
+    names = np.array(h.labels)
+    expect = {"root": "root", "body": "body", "neck": "neck", "headstock": piece,
+              "shaft": f"{piece}_large"}
+    assert [names[x] for x in a.labels_] == [expect[k] for k in kind]
+    assert dict(zip(h.labels, a.label_tags()))[f"{piece}_large"] is None
+    assert a.sibling_splits_["stats"][0]["pairs"] == 24
+    # new shapes: the same rule; and it travels with the saved model
+    f2, s2, p2, _, k2 = _guitar_repository(3, seed=5)
+    pred = a.predict(f2, s2, p2)
+    assert [names[x] for x in pred] == [expect[k] for k in k2]
+    a.save(tmp_path / "m")
+    b = PartAnalyzer.load(tmp_path / "m")
+    np.testing.assert_array_equal(b.sibling_splits_["threshold"], a.sibling_splits_["threshold"])
+    np.testing.assert_array_equal(b.predict(f2, s2, p2), pred)
+    # the split needs the diameters
+    with pytest.raises(ValidationError, match="diameter"):
+        b._node_labels(np.where(p2 >= 0, 0, -1), p2)
+    # a model saved before session 24 loads with the split off and no splits
+    import json
+
+    meta = json.loads((tmp_path / "m" / "model.json").read_text())
+    del meta["config"]["sibling_split"], meta["sibling_splits"]
+    meta["hierarchy"] = plain.hierarchy_.to_dict()
+    (tmp_path / "m" / "model.json").write_text(json.dumps(meta))
+    old = PartAnalyzer.load(tmp_path / "m")
+    assert old.sibling_split is None and old.sibling_splits_ is None
+
+
+def test_take_hierarchy_again_gives_the_sibling_split(guitar_data):
+    import copy
+
+    from partminer.analysis.training import take_hierarchy
+
+    feats, si, par, tg, _ = guitar_data
+    a = _fit(0.9, guitar_data)
+    b = copy.deepcopy(a)
+    b.hierarchy_ = b.labels_ = b.cluster_to_label_ = b.sibling_splits_ = None
+    take_hierarchy(b, tg, par, si, feats["com"], log_size(feats["diameter"]))
+    assert b.hierarchy_ == a.hierarchy_
+    np.testing.assert_array_equal(b.labels_, a.labels_)
+    # without the sizes there is no split
+    take_hierarchy(b, tg, par, si, feats["com"])
+    assert b.sibling_splits_ is None and b.hierarchy_.n_labels == a.hierarchy_.n_labels - 1
+
+
+def test_bad_sibling_split():
+    feats, si, par, tg, _ = _guitar_repository(2)
+    for v in (-0.1, 1.5, "half"):
+        with pytest.raises(Exception, match="sibling_split"):
+            PartAnalyzer(sibling_split=v).fit(feats, si, par, tg, ["body", "neck"])
