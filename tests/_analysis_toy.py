@@ -50,6 +50,22 @@ def toy_repository(n_shapes=40, tag_rate=0.5, noise=0.03, seed=0):
     return feats, np.array(si), np.array(par), np.array(tags), np.array(typ)
 
 
+def fit_toy(data, tag_names, n_clusters=3, **params):
+    """A PartAnalyzer fitted as the post-fit rules' tests fit it (6 epochs, 2,000 pairs, seed
+    0) on ``data`` = (features, shape_index, parent, tags, kind), convergence warnings muted;
+    ``params``: the rule under test."""
+    import warnings
+
+    from partminer.analysis.em import PartAnalyzer
+    from partminer.errors import ConvergenceWarning
+
+    feats, si, par, tg, _ = data
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        return PartAnalyzer(n_clusters=n_clusters, n_epochs=6, n_pairs=2000, random_state=0,
+                            **params).fit(feats, si, par, tg, list(tag_names))
+
+
 class PrototypeRepository:
     """Nodes whose features are a prototype of their kind (one normal draw per kind and
     feature group) plus normal noise: the toy repositories of the post-fit rules' tests."""

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import sys
-import warnings
 from pathlib import Path
 
 import numpy as np
@@ -18,10 +17,9 @@ from partminer.analysis.alike import (
 )
 from partminer.analysis.em import PartAnalyzer
 from partminer.analysis.hierarchy import CanonicalHierarchy
-from partminer.errors import ConvergenceWarning
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _analysis_toy import PrototypeRepository, random_labeled_forest
+from _analysis_toy import PrototypeRepository, fit_toy, random_labeled_forest
 
 NAMES = ["root", "body", "cluster_1", "knob", "bridge", "neck"]
 TAGS_OF = [None, "body", None, "knob", None, None]
@@ -159,12 +157,7 @@ def _body_repository(n_shapes=24, seed=0):
 
 
 def _fit(alike_overlap, data):
-    feats, si, par, tg, _ = data
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", ConvergenceWarning)
-        return PartAnalyzer(n_clusters=5, n_epochs=6, n_pairs=2000, random_state=0,
-                            alike_overlap=alike_overlap).fit(feats, si, par, tg,
-                                                             ["body", "knob", "neck"])
+    return fit_toy(data, ["body", "knob", "neck"], n_clusters=5, alike_overlap=alike_overlap)
 
 
 @pytest.fixture(scope="module")

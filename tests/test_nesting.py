@@ -25,7 +25,7 @@ from partminer.analysis.nesting import (
 from partminer.errors import ConvergenceWarning
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _analysis_toy import PrototypeRepository, random_labeled_forest
+from _analysis_toy import PrototypeRepository, fit_toy, random_labeled_forest
 
 # two shapes: 0 root; 1 seat group (label 1) holding 2 seat surface (label 1) and 3 frame (2);
 # 4 leg (3) under the root. Shape 2 has its seat as one node (5 root, 6 seat, 7 leg).
@@ -134,11 +134,7 @@ def _seat_repository(n_shapes=24, seed=0):
 
 
 def _fit(nest_share, data):
-    feats, si, par, tg, _ = data
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", ConvergenceWarning)
-        return PartAnalyzer(n_clusters=3, n_epochs=6, n_pairs=2000, random_state=0,
-                            nest_share=nest_share).fit(feats, si, par, tg, ["seat", "leg"])
+    return fit_toy(data, ["seat", "leg"], nest_share=nest_share)
 
 
 @pytest.fixture(scope="module")

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import sys
-import warnings
 from pathlib import Path
 
 import numpy as np
@@ -19,10 +18,10 @@ from partminer.analysis.placement import (
     tagged_nodes,
     twin_names,
 )
-from partminer.errors import ConvergenceWarning, ValidationError
+from partminer.errors import ValidationError
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _analysis_toy import PrototypeRepository
+from _analysis_toy import PrototypeRepository, fit_toy
 
 
 def _lights(n_shapes=60, seed=0):
@@ -147,12 +146,7 @@ def _light_repository(n_shapes=24, seed=0):
 
 
 def _fit(position_split, data):
-    feats, si, par, tg, _ = data
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", ConvergenceWarning)
-        return PartAnalyzer(n_clusters=3, n_epochs=6, n_pairs=2000, random_state=0,
-                            position_split=position_split).fit(
-            feats, si, par, tg, ["body", "headlight", "wheel"])
+    return fit_toy(data, ["body", "headlight", "wheel"], position_split=position_split)
 
 
 @pytest.fixture(scope="module")

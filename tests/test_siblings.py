@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import sys
-import warnings
 from pathlib import Path
 
 import numpy as np
@@ -21,10 +20,10 @@ from partminer.analysis.siblings import (
     sibling_splits,
     split_siblings,
 )
-from partminer.errors import ConvergenceWarning, ValidationError
+from partminer.errors import ValidationError
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _analysis_toy import PrototypeRepository, random_labeled_forest
+from _analysis_toy import PrototypeRepository, fit_toy, random_labeled_forest
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2, 3])
@@ -153,11 +152,7 @@ def _guitar_repository(n_shapes=24, seed=0):
 
 
 def _fit(sibling_split, data):
-    feats, si, par, tg, _ = data
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", ConvergenceWarning)
-        return PartAnalyzer(n_clusters=3, n_epochs=6, n_pairs=2000, random_state=0,
-                            sibling_split=sibling_split).fit(feats, si, par, tg, ["body", "neck"])
+    return fit_toy(data, ["body", "neck"], sibling_split=sibling_split)
 
 
 @pytest.fixture(scope="module")

@@ -177,20 +177,26 @@ def apply_position_splits_naive(label, com, split, centres, n_labels: int) -> np
     return np.asarray(out, np.int64)
 
 
-def twin_names(names, split) -> list[str]:
-    """``names`` followed by the twins' names, ``<name>_twin`` (a taken name gets ``_2``,
-    ``_3``, ...)."""
+def with_new_names(names, bases) -> list[str]:
+    """``names`` followed by ``bases``, each made unique (a taken name gets ``_2``, ``_3``,
+    ...): the names of labels added by a split."""
     names = list(names)
     taken = set(names)
     out = []
-    for v in np.asarray(split, np.int64).tolist():
-        base = f"{names[v]}{TWIN_SUFFIX}"
+    for base in bases:
         name, i = base, 2
         while name in taken:
             name, i = f"{base}_{i}", i + 1
         taken.add(name)
         out.append(name)
     return names + out
+
+
+def twin_names(names, split) -> list[str]:
+    """``names`` followed by the twins' names, ``<name>_twin`` (a taken name gets ``_2``,
+    ``_3``, ...)."""
+    names = list(names)
+    return with_new_names(names, [f"{names[v]}{TWIN_SUFFIX}" for v in np.asarray(split, np.int64).tolist()])
 
 
 def tagged_nodes(label, tags, tag_names, label_tag_names) -> np.ndarray:

@@ -208,17 +208,11 @@ def apply_sibling_splits_naive(label, size, parent, split, threshold, large, n_l
 def sibling_names(names, split, large) -> list[str]:
     """``names`` followed by the new labels' names, ``<name>_large`` or ``<name>_small`` (a
     taken name gets ``_2``, ``_3``, ...)."""
+    from .placement import with_new_names
+
     names = list(names)
-    taken = set(names)
-    out = []
-    for v, lg in zip(np.asarray(split, np.int64).tolist(), np.asarray(large, bool).tolist()):
-        base = f"{names[v]}_{'large' if lg else 'small'}"
-        name, i = base, 2
-        while name in taken:
-            name, i = f"{base}_{i}", i + 1
-        taken.add(name)
-        out.append(name)
-    return names + out
+    return with_new_names(names, [f"{names[v]}_{'large' if lg else 'small'}" for v, lg in
+                                  zip(np.asarray(split, np.int64).tolist(), np.asarray(large, bool).tolist())])
 
 
 def split_siblings(hierarchy, label, size, tagged, parent, shape_index, root_weight: float = 1.0,
