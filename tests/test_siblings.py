@@ -120,6 +120,12 @@ def test_sibling_splits_by_hand():
     assert not len(sibling_splits(lab_m, size, tagged, par, 4)[0])
     # a smaller side below min_share of the nodes is no split
     assert not len(sibling_splits(lab, size, tagged, par, 4, min_share=0.6)[0])
+    # parts all of one size: no split, and no warning from the 2-means
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert not len(sibling_splits(lab, np.zeros(len(lab)), tagged, par, 4)[0])
 
 
 def test_split_siblings_retakes_the_tree_and_names():

@@ -120,6 +120,8 @@ def sibling_splits(label, size, tagged, parent, n_labels: int, rate: float = SIB
         if len(a) < min_pairs:
             continue
         rows = np.flatnonzero(label == v)
+        if np.ptp(size[rows]) <= 1e-12:  # one size: nothing to split (and no 2-means warning)
+            continue
         _, c = two_means(size[rows, None], seed)
         t = float(c[:, 0].mean())
         up = size[rows] > t
