@@ -46,6 +46,9 @@ these experiments (not in the library):
 * ``_share_prior``: the conditional tree's prior ``hierarchy.SHARE_PRIOR`` (parts per shape);
 * ``_twin_p_value``: the position split's binomial threshold ``placement.TWIN_P_VALUE``
   (session 23);
+* ``_sibling_threshold``, ``_sibling_tag_ratio``: the sibling split's
+  ``siblings.SIBLING_THRESHOLD`` (``"pairs"``: the threshold that parts the most sibling
+  pairs) and ``SIBLING_TAG_RATIO`` (session 24);
 * ``_match_tree_nodes``: the evaluation matches learned to ground-truth labels on the nodes
   that the tree counts only (fragments and root soups left out of the matching);
 * ``_profile_split``: split a label by what its nodes hold (session 14, not adopted): its inner
@@ -177,9 +180,14 @@ def retake(cell: dict, variant: dict):
             setattr(m, k, v)
     import partminer.analysis.placement as PL
 
+    import partminer.analysis.siblings as SB
+
     old_prior, old_p = H.SHARE_PRIOR, PL.TWIN_P_VALUE
+    old_thr, old_ratio = SB.SIBLING_THRESHOLD, SB.SIBLING_TAG_RATIO
     H.SHARE_PRIOR = float(variant.get("_share_prior", old_prior))
     PL.TWIN_P_VALUE = float(variant.get("_twin_p_value", old_p))
+    SB.SIBLING_THRESHOLD = variant.get("_sibling_threshold", old_thr)
+    SB.SIBLING_TAG_RATIO = variant.get("_sibling_tag_ratio", old_ratio)
     try:
         frag = m._fragments(par, d.features)
         keep = np.flatnonzero(~frag)
@@ -212,6 +220,7 @@ def retake(cell: dict, variant: dict):
                 m.labels_ = new
     finally:
         H.SHARE_PRIOR, PL.TWIN_P_VALUE = old_prior, old_p
+        SB.SIBLING_THRESHOLD, SB.SIBLING_TAG_RATIO = old_thr, old_ratio
     gt_label, gt_h = cell["gt"]
     if variant.get("_match_tree_nodes"):
         gt_label = np.where(excl, 0, gt_label)

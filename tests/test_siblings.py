@@ -229,3 +229,51 @@ def test_bad_sibling_split():
     for v in (-0.1, 1.5, "half"):
         with pytest.raises(Exception, match="sibling_split"):
             PartAnalyzer(sibling_split=v).fit(feats, si, par, tg, ["body", "neck"])
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_pair_threshold_equals_loop(seed):
+    from partminer.analysis.siblings import pair_threshold, pair_threshold_naive
+
+    rng = np.random.default_rng(seed)
+    size = np.round(rng.normal(0, 1, 80), 1)  # ties among the sizes
+    a, b = rng.choice(80, 25), rng.choice(80, 25)
+    rows = np.arange(80)
+    for share in (0.1, 0.3):
+        t, r = pair_threshold(size, a, b, rows, share)
+        et, er = pair_threshold_naive(size, a, b, rows, share)
+        assert t == pytest.approx(et) and r == pytest.approx(er)
+    # no size leaves a tenth of the nodes on each side
+    assert pair_threshold(np.r_[np.zeros(19), 1.0], [0], [19], np.arange(20), 0.1) == (None, 0.0)
+
+
+def test_pair_threshold_mode_of_the_split():
+    """With SIBLING_THRESHOLD="pairs" the threshold parts the most pairs, where 2-means of
+    all sizes is pulled by outliers; SIBLING_TAG_RATIO keeps a label whose sides are tagged
+    alike whole."""
+    import partminer.analysis.siblings as SB
+
+    lab, size, tagged, par, kind = _necks()
+    size = size.copy()
+    tiny = np.flatnonzero(kind == "tuner")
+    lab = lab.copy()
+    # the two tuners of the first four guitars, made tiny, join label 2: each of those necks
+    # now holds headstock, shaft, tuner, tuner (pairs h-s, s-t, t-t): 38 pairs
+    lab[tiny[:8]] = 2
+    size[tiny[:8]] = np.log(1e-4)
+    old = SB.SIBLING_THRESHOLD, SB.SIBLING_TAG_RATIO
+    try:
+        SB.SIBLING_THRESHOLD = "pairs"
+        split, thr, large, stats = sibling_splits(lab, size, tagged, par, 4, rate=0.8)
+        # between headstocks and shafts: 30 h-s and 4 s-t pairs apart
+        assert split.tolist() == [2] and np.log(0.3) < thr[0] < np.log(0.9)
+        assert stats[0]["pairs"] == 38 and stats[0]["pair_rate"] == pytest.approx(34 / 38)
+        # headstocks tagged as often as shafts (15 of 30): no split with a tag-rate ratio
+        tagged2 = tagged | ((kind == "headstock") & (np.arange(len(lab)) // 6 % 2 == 1))
+        SB.SIBLING_TAG_RATIO = 0.25
+        assert not len(sibling_splits(lab, size, tagged2, par, 4, rate=0.8)[0])
+        assert len(sibling_splits(lab, size, tagged, par, 4, rate=0.8)[0]) == 1
+    finally:
+        SB.SIBLING_THRESHOLD, SB.SIBLING_TAG_RATIO = old
+    # 2-means of all sizes cuts the tiny outliers off: only the 4 s-t pairs are apart
+    assert not len(sibling_splits(lab, size, tagged, par, 4, rate=0.8)[0])

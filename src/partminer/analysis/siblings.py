@@ -41,6 +41,14 @@ SIBLING_MIN_PAIRS = 20
 SIBLING_MIN_RATE = 0.9
 #: the smaller side holds at least this share of the label's nodes
 SIBLING_MIN_SHARE = 0.1
+#: how the threshold between the two sizes is found (read when called): ``"two_means"`` (the
+#: default), 2-means of all the label's log diameters; ``"pairs"`` (screened in session 24, not
+#: the default), the threshold that puts the most sibling pairs on its two sides
+#: (:func:`pair_threshold`)
+SIBLING_THRESHOLD = "two_means"
+#: None (the default), or: a label whose two sides' tag rates are within this factor of each
+#: other is not split (both sides are what the artists tag alike; screened in session 24)
+SIBLING_TAG_RATIO = None
 
 
 def log_size(diameter) -> np.ndarray:
@@ -76,6 +84,45 @@ def sibling_pairs_naive(label, parent, v: int):
             a.append(x)
             b.append(y)
     return np.asarray(a, np.int64), np.asarray(b, np.int64)
+
+
+def pair_threshold(size, a, b, rows, min_share: float = SIBLING_MIN_SHARE):
+    """``(threshold, rate)``: the log diameter that puts the most sibling pairs ``(a, b)`` on
+    its two sides (a pair is apart when its smaller size is at or below the threshold and its
+    larger above), among those leaving at least ``min_share`` of the label's nodes ``rows`` on
+    each side; the first such size on ties, moved halfway to the next larger size of ``rows``.
+    ``rate``: the share of pairs apart. ``(None, 0.0)`` when no size leaves both sides large
+    enough."""
+    size = np.asarray(size, np.float64).reshape(-1)
+    lo, hi = np.minimum(size[a], size[b]), np.maximum(size[a], size[b])
+    cand = np.unique(np.concatenate([lo, hi]))
+    s = np.sort(size[rows])
+    above = len(s) - np.searchsorted(s, cand, side="right")
+    ok = (above >= min_share * len(s)) & (len(s) - above >= min_share * len(s))
+    if not ok.any():
+        return None, 0.0
+    apart = np.searchsorted(np.sort(lo), cand, side="right") - np.searchsorted(np.sort(hi), cand, side="right")
+    i = int(np.argmax(np.where(ok, apart, -1)))
+    nxt = s[np.searchsorted(s, cand[i], side="right")]  # ok: some node lies above
+    return float((cand[i] + nxt) / 2), float(apart[i] / len(a))
+
+
+def pair_threshold_naive(size, a, b, rows, min_share: float = SIBLING_MIN_SHARE):
+    """Reference for :func:`pair_threshold`, candidate by candidate and pair by pair."""
+    size = [float(x) for x in np.asarray(size).reshape(-1)]
+    sizes = sorted(size[r] for r in rows)
+    best, best_t = -1, None
+    for t in sorted({size[i] for i in list(a) + list(b)}):
+        up = sum(x > t for x in sizes)
+        if up < min_share * len(sizes) or len(sizes) - up < min_share * len(sizes):
+            continue
+        n = sum(min(size[i], size[j]) <= t < max(size[i], size[j]) for i, j in zip(a, b))
+        if n > best:
+            best, best_t = n, t
+    if best_t is None:
+        return None, 0.0
+    nxt = min(x for x in sizes if x > best_t)
+    return (best_t + nxt) / 2, best / len(a)
 
 
 def sibling_splits(label, size, tagged, parent, n_labels: int, rate: float = SIBLING_MIN_RATE,
@@ -122,8 +169,13 @@ def sibling_splits(label, size, tagged, parent, n_labels: int, rate: float = SIB
         rows = np.flatnonzero(label == v)
         if np.ptp(size[rows]) <= 1e-12:  # one size: nothing to split (and no 2-means warning)
             continue
-        _, c = two_means(size[rows, None], seed)
-        t = float(c[:, 0].mean())
+        if SIBLING_THRESHOLD == "pairs":
+            t, _ = pair_threshold(size, a, b, rows, min_share)
+            if t is None:
+                continue
+        else:
+            _, c = two_means(size[rows, None], seed)
+            t = float(c[:, 0].mean())
         up = size[rows] > t
         n_up = int(up.sum())
         if min(n_up, len(rows) - n_up) < min_share * len(rows):
@@ -134,8 +186,11 @@ def sibling_splits(label, size, tagged, parent, n_labels: int, rate: float = SIB
         if r < rate:
             continue
         k_up, k_down = int(tagged[rows][up].sum()), int(tagged[rows][~up].sum())
+        r_up, r_down = k_up / n_up, k_down / (len(rows) - n_up)
         if k_up + k_down:  # the side with the higher tag rate keeps the label
-            keep_up = k_up / n_up > k_down / (len(rows) - n_up)
+            keep_up = r_up > r_down
+            if SIBLING_TAG_RATIO is not None and min(r_up, r_down) > SIBLING_TAG_RATIO * max(r_up, r_down):
+                continue
         else:
             keep_up = n_up > len(rows) - n_up
         split.append(v)
