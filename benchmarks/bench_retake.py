@@ -179,7 +179,6 @@ def retake(cell: dict, variant: dict):
         if not k.startswith("_"):
             setattr(m, k, v)
     import partminer.analysis.placement as PL
-
     import partminer.analysis.siblings as SB
 
     old_prior, old_p = H.SHARE_PRIOR, PL.TWIN_P_VALUE

@@ -264,7 +264,7 @@ def test_pair_threshold_mode_of_the_split():
     old = SB.SIBLING_THRESHOLD, SB.SIBLING_TAG_RATIO
     try:
         SB.SIBLING_THRESHOLD = "pairs"
-        split, thr, large, stats = sibling_splits(lab, size, tagged, par, 4, rate=0.8)
+        split, thr, _, stats = sibling_splits(lab, size, tagged, par, 4, rate=0.8)
         # between headstocks and shafts: 30 h-s and 4 s-t pairs apart
         assert split.tolist() == [2] and np.log(0.3) < thr[0] < np.log(0.9)
         assert stats[0]["pairs"] == 38 and stats[0]["pair_rate"] == pytest.approx(34 / 38)
