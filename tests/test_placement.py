@@ -172,6 +172,12 @@ def test_analyzer_splits_the_taillights_off_and_predicts_them(light_data, tmp_pa
     assert [names[x] for x in a.labels_] == [expect[k] for k in kind]
     assert dict(zip(h.labels, a.label_tags()))["headlight_twin"] is None
     assert [s["label"] for s in a.position_splits_["stats"]] == [h.labels.index("headlight")]
+    from partminer.cli import rule_lines
+
+    st = a.position_splits_["stats"][0]
+    assert rule_lines(a) == [f"split headlight_twin off headlight by position ({st['twin_nodes']} of "
+                             f"{st['nodes']} nodes, {st['twin_tagged']} of {st['tagged'] + st['twin_tagged']} tags)"]
+    assert st["twin_nodes"] == 48 and st["twin_tagged"] == 0
     # new shapes: the same rule; and it travels with the saved model
     f2, s2, p2, _, k2 = _light_repository(3, seed=5)
     pred = a.predict(f2, s2, p2)

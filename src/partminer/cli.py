@@ -356,19 +356,29 @@ def analyze_cmd(
     h = model.hierarchy_
     typer.echo(f"{h.n_labels - 1} part labels ({len(model.tag_map_)} named by tags), "
                f"converged={model.converged_}; written to {Path(workspace) / 'models' / 'analysis'}")
-    for a, b in (getattr(model, "folded_labels_", None) or {}).items():
-        typer.echo(f"folded {a} into {b} (group labels of one role)")
+    for line in rule_lines(model):
+        typer.echo(line)
+
+
+def rule_lines(model) -> list[str]:
+    """What the rules after the fit did to a fitted PartAnalyzer, a line each: the folds, the
+    position splits' twins and the sibling splits' new labels (these come last in the
+    hierarchy, the twins before the sibling labels)."""
+    h = model.hierarchy_
+    out = [f"folded {a} into {b} (group labels of one role)"
+           for a, b in (getattr(model, "folded_labels_", None) or {}).items()]
     ss = getattr(model, "sibling_splits_", None)
     n_sib = 0 if ss is None else len(ss["split"])
     ps = getattr(model, "position_splits_", None)
     for i, st in enumerate([] if ps is None else ps["stats"]):
         twin = h.labels[h.n_labels - n_sib - len(ps["split"]) + i]
-        typer.echo(f"split {twin} off {h.labels[st['label']]} by position ({st['twin_nodes']} of "
+        out.append(f"split {twin} off {h.labels[st['label']]} by position ({st['twin_nodes']} of "
                    f"{st['nodes']} nodes, {st['twin_tagged']} of {st['tagged'] + st['twin_tagged']} tags)")
     for i, st in enumerate([] if ss is None else ss["stats"]):
         new = h.labels[h.n_labels - n_sib + i]
-        typer.echo(f"split {new} off {h.labels[st['label']]} by size ({st['split_nodes']} of "
+        out.append(f"split {new} off {h.labels[st['label']]} by size ({st['split_nodes']} of "
                    f"{st['nodes']} nodes; {st['pair_rate']:.0%} of {st['pairs']} sibling pairs apart)")
+    return out
 
 
 @app.command("hierarchy")
