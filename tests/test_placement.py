@@ -175,8 +175,9 @@ def test_analyzer_splits_the_taillights_off_and_predicts_them(light_data, tmp_pa
     from partminer.cli import rule_lines
 
     st = a.position_splits_["stats"][0]
-    assert rule_lines(a) == [f"split headlight_twin off headlight by position ({st['twin_nodes']} of "
-                             f"{st['nodes']} nodes, {st['twin_tagged']} of {st['tagged'] + st['twin_tagged']} tags)"]
+    line = (f"split headlight_twin off headlight by position ({st['twin_nodes']} of {st['nodes']} "
+            f"nodes, {st['twin_tagged']} of {st['tagged'] + st['twin_tagged']} tags)")
+    assert rule_lines(a) == [line]
     assert st["twin_nodes"] == 48 and st["twin_tagged"] == 0
     # new shapes: the same rule; and it travels with the saved model
     f2, s2, p2, _, k2 = _light_repository(3, seed=5)

@@ -188,8 +188,8 @@ def test_analyzer_splits_the_headstocks_off_and_predicts_them(guitar_data, tmp_p
     # what `partminer analyze` prints of it
     from partminer.cli import rule_lines
 
-    assert rule_lines(a) == [f"split {piece}_large off {piece} by size (24 of 48 nodes; "
-                             "100% of 24 sibling pairs apart)"]
+    line = f"split {piece}_large off {piece} by size (24 of 48 nodes; 100% of 24 sibling pairs apart)"
+    assert rule_lines(a) == [line]
     assert rule_lines(plain) == []
     # new shapes: the same rule; and it travels with the saved model
     f2, s2, p2, _, k2 = _guitar_repository(3, seed=5)
