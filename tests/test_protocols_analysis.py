@@ -215,45 +215,24 @@ def test_cli_analyze_hierarchy(toy_workspace):
     assert r.exit_code == 0, r.output
     assert json.loads(rec.read_text())["config"]["fragments"] == "fit"
     assert json.loads(rec.read_text())["config"]["hierarchy_rule"] == "conditional"
-    r = CliRunner().invoke(app, ["analyze", str(toy_workspace), "--epochs", "1", "--clusters", "3",
-                                 "--paper-tree"])
-    assert r.exit_code == 0, r.output
-    cfg = json.loads(rec.read_text())["config"]
-    assert cfg["hierarchy_rule"] == "paper" and cfg["nest_share"] is None and cfg["alike_overlap"] is None
-    assert cfg["position_split"] is None and cfg["sibling_split"] is None
-    r = CliRunner().invoke(app, ["analyze", str(toy_workspace), "--epochs", "1", "--clusters", "3",
-                                 "--no-alike-merge"])
-    assert r.exit_code == 0, r.output
-    cfg = json.loads(rec.read_text())["config"]
-    assert cfg["hierarchy_rule"] == "conditional" and cfg["nest_share"] == 0.25
-    assert cfg["alike_overlap"] is None and cfg["position_split"] == 0.25
-    r = CliRunner().invoke(app, ["analyze", str(toy_workspace), "--epochs", "1", "--clusters", "3",
-                                 "--no-position-split"])
-    assert r.exit_code == 0, r.output
-    cfg = json.loads(rec.read_text())["config"]
-    assert cfg["position_split"] is None and cfg["alike_overlap"] == 0.5
-    assert cfg["merge_min_rate"] == 0.2 and cfg["sibling_split"] == 0.9
-    r = CliRunner().invoke(app, ["analyze", str(toy_workspace), "--epochs", "1", "--clusters", "3",
-                                 "--no-sibling-split"])
-    assert r.exit_code == 0, r.output
-    cfg = json.loads(rec.read_text())["config"]
-    assert cfg["sibling_split"] is None and cfg["position_split"] == 0.25
-    r = CliRunner().invoke(app, ["analyze", str(toy_workspace), "--epochs", "1", "--clusters", "3",
-                                 "--merge-any-rate"])
-    assert r.exit_code == 0, r.output
-    cfg = json.loads(rec.read_text())["config"]
-    assert cfg["merge_min_rate"] is None and cfg["merge_tagged"] is True
-    assert cfg["fragment_min_overlap"] == 1.5 and cfg["match_min_share"] == 0.25
-    r = CliRunner().invoke(app, ["analyze", str(toy_workspace), "--epochs", "1", "--clusters", "3",
-                                 "--match-any-share"])
-    assert r.exit_code == 0, r.output
-    cfg = json.loads(rec.read_text())["config"]
-    assert cfg["match_min_share"] is None and cfg["merge_min_rate"] == 0.2
-    r = CliRunner().invoke(app, ["analyze", str(toy_workspace), "--epochs", "1", "--clusters", "3",
-                                 "--fragments-by-count"])
-    assert r.exit_code == 0, r.output
-    cfg = json.loads(rec.read_text())["config"]
-    assert cfg["fragment_min_overlap"] is None and cfg["fragment_min_children"] == 8
+    # each flag of a rule after the fit: what the run's config holds (the other rules at their defaults)
+    for flag, want in [
+        ("--paper-tree", {"hierarchy_rule": "paper", "nest_share": None, "alike_overlap": None,
+                          "position_split": None, "sibling_split": None}),
+        ("--no-alike-merge", {"hierarchy_rule": "conditional", "nest_share": 0.25, "alike_overlap": None,
+                              "position_split": 0.25}),
+        ("--no-position-split", {"position_split": None, "alike_overlap": 0.5, "merge_min_rate": 0.2,
+                                 "sibling_split": 0.9}),
+        ("--no-sibling-split", {"sibling_split": None, "position_split": 0.25}),
+        ("--merge-any-rate", {"merge_min_rate": None, "merge_tagged": True, "fragment_min_overlap": 1.5,
+                              "match_min_share": 0.25}),
+        ("--match-any-share", {"match_min_share": None, "merge_min_rate": 0.2}),
+        ("--fragments-by-count", {"fragment_min_overlap": None, "fragment_min_children": 8}),
+    ]:
+        r = CliRunner().invoke(app, ["analyze", str(toy_workspace), "--epochs", "1", "--clusters", "3", flag])
+        assert r.exit_code == 0, (flag, r.output)
+        cfg = json.loads(rec.read_text())["config"]
+        assert {k: cfg[k] for k in want} == want, flag
     r = CliRunner().invoke(app, ["analyze", str(toy_workspace / "nope")])
     assert r.exit_code == 2 and "error" in r.output
 

@@ -70,7 +70,8 @@ from .pairs import (  # noqa: F401  (re-exported)
 )
 from .persist import load_analyzer, save_analyzer
 from .placement import TWIN_RATIO, apply_position_splits
-from .siblings import SIBLING_MIN_RATE, apply_sibling_splits, log_size
+from .siblings import SIBLING_MIN_RATE, apply_sibling_splits
+from .siblings import feature_sizes as _size
 from .training import fit_em, local_parent
 
 logger = logging.getLogger(__name__)
@@ -81,12 +82,6 @@ FEATURE_GROUPS: tuple[str, ...] = tuple(PART_TOWERS)
 def _com(features):
     """The centres of mass (App. A's ``com`` group) of a feature mapping, None without one."""
     return None if "com" not in features else np.asarray(features["com"])
-
-
-def _size(features):
-    """The log diameters (:func:`~.siblings.log_size` of App. A's ``diameter`` group) of a
-    feature mapping, None without one."""
-    return None if "diameter" not in features else log_size(features["diameter"])
 
 
 # ============================================================================ the estimator

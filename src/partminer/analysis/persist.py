@@ -17,20 +17,12 @@ from .hierarchy import CanonicalHierarchy
 from .training import new_embedding
 
 
-def _splits_json(ps):
-    """``position_splits_`` as JSON (None stays None)."""
-    if ps is None:
+def _splits_json(record):
+    """The record of a split (``position_splits_``, ``sibling_splits_``) as JSON: its arrays
+    as lists, its ``stats`` as they are (None stays None)."""
+    if record is None:
         return None
-    return {"split": np.asarray(ps["split"]).tolist(), "centres": np.asarray(ps["centres"]).tolist(),
-            "stats": ps.get("stats", [])}
-
-
-def _sibling_json(ss):
-    """``sibling_splits_`` as JSON (None stays None)."""
-    if ss is None:
-        return None
-    return {"split": np.asarray(ss["split"]).tolist(), "threshold": np.asarray(ss["threshold"]).tolist(),
-            "large": np.asarray(ss["large"], bool).tolist(), "stats": ss.get("stats", [])}
+    return {k: (v if k == "stats" else np.asarray(v).tolist()) for k, v in record.items()}
 
 
 def save_analyzer(model, folder: str | Path) -> Path:
@@ -54,7 +46,7 @@ def save_analyzer(model, folder: str | Path) -> Path:
                        else np.asarray(model.nest_outer_).tolist()),
         "folded_labels": dict(getattr(model, "folded_labels_", {}) or {}),
         "position_splits": _splits_json(getattr(model, "position_splits_", None)),
-        "sibling_splits": _sibling_json(getattr(model, "sibling_splits_", None)),
+        "sibling_splits": _splits_json(getattr(model, "sibling_splits_", None)),
         "hierarchy": model.hierarchy_.to_dict(),
         "converged": bool(model.converged_),
         "history": model.history_,

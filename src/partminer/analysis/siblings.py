@@ -58,6 +58,11 @@ def log_size(diameter) -> np.ndarray:
     return np.log(np.maximum(d, 1e-9))
 
 
+def feature_sizes(features):
+    """:func:`log_size` of a feature mapping's ``diameter`` group, None without one."""
+    return None if "diameter" not in features else log_size(features["diameter"])
+
+
 def sibling_pairs(label, parent, v: int):
     """``(a, b)``: the sibling pairs of label ``v``, node indices; pairs are consecutive
     children (in node order) labeled ``v`` of one parent."""

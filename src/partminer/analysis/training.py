@@ -26,7 +26,7 @@ from .hierarchy import build_hierarchy
 from .nesting import label_tags, nest_hierarchy, nest_pairs, node_labels
 from .pairs import NearRelation, _unique_pairs, projection_basis
 from .placement import split_hierarchy, tagged_nodes
-from .siblings import log_size, split_siblings
+from .siblings import feature_sizes, split_siblings
 
 logger = logging.getLogger("partminer.analysis.em")
 
@@ -353,8 +353,7 @@ def fit_em(model, feats, si, par, tg, depth, tag_names, D, category):
     # final E-step over all shapes with the final parameters
     model.proba_ = model._predict_proba_arrays(feats, si, par, depth, P, fixed)[:, 1:]
     model.labels_cluster_ = np.where(nonroot, model.proba_.argmax(1), -1)
-    take_hierarchy(model, tg, par, si, feats.get("com"),
-                   None if "diameter" not in feats else log_size(feats["diameter"]))
+    take_hierarchy(model, tg, par, si, feats.get("com"), feature_sizes(feats))
     model.converged_ = converged
     model.fit_seconds_ = time.perf_counter() - t0
     if not converged:
