@@ -26,7 +26,10 @@ For every fold: the NMI against the test tags of k-means (k = the fold's number 
 clusters (``clusters``: D of them, not k, so not a row of the paper's table), and how
 compact the test tags are (``spread_x``, ``spread_f``: the median over tags of the mean L1
 distance of a tag's parts to the tag's median, over the median L1 distance between tag
-medians). A category's figure is the mean over its folds, as ``nmi_experiment``'s; the
+medians). ``score --tails 2 4 8`` adds k-means on f with its tails pressed in, to test
+whether a few far-out parts decide the NMI (session 25): every coordinate of f centred on
+its median and put through ``c·MAD·tanh(·/(c·MAD))`` (``ours_tanh<c>``), and f's
+coordinates replaced by their ranks (``ours_rank``). A category's figure is the mean over its folds, as ``nmi_experiment``'s; the
 summary gives, per name, the mean over categories at every seed and the mean over seeds.
 """
 
@@ -86,7 +89,26 @@ def _spread(feat, tag):
     return float(within / between)
 
 
-def score_fold(z) -> dict:
+def pressed_tails(f, c: float) -> np.ndarray:
+    """f with every coordinate centred on its median and squashed by ``tanh`` at ``c`` times
+    its median absolute deviation (a part within a MAD moves by under 2% at c = 2)."""
+    f = np.asarray(f, np.float64)
+    med = np.median(f, 0)
+    s = c * (np.median(np.abs(f - med), 0) + 1e-9)
+    return s * np.tanh((f - med) / s)
+
+
+def ranks(f) -> np.ndarray:
+    """f's coordinates replaced by their ranks over the parts, in [0, 1)."""
+    f = np.asarray(f)
+    return np.argsort(np.argsort(f, 0, kind="stable"), 0, kind="stable") / len(f)
+
+
+def tail_keys(tails) -> tuple:
+    return tuple(f"ours_tanh{c:g}" for c in tails) + (("ours_rank",) if tails else ())
+
+
+def score_fold(z, tails=()) -> dict:
     from sklearn.cluster import KMeans
 
     from partminer.evaluation.metrics import nmi
@@ -102,10 +124,13 @@ def score_fold(z) -> dict:
             "x_gt": nmi(zx[ok], gt[ok]) if ok.any() else float("nan"),
             "ours_gt": nmi(zf[ok], gt[ok]) if ok.any() else float("nan"),
             "clusters": nmi(z["cluster"], t), "spread_x": _spread(z["x"], t),
-            "spread_f": _spread(z["f"], t), "n_parts": len(t), "k": k}
+            "spread_f": _spread(z["f"], t), "n_parts": len(t), "k": k,
+            **{f"ours_tanh{c:g}": nmi(km(pressed_tails(z["f"], c)), t) for c in tails},
+            **({"ours_rank": nmi(km(ranks(z["f"])), t)} if tails else {})}
 
 
-def score(dumps: dict[str, Path]) -> dict:
+def score(dumps: dict[str, Path], tails=()) -> dict:
+    keys = SCORES + tail_keys(tails)
     out = {}
     for name, d in dumps.items():
         folds = {}
@@ -114,8 +139,8 @@ def score(dumps: dict[str, Path]) -> dict:
                 continue
             cat, seed, _ = p.stem.rsplit("_", 2)
             with np.load(p) as z:
-                folds.setdefault((cat, int(seed)), []).append(score_fold(z))
-        cells = {f"{c}_{s}": {k: float(np.nanmean([f[k] for f in v])) for k in SCORES}
+                folds.setdefault((cat, int(seed)), []).append(score_fold(z, tails))
+        cells = {f"{c}_{s}": {k: float(np.nanmean([f[k] for f in v])) for k in keys}
                  | {"n_parts": [f["n_parts"] for f in v]} for (c, s), v in sorted(folds.items())}
         seeds = sorted({s for _, s in folds})
         cats = sorted({c for c, _ in folds})
@@ -123,9 +148,9 @@ def score(dumps: dict[str, Path]) -> dict:
         for s in seeds:
             have = [c for c in cats if f"{c}_{s}" in cells]
             if len(have) == len(cats):  # a seed counts only once every category has it
-                per_seed[s] = {k: float(np.mean([cells[f"{c}_{s}"][k] for c in cats])) for k in SCORES}
+                per_seed[s] = {k: float(np.mean([cells[f"{c}_{s}"][k] for c in cats])) for k in keys}
         out[name] = {"dump": str(d), "categories": cats, "seeds": seeds, "per_seed": per_seed,
-                     "mean": {k: float(np.mean([v[k] for v in per_seed.values()])) for k in SCORES}
+                     "mean": {k: float(np.mean([v[k] for v in per_seed.values()])) for k in keys}
                      if per_seed else {}, "cells": cells}
     return out
 
@@ -143,6 +168,8 @@ def main(argv=None) -> int:
     s = sub.add_parser("score", help="score dump directories")
     s.add_argument("--dumps", nargs="+", required=True, help="NAME=DIR, one per configuration")
     s.add_argument("--out", type=Path, required=True)
+    s.add_argument("--tails", type=float, nargs="*", default=[],
+                   help="also score k-means on f with its tails pressed in at these multiples of the MAD, and on ranks")
     a = ap.parse_args(argv)
     if a.step == "dump":
         cats = cell_workspaces(a)
@@ -158,7 +185,7 @@ def main(argv=None) -> int:
 
     t0 = time.perf_counter()
     dumps = dict(x.split("=", 1) for x in a.dumps)
-    res = score({k: Path(v) for k, v in dumps.items()})
+    res = score({k: Path(v) for k, v in dumps.items()}, a.tails)
     atomic_write_json(a.out, {"command": " ".join(["benchmarks/bench_nmi.py", *sys.argv[1:]]),
                               "version": __version__, "seconds": time.perf_counter() - t0,
                               "results": res})

@@ -182,11 +182,12 @@ def retake(cell: dict, variant: dict):
     import partminer.analysis.siblings as SB
 
     old_prior, old_p = H.SHARE_PRIOR, PL.TWIN_P_VALUE
-    old_thr, old_ratio = SB.SIBLING_THRESHOLD, SB.SIBLING_TAG_RATIO
+    old_thr, old_ratio, old_pairs = SB.SIBLING_THRESHOLD, SB.SIBLING_TAG_RATIO, SB.SIBLING_PAIRS
     H.SHARE_PRIOR = float(variant.get("_share_prior", old_prior))
     PL.TWIN_P_VALUE = float(variant.get("_twin_p_value", old_p))
     SB.SIBLING_THRESHOLD = variant.get("_sibling_threshold", old_thr)
     SB.SIBLING_TAG_RATIO = variant.get("_sibling_tag_ratio", old_ratio)
+    SB.SIBLING_PAIRS = variant.get("_sibling_pairs", old_pairs)
     try:
         frag = m._fragments(par, d.features)
         keep = np.flatnonzero(~frag)
@@ -219,7 +220,7 @@ def retake(cell: dict, variant: dict):
                 m.labels_ = new
     finally:
         H.SHARE_PRIOR, PL.TWIN_P_VALUE = old_prior, old_p
-        SB.SIBLING_THRESHOLD, SB.SIBLING_TAG_RATIO = old_thr, old_ratio
+        SB.SIBLING_THRESHOLD, SB.SIBLING_TAG_RATIO, SB.SIBLING_PAIRS = old_thr, old_ratio, old_pairs
     gt_label, gt_h = cell["gt"]
     if variant.get("_match_tree_nodes"):
         gt_label = np.where(excl, 0, gt_label)

@@ -283,3 +283,56 @@ def test_pair_threshold_mode_of_the_split():
         SB.SIBLING_THRESHOLD, SB.SIBLING_TAG_RATIO = old
     # 2-means of all sizes cuts the tiny outliers off: only the 4 s-t pairs are apart
     assert not len(sibling_splits(lab, size, tagged, par, 4, rate=0.8)[0])
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_extreme_sibling_pairs_equal_loop(seed):
+    rng = np.random.default_rng(seed)
+    lab, par, _ = random_labeled_forest(rng, n_shapes=8, n_labels=3, sizes=(2, 15))
+    size = np.round(rng.normal(0, 1, len(lab)), 1)  # ties among the sizes
+    for v in (1, 2):
+        a, b = sibling_pairs(lab, par, v, size)
+        ea, eb = sibling_pairs_naive(lab, par, v, size)
+        np.testing.assert_array_equal(a, ea)
+        np.testing.assert_array_equal(b, eb)
+    # by hand: one pair per parent, smallest then largest (the first and the last node of a
+    # tied size)
+    lab2 = np.array([0, 1, 1, 1, 1, 0, 1, 1, 0, 1])
+    par2 = np.array([-1, 0, 0, 0, 0, -1, 5, 5, -1, 8])
+    size2 = np.array([9.0, 2.0, 0.5, 2.0, 0.5, 9.0, 1.0, 1.0, 9.0, 3.0])
+    a, b = sibling_pairs(lab2, par2, 1, size2)
+    assert a.tolist() == [2, 6] and b.tolist() == [3, 7]
+
+
+def test_extreme_pairs_mode_of_the_split():
+    """With SIBLING_PAIRS="extremes" a parent holding one large part and several small
+    repeated ones counts once, as apart; consecutive pairs count each repeated child."""
+    import partminer.analysis.siblings as SB
+
+    rng = np.random.default_rng(0)
+    lab, size, tagged, par = [0], [0.0], [False], [-1]
+    for s in range(30):  # a body node under the root: one shell and three knobs of label 1
+        body = len(lab)
+        lab.append(0)
+        size.append(0.0)
+        tagged.append(False)
+        par.append(0)
+        for k in range(4):
+            lab.append(1)
+            size.append(np.log(0.8 if k == 0 else 0.05) + 0.01 * rng.normal())
+            tagged.append(k == 0 and s % 2 == 0)
+            par.append(body)
+    lab, size, tagged, par = np.array(lab), np.array(size), np.array(tagged), np.array(par)
+    # consecutive pairs: shell-knob apart, knob-knob not (1 of 3)
+    split, _, _, stats = sibling_splits(lab, size, tagged, par, 2, rate=0.9)
+    assert not len(split)
+    old = SB.SIBLING_PAIRS
+    try:
+        SB.SIBLING_PAIRS = "extremes"
+        split, thr, large, stats = sibling_splits(lab, size, tagged, par, 2, rate=0.9)
+    finally:
+        SB.SIBLING_PAIRS = old
+    assert split.tolist() == [1] and large.tolist() == [False]  # the knobs split off
+    assert np.log(0.05) < thr[0] < np.log(0.8)
+    assert stats == [{"label": 1, "nodes": 120, "split_nodes": 90, "pairs": 30, "pair_rate": 1.0,
+                      "tagged": 15, "split_tagged": 0}]

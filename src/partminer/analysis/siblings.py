@@ -49,6 +49,12 @@ SIBLING_THRESHOLD = "two_means"
 #: None (the default), or: a label whose two sides' tag rates are within this factor of each
 #: other is not split (both sides are what the artists tag alike; screened in session 24)
 SIBLING_TAG_RATIO = None
+#: which two children of a parent make its sibling pairs (read when called): ``"consecutive"``
+#: (the default), children after one another in node order; ``"extremes"`` (screened in session
+#: 25), one pair per parent, its smallest and its largest child of the label, so that a parent
+#: holding one large part and several small repeated ones (a body shell and its knobs) counts
+#: once, as apart, rather than once per repeated child
+SIBLING_PAIRS = "consecutive"
 
 
 def log_size(diameter) -> np.ndarray:
@@ -63,21 +69,33 @@ def feature_sizes(features):
     return None if "diameter" not in features else log_size(features["diameter"])
 
 
-def sibling_pairs(label, parent, v: int):
+def sibling_pairs(label, parent, v: int, size=None):
     """``(a, b)``: the sibling pairs of label ``v``, node indices; pairs are consecutive
-    children (in node order) labeled ``v`` of one parent."""
+    children (in node order) labeled ``v`` of one parent. With ``size`` ((N,) log diameters),
+    one pair per parent with two or more such children instead: its smallest child (the first
+    in node order on ties) and its largest (the last on ties, so the two differ), ordered by
+    parent."""
     label = np.asarray(label, np.int64)
     parent = np.asarray(parent, np.int64)
     nodes = np.flatnonzero((label == v) & (parent >= 0))
     if len(nodes) < 2:
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    if size is not None:
+        sz = np.asarray(size, np.float64).reshape(-1)[nodes]
+        par = parent[nodes]
+        up = np.lexsort((nodes, sz, par))  # by parent, then size up, then node order
+        down = np.lexsort((-nodes, -sz, par))  # by parent, then size down, then node order down
+        p = par[up]  # the same parents' runs in both orders
+        first = np.flatnonzero(np.r_[True, p[1:] != p[:-1]])
+        many = np.r_[first[1:], len(p)] - first > 1
+        return nodes[up][first[many]], nodes[down][first[many]]
     order = np.argsort(parent[nodes], kind="stable")
     s = nodes[order]
     same = parent[s[1:]] == parent[s[:-1]]
     return s[:-1][same], s[1:][same]
 
 
-def sibling_pairs_naive(label, parent, v: int):
+def sibling_pairs_naive(label, parent, v: int, size=None):
     """Reference for :func:`sibling_pairs`, parent by parent."""
     kids = {}
     for i, (lab, p) in enumerate(zip(np.asarray(label).tolist(), np.asarray(parent).tolist())):
@@ -85,6 +103,13 @@ def sibling_pairs_naive(label, parent, v: int):
             kids.setdefault(p, []).append(i)
     a, b = [], []
     for p in sorted(kids):
+        if size is not None:
+            if len(kids[p]) < 2:
+                continue
+            sz = [float(size[i]) for i in kids[p]]
+            a.append(kids[p][sz.index(min(sz))])
+            b.append(kids[p][len(sz) - 1 - sz[::-1].index(max(sz))])
+            continue
         for x, y in zip(kids[p][:-1], kids[p][1:]):
             a.append(x)
             b.append(y)
@@ -168,7 +193,7 @@ def sibling_splits(label, size, tagged, parent, n_labels: int, rate: float = SIB
     parent = np.asarray(parent, np.int64)
     split, thr, large, stats = [], [], [], []
     for v in range(1, int(n_labels)):
-        a, b = sibling_pairs(label, parent, v)
+        a, b = sibling_pairs(label, parent, v, size if SIBLING_PAIRS == "extremes" else None)
         if len(a) < min_pairs:
             continue
         rows = np.flatnonzero(label == v)
