@@ -35,8 +35,8 @@ seed (one dump directory per K), and ``restarts`` scores unsupervised criteria o
     done
     python benchmarks/bench_retake.py restarts --dumps D_f0 D_f1001 D_f1002 D_f1003 D_f1004 --out restarts.json
 
-Fits scored already (the rows of sweeps, the fits of ``compare``) are pooled by ``pool``, each
-category counted once however many fits it has (session 23):
+Fits scored already (the rows of sweeps, the fits of ``compare``, the cells of ``score``) are
+pooled by ``pool``, each category counted once however many fits it has (session 23):
 
     python benchmarks/bench_retake.py pool --results sweep.json cmp.json --configs default clip2 --out pooled.json
 
@@ -49,6 +49,8 @@ these experiments (not in the library):
 * ``_sibling_threshold``, ``_sibling_tag_ratio``: the sibling split's
   ``siblings.SIBLING_THRESHOLD`` (``"pairs"``: the threshold that parts the most sibling
   pairs) and ``SIBLING_TAG_RATIO`` (session 24);
+* ``_sibling_pairs``: ``siblings.SIBLING_PAIRS`` (``"extremes"``: one sibling pair per
+  parent, its smallest and largest child of the label; session 25);
 * ``_match_tree_nodes``: the evaluation matches learned to ground-truth labels on the nodes
   that the tree counts only (fragments and root soups left out of the matching);
 * ``_profile_split``: split a label by what its nodes hold (session 14, not adopted): its inner
@@ -396,14 +398,19 @@ def compare(configs: dict) -> dict:
 
 
 def pool_fits(results: list[Path], configs: list[str] | None = None) -> dict:
-    """Fits already scored, pooled: the rows of ``bench_analysis_sweep.py`` outputs (``rows``)
-    and of ``compare`` outputs (``fits``), one per fit, kept by configuration name (only those
-    in ``configs`` when given) and summarised by :func:`compare_summary`, so that a sweep's
-    cells and the restarts of split 0 count together, each category once (session 23)."""
+    """Fits already scored, pooled: the rows of ``bench_analysis_sweep.py`` outputs (``rows``),
+    of ``compare`` outputs (``fits``) and the cells of ``score`` outputs (``variants``, a
+    variant's name as the configuration; session 25), one per fit, kept by configuration name
+    (only those in ``configs`` when given) and summarised by :func:`compare_summary`, so that
+    a sweep's cells and the restarts of split 0 count together, each category once (session
+    23)."""
     rows = []
     for path in results:
         data = json.loads(Path(path).read_text())
-        for r in data.get("rows", data.get("fits", [])):
+        scored_cells = [{"config": name, "category": cat, "seed": seed, **r}
+                        for name, v in data.get("variants", {}).items()
+                        for cat, cells in v["cells"].items() for seed, r in cells.items()]
+        for r in data.get("rows", data.get("fits", scored_cells)):
             if configs and r["config"] not in configs:
                 continue
             rows.append({"config": r["config"], "category": r["category"], "seed": r["seed"],
