@@ -51,6 +51,8 @@ these experiments (not in the library):
   pairs) and ``SIBLING_TAG_RATIO`` (session 24);
 * ``_sibling_pairs``: ``siblings.SIBLING_PAIRS`` (``"extremes"``: one sibling pair per
   parent, its smallest and largest child of the label; session 25);
+* ``_height_split``: a label split by which of two siblings sits lower (:func:`height_split`;
+  options ``tau``, ``rate``, ``tag_test``; session 25, not adopted);
 * ``_match_tree_nodes``: the evaluation matches learned to ground-truth labels on the nodes
   that the tree counts only (fragments and root soups left out of the matching);
 * ``_profile_split``: split a label by what its nodes hold (session 14, not adopted): its inner
@@ -160,6 +162,107 @@ def profile_split(lab, par, si, n_labels, excl, overlap=0.5, min_share=0.2, min_
     return new, splits
 
 
+def height_split(lab, height, tagged, par, n_labels, tau=0.02, rate=0.9, min_pairs=20,
+                 min_share=0.1, tag_test=False, only_two=False, size=None, min_size_gap=0.0,
+                 side_rule="tags"):
+    """The ``_height_split`` experiment (session 25, not adopted): a label splits by which of
+    two siblings sits lower. For every parent with two or more children of label ``v`` (``lab``,
+    ``-1`` left out) its lowest and highest such child (``siblings.sibling_pairs`` with the
+    heights as sizes) are *apart* when the highest's centre of mass is more than ``tau`` above
+    the lowest's (the whole shape's frame). When at least ``min_pairs`` parents have two such
+    children and at least ``rate`` of them are apart, the lowest children of the apart parents
+    (or the highest, whichever has the lower tag rate) split off, if they are at least
+    ``min_share`` of the label's nodes. ``tag_test``: only where the side split off is tagged at
+    most 0.25 times as often as the rest and so few tags are unlikely by chance (binomial
+    p < 1e-3, the position split's test). ``only_two``: only parents with exactly two children
+    of the label count and split (three knobs in a row on a guitar body are one part at three
+    heights). ``size`` (N,) log diameters and ``min_size_gap``: a lowest and highest child whose
+    log diameters differ by at most ``min_size_gap`` are copies of one part, not apart.
+    ``side_rule``: which side splits off, ``"tags"`` (the one with the lower tag rate, the lower
+    children on a tie) or ``"far"`` (the one whose mean height lies farther from that of the
+    label's other nodes, those neither lowest nor highest in an apart parent; ``"tags"`` when
+    there are none). Returns ``[(label, (N,) bool side, "lower" or
+    "upper"), ...]``."""
+    from scipy.stats import binom
+
+    from partminer.analysis.siblings import sibling_pairs
+
+    out = []
+    for v in range(1, int(n_labels)):
+        lo, hi = sibling_pairs(lab, par, v, height)
+        if only_two and len(lo):
+            kids = np.bincount(par[(lab == v) & (par >= 0)], minlength=len(lab))
+            two = kids[par[lo]] == 2
+            lo, hi = lo[two], hi[two]
+        if len(lo) < min_pairs:
+            continue
+        apart = height[hi] - height[lo] > tau
+        if size is not None:
+            apart &= np.abs(size[hi] - size[lo]) > min_size_gap
+        if apart.mean() < rate:
+            continue
+        rows = np.flatnonzero(lab == v)
+        low, top = np.zeros(len(lab), bool), np.zeros(len(lab), bool)
+        low[lo[apart]], top[hi[apart]] = True, True
+        rest = np.zeros(len(lab), bool)
+        rest[rows] = True
+        rest &= ~low & ~top
+        if side_rule == "far" and rest.any():
+            mid = height[rest].mean()
+            pick_low = abs(height[low].mean() - mid) >= abs(height[top].mean() - mid)
+        else:
+            pick_low = tagged[low].mean() <= tagged[top].mean()
+        side, kind = (low, "lower") if pick_low else (top, "upper")
+        n_side, k_side = int(side.sum()), int(tagged[side].sum())
+        n_rest, k_rest = len(rows) - n_side, int(tagged[rows].sum()) - k_side
+        if n_side < min_share * len(rows):
+            continue
+        if tag_test and (k_rest == 0 or k_side / n_side > 0.25 * k_rest / n_rest
+                         or binom.cdf(k_side, n_side, (k_side + k_rest) / len(rows)) >= 1e-3):
+            continue
+        out.append((v, side, kind))
+    return out
+
+
+def apply_height_split(m, cell, options: dict) -> None:
+    """Take ``_height_split`` (:func:`height_split`) on a retaken model: the new labels, the
+    fragments following their containers, and the tree taken again."""
+    import partminer.analysis.hierarchy as H
+    from partminer.analysis.nesting import label_tags
+    from partminer.analysis.placement import tagged_nodes, with_new_names
+
+    d = cell["data"]
+    par, si = d.parent, d.shape_index
+    height = np.asarray(d.features["com"], np.float64)[:, 1]  # the up axis (+Y)
+    frag = m._fragments(par, d.features)
+    excl = tree_excluded(m, par, d.features)
+    lab = np.where(excl, -1, m.labels_)
+    L = m.hierarchy_.n_labels
+    names = list(m.hierarchy_.labels)
+    lt = label_tags(names, m.tag_names_, m.nest_outer_)
+    tagged = tagged_nodes(lab, cell["tags"], m.tag_names_, lt + [None] * (L - len(lt)))
+    from partminer.analysis.siblings import feature_sizes
+
+    opts = dict(options)
+    if opts.get("min_size_gap"):
+        opts["size"] = feature_sizes(d.features)
+    splits = height_split(lab, height, tagged, par, L, **opts)
+    if not splits:
+        return
+    new = m.labels_.copy()
+    for i, (_, side, _) in enumerate(splits):
+        new[side] = L + i
+    fr = np.flatnonzero(frag & (par >= 0))
+    follow = fr[(new[par[fr]] >= L) & (m.labels_[fr] == m.labels_[par[fr]])]
+    new[follow] = new[par[follow]]
+    tree = H.hierarchy_parent_conditional(
+        H.conditional_statistics(np.where(excl, -1, new), par, si, L + len(splits)), m.root_weight)
+    m.hierarchy_ = H.CanonicalHierarchy(
+        with_new_names(names, [f"{names[v]}_{kind}" for v, _, kind in splits]), tree,
+        np.concatenate([m.hierarchy_.cluster, np.full(len(splits), -1)]))
+    m.labels_ = new
+
+
 def tree_excluded(model, par, features=None) -> np.ndarray:
     """(N,) bool: the nodes the fit's tree does not count, its fragments and root soups."""
     soup = model._tree_excluded(par)
@@ -220,6 +323,8 @@ def retake(cell: dict, variant: dict):
                 m.hierarchy_ = H.CanonicalHierarchy(
                     names, tree, np.concatenate([m.hierarchy_.cluster, np.full(len(splits), -1)]))
                 m.labels_ = new
+        if "_height_split" in variant:
+            apply_height_split(m, cell, variant["_height_split"])
     finally:
         H.SHARE_PRIOR, PL.TWIN_P_VALUE = old_prior, old_p
         SB.SIBLING_THRESHOLD, SB.SIBLING_TAG_RATIO, SB.SIBLING_PAIRS = old_thr, old_ratio, old_pairs

@@ -3,6 +3,7 @@
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
@@ -92,3 +93,67 @@ def test_pool_fits_counts_sweep_rows_and_compare_fits_together(tmp_path):
     assert s["default"]["mean"]["parents"] == pytest.approx(0.9)  # (0.8 + 1.0) / 2
     assert s["default"]["mean"]["node"] == pytest.approx(0.375)
     assert "x" not in out["fits"][0]
+
+
+def test_pool_fits_reads_score_outputs(tmp_path):
+    import json
+
+    import bench_retake as retake
+
+    def cell(parents):
+        return {"parents": parents, "node": 0.5, "purity": 0.75, "never_named": 0.0, "labeling": 0.8}
+
+    scored = tmp_path / "score.json"
+    scored.write_text(json.dumps({"variants": {
+        "default": {"cells": {"bus": {"0": cell(0.6), "1": cell(1.0)}, "car": {"0": cell(0.5)}}},
+        "other": {"cells": {"bus": {"0": cell(0.0)}}}}}))
+    out = retake.pool_fits([scored], configs=["default"])
+    assert sorted((r["category"], r["seed"], r["parents"]) for r in out["fits"]) == [
+        ("bus", "0", 0.6), ("bus", "1", 1.0), ("car", "0", 0.5)]
+    assert out["summary"]["default"]["mean"]["parents"] == pytest.approx(0.65)  # (0.8 + 0.5) / 2
+
+
+def test_height_split_by_hand():
+    import bench_retake as retake
+
+    # 25 seats, each a group (label 0) under the root holding a surface and, below it, a frame
+    # (both label 1); 25 tables whose two legs (label 2) stand side by side at one height
+    lab, par, h, tagged, size = [0], [-1], [0.0], [False], [0.0]
+
+    def node(label, parent, height, tag=False, sz=0.0):
+        lab.append(label), par.append(parent), h.append(height), tagged.append(tag), size.append(sz)
+        return len(lab) - 1
+
+    for s in range(25):
+        g = node(0, 0, 0.5)
+        node(1, g, 0.52, tag=s % 5 == 0, sz=0.01)  # the surface, sometimes tagged
+        node(1, g, 0.48)  # the frame, never
+        t = node(0, 0, 0.3)
+        node(2, t, 0.25, tag=True)
+        node(2, t, 0.25, tag=True)
+    lab, par, h, tagged, size = map(np.array, (lab, par, h, tagged, size))
+    out = retake.height_split(lab, h, tagged, par, 3, tau=0.02)
+    assert [(v, kind, int(side.sum())) for v, side, kind in out] == [(1, "lower", 25)]
+    assert (h[out[0][1]] == 0.48).all()
+    # the frames 0.04 below the surfaces: not apart at tau 0.05; one size: copies, not apart
+    assert not retake.height_split(lab, h, tagged, par, 3, tau=0.05)
+    assert not retake.height_split(lab, h, tagged, par, 3, tau=0.02, size=np.zeros(len(lab)),
+                                   min_size_gap=0.001)
+    assert len(retake.height_split(lab, h, tagged, par, 3, tau=0.02, size=size, min_size_gap=0.001)) == 1
+    # too few parents, or the frames' tag rate not low enough by the binomial test (5 tags of 50)
+    assert not retake.height_split(lab, h, tagged, par, 3, tau=0.02, min_pairs=26)
+    assert not retake.height_split(lab, h, tagged, par, 3, tau=0.02, tag_test=True)
+
+
+def test_nmi_tails_pressed_in_and_ranks():
+    import bench_nmi
+
+    f = np.array([[0.0, 1.0], [1.0, 2.0], [2.0, 3.0], [100.0, 4.0]])
+    g = bench_nmi.pressed_tails(f, 2.0)
+    # centred on the medians (1.5, 2.5), MADs (1.0, 1.0); the outlier is held within 2 MADs
+    assert g[3, 0] == pytest.approx(2.0 * np.tanh(98.5 / 2.0))
+    assert g[0, 1] == pytest.approx(2.0 * np.tanh(-1.5 / 2.0))
+    assert np.abs(g).max() <= 2.0 + 1e-6
+    np.testing.assert_array_equal(bench_nmi.ranks(f), np.array([[0, 0], [1, 1], [2, 2], [3, 3]]) / 4)
+    assert bench_nmi.tail_keys([2, 4]) == ("ours_tanh2", "ours_tanh4", "ours_rank")
+    assert bench_nmi.tail_keys([]) == ()
