@@ -218,12 +218,13 @@ def test_cli_analyze_hierarchy(toy_workspace):
     # each flag of a rule after the fit: what the run's config holds (the other rules at their defaults)
     for flag, want in [
         ("--paper-tree", {"hierarchy_rule": "paper", "nest_share": None, "alike_overlap": None,
-                          "position_split": None, "sibling_split": None}),
+                          "position_split": None, "sibling_split": None, "height_split": None}),
         ("--no-alike-merge", {"hierarchy_rule": "conditional", "nest_share": 0.25, "alike_overlap": None,
                               "position_split": 0.25}),
         ("--no-position-split", {"position_split": None, "alike_overlap": 0.5, "merge_min_rate": 0.2,
                                  "sibling_split": 0.9}),
         ("--no-sibling-split", {"sibling_split": None, "position_split": 0.25}),
+        ("--no-height-split", {"height_split": None, "sibling_split": 0.9}),
         ("--merge-any-rate", {"merge_min_rate": None, "merge_tagged": True, "fragment_min_overlap": 1.5,
                               "match_min_share": 0.25}),
         ("--match-any-share", {"match_min_share": None, "merge_min_rate": 0.2}),

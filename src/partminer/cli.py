@@ -291,6 +291,12 @@ def analyze_cmd(
              "nearly always one large and one small; by default the less tagged size splits "
              "off as <label>_large or <label>_small (a guitar's headstock and neck shaft). "
              "--paper-tree implies it."),
+    no_height_split: bool = typer.Option(
+        False, "--no-height-split",
+        help="Keep a label whole even when, of two nodes of it that one parent holds, one "
+             "nearly always sits below the other; by default the lower (or upper) ones split "
+             "off as <label>_lower or <label>_upper (a chair's seat frame under the seat "
+             "surface). --paper-tree implies it."),
     match_any_share: bool = typer.Option(
         False, "--match-any-share",
         help="Let a tag name any cluster that holds one of its input tags, as the paper's "
@@ -343,6 +349,8 @@ def analyze_cmd(
             cfg = cfg.replace(position_split=None)
         if paper_tree or no_sibling_split:
             cfg = cfg.replace(sibling_split=None)
+        if paper_tree or no_height_split:
+            cfg = cfg.replace(height_split=None)
         if merge_any_rate:
             cfg = cfg.replace(merge_min_rate=None)
         if match_any_share:
@@ -362,22 +370,29 @@ def analyze_cmd(
 
 def rule_lines(model) -> list[str]:
     """What the rules after the fit did to a fitted PartAnalyzer, a line each: the folds, the
-    position splits' twins and the sibling splits' new labels (these come last in the
-    hierarchy, the twins before the sibling labels)."""
+    position splits' twins, the sibling splits' and the height splits' new labels (these come
+    last in the hierarchy, in that order)."""
     h = model.hierarchy_
     out = [f"folded {a} into {b} (group labels of one role)"
            for a, b in (getattr(model, "folded_labels_", None) or {}).items()]
+    hs = getattr(model, "height_splits_", None)
+    n_hgt = 0 if hs is None else len(hs["split"])
     ss = getattr(model, "sibling_splits_", None)
     n_sib = 0 if ss is None else len(ss["split"])
     ps = getattr(model, "position_splits_", None)
     for i, st in enumerate([] if ps is None else ps["stats"]):
-        twin = h.labels[h.n_labels - n_sib - len(ps["split"]) + i]
+        twin = h.labels[h.n_labels - n_hgt - n_sib - len(ps["split"]) + i]
         out.append(f"split {twin} off {h.labels[st['label']]} by position ({st['twin_nodes']} of "
                    f"{st['nodes']} nodes, {st['twin_tagged']} of {st['tagged'] + st['twin_tagged']} tags)")
     for i, st in enumerate([] if ss is None else ss["stats"]):
-        new = h.labels[h.n_labels - n_sib + i]
+        new = h.labels[h.n_labels - n_hgt - n_sib + i]
         out.append(f"split {new} off {h.labels[st['label']]} by size ({st['split_nodes']} of "
                    f"{st['nodes']} nodes; {st['pair_rate']:.0%} of {st['pairs']} sibling pairs apart)")
+    for i, st in enumerate([] if hs is None else hs["stats"]):
+        new = h.labels[h.n_labels - n_hgt + i]
+        out.append(f"split {new} off {h.labels[st['label']]} by height ({st['split_nodes']} of "
+                   f"{st['nodes']} nodes; {st['pair_rate']:.0%} of {st['pairs']} parents' two "
+                   "children apart)")
     return out
 
 

@@ -413,6 +413,11 @@ class AnalysisConfig(StageConfig):
     #: the two sides of a 2-means split of the log diameters splits its less tagged side off
     #: as <name>_large or <name>_small (None = off; analysis/siblings.py)
     sibling_split: Any = 0.9
+    #: beyond the paper (default since session 25, with hierarchy_rule="conditional"): a label
+    #: whose two children of one parent sit more than this apart in height (and differ in size)
+    #: in at least 0.9 of its parents with exactly two such children splits the lower (or
+    #: higher) ones off as <name>_lower or <name>_upper (None = off; analysis/heights.py)
+    height_split: Any = 0.02
     #: with init_centers="kmeans++" or "kmeans": the power of the L1 distance that weights the
     #: draws (2 = the classic k-means++), and the share of untagged centres drawn among inner
     #: nodes only

@@ -69,6 +69,7 @@ from .pairs import (  # noqa: F401  (re-exported)
     sample_s_pairs, sibling_leaf_pairs,
 )
 from .persist import load_analyzer, save_analyzer
+from .heights import HEIGHT_MIN_GAP, apply_height_splits, node_heights
 from .placement import TWIN_RATIO, apply_position_splits
 from .siblings import SIBLING_MIN_RATE, apply_sibling_splits
 from .siblings import feature_sizes as _size
@@ -349,6 +350,18 @@ class PartAnalyzer:
         (:mod:`~partminer.analysis.siblings`): a guitar's headstock and neck shaft, one
         cluster, become ``neck_part`` and ``neck_part_large``. ``sibling_splits_`` records the
         splits; a node takes a side by its diameter, a fragment its container's. None or 0: off.
+    height_split : float or None
+        Beyond the paper (default 0.02 since session 25; with ``hierarchy_rule="conditional"``
+        and ``com`` and ``diameter`` feature groups only): after the sibling split, a label is
+        split by which of two siblings sits lower. Every parent with exactly two children of
+        the label gives a pair; they are apart when the higher sits more than this above the
+        lower (the whole shape's frame, diameter 1) and their diameters differ (copies of one
+        part are the same size). When at least 0.9 of at least 20 such
+        parents are apart, the lower (or the higher) children of those parents become
+        ``<name>_lower`` (``<name>_upper``) and the tree is taken again
+        (:mod:`~partminer.analysis.heights`): a chair's seat surface and the frame under it,
+        one cluster, become ``seat_part`` and ``seat_part_lower``. ``height_splits_`` records
+        the splits. None or 0: off.
     edge_weight : str
         Beyond the paper: the weight of a parent-child edge in Em and in M's statistics
         (:func:`~partminer.analysis.estep.edge_weights`). ``"one"`` (default) is the paper;
@@ -445,6 +458,7 @@ class PartAnalyzer:
         alike_overlap: float | None = ALIKE_OVERLAP,
         position_split: float | None = TWIN_RATIO,
         sibling_split: float | None = SIBLING_MIN_RATE,
+        height_split: float | None = HEIGHT_MIN_GAP,
         edge_weight: str = "one",
         fragments: str = "inherit",
         fragment_min_children: int = FRAGMENT_MIN_CHILDREN,
@@ -504,6 +518,7 @@ class PartAnalyzer:
         self.alike_overlap = alike_overlap
         self.position_split = position_split
         self.sibling_split = sibling_split
+        self.height_split = height_split
         self.fragments = fragments
         self.fragment_min_children = fragment_min_children
         self.fragment_min_overlap = fragment_min_overlap
@@ -526,7 +541,7 @@ class PartAnalyzer:
         "near_groups", "seed_power", "seed_inner_share", "tag_clamp", "d_weight", "center_update", "s_balance", "s_mix", "d_lineage",
         "d_sibling_leaves", "d_sampling", "d_margin", "merge_tagged", "merge_min_rate", "match_min_share", "embedding_norm",
         "linear_skip", "skip_trainable", "skip_init", "standardize", "input_clip", "root_weight", "hierarchy_rule", "nest_share",
-        "alike_overlap", "position_split", "sibling_split", "edge_weight",
+        "alike_overlap", "position_split", "sibling_split", "height_split", "edge_weight",
         "fragments", "fragment_min_children", "fragment_min_overlap", "root_soup", "root_soup_min_children",
         "tol", "n_threads", "random_state",
     )
@@ -598,7 +613,7 @@ class PartAnalyzer:
             raise ConfigError(f"hierarchy_rule must be 'paper' or 'conditional', "
                               f"got {self.hierarchy_rule!r}")
         for name in ("nest_share", "alike_overlap", "merge_min_rate", "match_min_share", "position_split",
-                     "sibling_split"):
+                     "sibling_split", "height_split"):
             v = getattr(self, name)  # the post-fit rules' shares
             if not (v is None or (isinstance(v, (int, float, np.floating)) and 0 <= v <= 1)):
                 raise ConfigError(f"{name} must be None or a number in [0, 1], got {v!r}")
@@ -885,15 +900,22 @@ class PartAnalyzer:
         """(N,) hierarchy labels from argmax clusters (``-1`` for roots), with the outer labels
         of the nest split (:func:`~.nesting.node_labels`), the twins of the position split
         (:func:`~.placement.apply_position_splits`, from the nodes' centres of mass ``com``;
-        required when the model has twins) and the labels of the sibling split
-        (:func:`~.siblings.apply_sibling_splits`, from the nodes' log diameters ``size``; the
-        fragments ``frag`` follow their containers; required when the model has such splits)."""
+        required when the model has twins), the labels of the sibling split
+        (:func:`~.siblings.apply_sibling_splits`, from the nodes' log diameters ``size``) and
+        those of the height split (:func:`~.heights.apply_height_splits`, from ``com`` and
+        ``size``); the fragments ``frag`` follow their containers; required when the model has
+        such splits."""
         lab = node_labels(cluster, par, self.cluster_to_label_, getattr(self, "nest_outer_", None), frag)
-        return self._with_siblings(self._with_twins(lab, com), size, par, frag)
+        lab = self._with_siblings(self._with_twins(lab, com), size, par, frag)
+        return self._with_heights(lab, com, size, par, frag)
 
     def _n_sibling_labels(self) -> int:
         ss = getattr(self, "sibling_splits_", None)  # absent from models pickled before session 24
         return 0 if ss is None else len(ss["split"])
+
+    def _n_height_labels(self) -> int:
+        hs = getattr(self, "height_splits_", None)  # absent from models pickled before session 25
+        return 0 if hs is None else len(hs["split"])
 
     def _with_twins(self, lab, com) -> np.ndarray:
         """``lab`` with the twins of the position split applied (unchanged without twins)."""
@@ -903,9 +925,9 @@ class PartAnalyzer:
         if com is None:
             raise ValidationError("part data", [("the model splits labels by position and needs "
                                                  "the 'com' feature group")])
-        # the twins come after the labels of the fit and before those of the sibling split
-        return apply_position_splits(lab, com, ps["split"], ps["centres"],
-                                     self.hierarchy_.n_labels - len(ps["split"]) - self._n_sibling_labels())
+        # the twins come after the labels of the fit and before those of the sibling and height splits
+        return apply_position_splits(lab, com, ps["split"], ps["centres"], self.hierarchy_.n_labels
+                                     - len(ps["split"]) - self._n_sibling_labels() - self._n_height_labels())
 
     def _with_siblings(self, lab, size, par, frag=None) -> np.ndarray:
         """``lab`` with the labels of the sibling split applied (unchanged without them)."""
@@ -917,7 +939,19 @@ class PartAnalyzer:
                                                  "the 'diameter' feature group")])
         ss = self.sibling_splits_
         return apply_sibling_splits(lab, size, par, ss["split"], ss["threshold"], ss["large"],
-                                    self.hierarchy_.n_labels - k, follow=frag)
+                                    self.hierarchy_.n_labels - k - self._n_height_labels(), follow=frag)
+
+    def _with_heights(self, lab, com, size, par, frag=None) -> np.ndarray:
+        """``lab`` with the labels of the height split applied (unchanged without them)."""
+        k = self._n_height_labels()
+        if not k:
+            return lab
+        if com is None or size is None:
+            raise ValidationError("part data", [("the model splits labels by height and needs "
+                                                 "the 'com' and 'diameter' feature groups")])
+        hs = self.height_splits_
+        return apply_height_splits(lab, node_heights(com), size, par, hs["split"], hs["lower"],
+                                   self.hierarchy_.n_labels - k, hs["tau"], follow=frag)
 
     def label_tags(self) -> list[str | None]:
         """The input tag every hierarchy label stands for, None for a discovered ``cluster_N``

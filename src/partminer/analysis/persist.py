@@ -18,8 +18,8 @@ from .training import new_embedding
 
 
 def _splits_json(record):
-    """The record of a split (``position_splits_``, ``sibling_splits_``) as JSON: its arrays
-    as lists, its ``stats`` as they are (None stays None)."""
+    """The record of a split (``position_splits_``, ``sibling_splits_``, ``height_splits_``)
+    as JSON: its arrays as lists, its ``stats`` as they are (None stays None)."""
     if record is None:
         return None
     return {k: (v if k == "stats" else np.asarray(v).tolist()) for k, v in record.items()}
@@ -47,6 +47,7 @@ def save_analyzer(model, folder: str | Path) -> Path:
         "folded_labels": dict(getattr(model, "folded_labels_", {}) or {}),
         "position_splits": _splits_json(getattr(model, "position_splits_", None)),
         "sibling_splits": _splits_json(getattr(model, "sibling_splits_", None)),
+        "height_splits": _splits_json(getattr(model, "height_splits_", None)),
         "hierarchy": model.hierarchy_.to_dict(),
         "converged": bool(model.converged_),
         "history": model.history_,
@@ -88,6 +89,8 @@ def load_analyzer(cls, folder: str | Path):
     config.setdefault("fragment_min_overlap", None)
     # and before session 24 kept two parts of one parent together whatever their sizes
     config.setdefault("sibling_split", None)
+    # and before session 25 whatever their heights
+    config.setdefault("height_split", None)
     model = cls(**config)
     w = torch.load(wp, map_location="cpu", weights_only=True)
     model.feature_groups_ = list(meta["feature_groups"])
@@ -122,6 +125,12 @@ def load_analyzer(cls, folder: str | Path):
         "threshold": np.asarray(ss["threshold"], np.float64),
         "large": np.asarray(ss["large"], bool),
         "stats": list(ss.get("stats", []))}
+    hs = meta.get("height_splits")  # absent before session 25
+    model.height_splits_ = None if hs is None else {
+        "split": np.asarray(hs["split"], np.int64),
+        "lower": np.asarray(hs["lower"], bool),
+        "tau": float(hs["tau"]),
+        "stats": list(hs.get("stats", []))}
     model.converged_ = bool(meta.get("converged", False))
     model.history_ = list(meta.get("history", []))
     return model

@@ -22,6 +22,7 @@ from ..errors import ConvergenceWarning
 from .alike import merge_alike
 from .embedding import PART_TOWERS, part_embedding
 from .estep import e_step, edge_weight_arg, m_statistics, median_centers, normc, tree_levels
+from .heights import node_heights, split_heights
 from .hierarchy import build_hierarchy
 from .nesting import label_tags, nest_hierarchy, nest_pairs, node_labels
 from .pairs import NearRelation, _unique_pairs, projection_basis
@@ -366,9 +367,10 @@ def take_hierarchy(model, tg, par, si, com=None, size=None) -> None:
     """The outputs of Sec. 4.3 from a fitted model's ``M_``, ``m_bar_`` and final cluster
     labels ``labels_cluster_``: the canonical hierarchy, the naming, then the rules after the
     fit (the nest split, the fold of group labels of one role, the position split, the sibling
-    split), and ``labels_`` of every node. ``tg``: the input tags the fit saw; ``par``,
-    ``si``: parents and shape indices; ``com``: the nodes' centres of mass (None: no position
-    split); ``size``: their log diameters (None: no sibling split).
+    split, the height split), and ``labels_`` of every node. ``tg``: the input tags the fit
+    saw; ``par``, ``si``: parents and shape indices; ``com``: the nodes' centres of mass (None:
+    no position or height split); ``size``: their log diameters (None: no sibling or height
+    split).
 
     Only the hard labels, M, the scene graphs, the centres of mass and the sizes are used, so the outputs
     can be taken again with other post-fit settings without fitting again
@@ -398,7 +400,7 @@ def take_hierarchy(model, tg, par, si, com=None, size=None) -> None:
             root_weight=model.root_weight, exclude=soup)
         model.hierarchy_, model.cluster_to_label_, model.nest_outer_ = h, c2l, outer
         model.folded_labels_ = folded
-    model.position_splits_ = model.sibling_splits_ = None
+    model.position_splits_ = model.sibling_splits_ = model.height_splits_ = None
     lab = model._node_labels(model.labels_cluster_, par)
     if model.position_split and model.hierarchy_rule == "conditional" and com is not None:
         split_by_position(model, lab, tg, par, si, com, exclude=soup)
@@ -406,7 +408,11 @@ def take_hierarchy(model, tg, par, si, com=None, size=None) -> None:
     if (getattr(model, "sibling_split", None) and model.hierarchy_rule == "conditional"
             and size is not None):
         split_by_size(model, lab, tg, par, si, size, exclude=soup)
-    model.labels_ = model._with_siblings(lab, size, par)
+    lab = model._with_siblings(lab, size, par)
+    if (getattr(model, "height_split", None) and model.hierarchy_rule == "conditional"
+            and size is not None and com is not None):
+        split_by_height(model, lab, tg, par, si, com, size, exclude=soup)
+    model.labels_ = model._with_heights(lab, com, size, par)
 
 
 def split_by_position(model, lab, tg, par, si, com, exclude=None) -> None:
@@ -434,6 +440,20 @@ def split_by_size(model, lab, tg, par, si, size, exclude=None) -> None:
     model.hierarchy_, model.sibling_splits_ = split_siblings(
         model.hierarchy_, lab, size, tagged, par, si, root_weight=model.root_weight,
         exclude=exclude, rate=float(model.sibling_split))
+
+
+def split_by_height(model, lab, tg, par, si, com, size, exclude=None) -> None:
+    """The height split (:mod:`~.heights`, ``model.height_split`` the least height between
+    two siblings) of a model whose hierarchy and sibling split are taken: judged on the hard
+    labels ``lab`` (twins and sibling labels applied; ``-1``: left out) with the input tags
+    ``tg``, the centres of mass ``com`` and the log diameters ``size``; sets ``hierarchy_``
+    and ``height_splits_``. ``exclude``: nodes left out of the decision and the tree's counts
+    (the soups)."""
+    tagged = tagged_nodes(lab, tg, model.tag_names_, label_tags(
+        model.hierarchy_.labels, model.tag_names_, model.nest_outer_))
+    model.hierarchy_, model.height_splits_ = split_heights(
+        model.hierarchy_, lab, node_heights(com), size, tagged, par, si, root_weight=model.root_weight,
+        exclude=exclude, tau=float(model.height_split))
 
 
 def warmup(model, feats, tg, par, shape_local, shape_nodes, N, rng):
