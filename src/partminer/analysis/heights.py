@@ -195,11 +195,9 @@ def apply_height_splits_naive(label, height, size, parent, split, lower, n_label
 def height_names(names, split, lower) -> list[str]:
     """``names`` followed by the new labels' names, ``<name>_lower`` or ``<name>_upper`` (a
     taken name gets ``_2``, ``_3``, ...)."""
-    from .placement import with_new_names
+    from .placement import suffixed_names
 
-    names = list(names)
-    return with_new_names(names, [f"{names[v]}_{'lower' if lw else 'upper'}" for v, lw in
-                                  zip(np.asarray(split, np.int64).tolist(), np.asarray(lower, bool).tolist())])
+    return suffixed_names(names, split, lower, "lower", "upper")
 
 
 def split_heights(hierarchy, label, height, size, tagged, parent, shape_index, root_weight: float = 1.0,
@@ -209,7 +207,7 @@ def split_heights(hierarchy, label, height, size, tagged, parent, shape_index, r
     dict of ``split``, ``lower``, ``tau`` and ``stats`` (the hierarchy as it was when nothing
     splits). ``exclude``: nodes left out of the decision and of the tree's counts (the soups
     under the root). ``kw``: the other thresholds of :func:`height_splits`."""
-    from .hierarchy import CanonicalHierarchy, conditional_statistics, hierarchy_parent_conditional
+    from .placement import with_split_labels
 
     L = hierarchy.n_labels
     label = np.asarray(label, np.int64)
@@ -219,7 +217,5 @@ def split_heights(hierarchy, label, height, size, tagged, parent, shape_index, r
     if not len(split):
         return hierarchy, record
     new = apply_height_splits(lab, height, size, parent, split, lower, L, tau)
-    tree = hierarchy_parent_conditional(
-        conditional_statistics(new, parent, shape_index, L + len(split)), root_weight)
-    cluster = np.concatenate([hierarchy.cluster, np.full(len(split), -1, np.int64)])
-    return CanonicalHierarchy(height_names(hierarchy.labels, split, lower), tree, cluster), record
+    names = height_names(hierarchy.labels, split, lower)
+    return with_split_labels(hierarchy, new, parent, shape_index, names, root_weight), record

@@ -192,6 +192,27 @@ def with_new_names(names, bases) -> list[str]:
     return names + out
 
 
+def with_split_labels(hierarchy, new_label, parent, shape_index, names, root_weight: float = 1.0):
+    """``hierarchy`` with the labels a split added at its end (named ``names``, the whole new
+    list; ``cluster`` -1) and the tree taken again by the conditional rule from the nodes' new
+    hard labels ``new_label`` (``-1``: left out of the counts). Shared by the position, sibling
+    and height splits."""
+    from .hierarchy import CanonicalHierarchy, conditional_statistics, hierarchy_parent_conditional
+
+    n = len(names)
+    tree = hierarchy_parent_conditional(conditional_statistics(new_label, parent, shape_index, n), root_weight)
+    cluster = np.concatenate([hierarchy.cluster, np.full(n - hierarchy.n_labels, -1, np.int64)])
+    return CanonicalHierarchy(list(names), tree, cluster)
+
+
+def suffixed_names(names, split, flags, if_true: str, if_false: str) -> list[str]:
+    """``names`` followed by ``<name>_<if_true>`` or ``<name>_<if_false>`` for every label of
+    ``split`` by its flag (a taken name gets ``_2``, ``_3``, ...)."""
+    names = list(names)
+    return with_new_names(names, [f"{names[v]}_{if_true if f else if_false}" for v, f in
+                                  zip(np.asarray(split, np.int64).tolist(), np.asarray(flags, bool).tolist())])
+
+
 def twin_names(names, split) -> list[str]:
     """``names`` followed by the twins' names, ``<name>_twin`` (a taken name gets ``_2``,
     ``_3``, ...)."""
@@ -218,8 +239,6 @@ def split_hierarchy(hierarchy, label, com, tagged, parent, shape_index, root_wei
     (the hierarchy as it was when nothing splits). ``exclude``: nodes left out of the decision
     and of the tree's counts (the soups under the root). ``kw``: the thresholds of
     :func:`position_splits`."""
-    from .hierarchy import CanonicalHierarchy, conditional_statistics, hierarchy_parent_conditional
-
     L = hierarchy.n_labels
     label = np.asarray(label, np.int64)
     lab = label if exclude is None else np.where(exclude, -1, label)
@@ -227,7 +246,5 @@ def split_hierarchy(hierarchy, label, com, tagged, parent, shape_index, root_wei
     if not len(split):
         return hierarchy, split, centres, stats
     new = apply_position_splits(lab, com, split, centres, L)
-    tree = hierarchy_parent_conditional(
-        conditional_statistics(new, parent, shape_index, L + len(split)), root_weight)
-    cluster = np.concatenate([hierarchy.cluster, np.full(len(split), -1, np.int64)])
-    return CanonicalHierarchy(twin_names(hierarchy.labels, split), tree, cluster), split, centres, stats
+    h = with_split_labels(hierarchy, new, parent, shape_index, twin_names(hierarchy.labels, split), root_weight)
+    return h, split, centres, stats

@@ -295,11 +295,9 @@ def apply_sibling_splits_naive(label, size, parent, split, threshold, large, n_l
 def sibling_names(names, split, large) -> list[str]:
     """``names`` followed by the new labels' names, ``<name>_large`` or ``<name>_small`` (a
     taken name gets ``_2``, ``_3``, ...)."""
-    from .placement import with_new_names
+    from .placement import suffixed_names
 
-    names = list(names)
-    return with_new_names(names, [f"{names[v]}_{'large' if lg else 'small'}" for v, lg in
-                                  zip(np.asarray(split, np.int64).tolist(), np.asarray(large, bool).tolist())])
+    return suffixed_names(names, split, large, "large", "small")
 
 
 def split_siblings(hierarchy, label, size, tagged, parent, shape_index, root_weight: float = 1.0,
@@ -309,7 +307,7 @@ def split_siblings(hierarchy, label, size, tagged, parent, shape_index, root_wei
     dict of ``split``, ``threshold``, ``large`` and ``stats`` (the hierarchy as it was when
     nothing splits). ``exclude``: nodes left out of the decision and of the tree's counts (the
     soups under the root). ``kw``: the thresholds of :func:`sibling_splits`."""
-    from .hierarchy import CanonicalHierarchy, conditional_statistics, hierarchy_parent_conditional
+    from .placement import with_split_labels
 
     L = hierarchy.n_labels
     label = np.asarray(label, np.int64)
@@ -319,7 +317,5 @@ def split_siblings(hierarchy, label, size, tagged, parent, shape_index, root_wei
     if not len(split):
         return hierarchy, record
     new = apply_sibling_splits(lab, size, parent, split, thr, large, L)
-    tree = hierarchy_parent_conditional(
-        conditional_statistics(new, parent, shape_index, L + len(split)), root_weight)
-    cluster = np.concatenate([hierarchy.cluster, np.full(len(split), -1, np.int64)])
-    return CanonicalHierarchy(sibling_names(hierarchy.labels, split, large), tree, cluster), record
+    names = sibling_names(hierarchy.labels, split, large)
+    return with_split_labels(hierarchy, new, parent, shape_index, names, root_weight), record
