@@ -114,3 +114,21 @@ def random_labeled_forest(rng, n_shapes=6, n_labels=4, sizes=(2, 12)):
             lab.append(int(rng.integers(-1, n_labels)) or 1)
             si.append(s)
     return np.array(lab), np.array(par), np.array(si)
+
+
+def load_as_saved_before(folder, rule: str, plain):
+    """The model saved in ``folder``, loaded as if saved before its post-fit ``rule``
+    (``"sibling"``, ``"height"``) existed: ``<rule>_split`` gone from its config,
+    ``<rule>_splits`` from its record, and the hierarchy of ``plain`` (a fit without the
+    rule) in place of its own."""
+    import json
+    from pathlib import Path
+
+    from partminer.analysis.em import PartAnalyzer
+
+    path = Path(folder) / "model.json"
+    meta = json.loads(path.read_text())
+    del meta["config"][f"{rule}_split"], meta[f"{rule}_splits"]
+    meta["hierarchy"] = plain.hierarchy_.to_dict()
+    path.write_text(json.dumps(meta))
+    return PartAnalyzer.load(folder)

@@ -22,7 +22,7 @@ from partminer.analysis.hierarchy import CanonicalHierarchy
 from partminer.errors import ValidationError
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _analysis_toy import PrototypeRepository, fit_toy, random_labeled_forest
+from _analysis_toy import PrototypeRepository, fit_toy, load_as_saved_before, random_labeled_forest
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
@@ -184,13 +184,7 @@ def test_analyzer_splits_the_frames_off_and_predicts_them(chair_data, tmp_path):
     with pytest.raises(ValidationError, match="height"):
         b._with_heights(np.zeros(len(p2), np.int64), None, None, p2)
     # a model saved before session 25 loads with the split off and no splits
-    import json
-
-    meta = json.loads((tmp_path / "m" / "model.json").read_text())
-    del meta["config"]["height_split"], meta["height_splits"]
-    meta["hierarchy"] = plain.hierarchy_.to_dict()
-    (tmp_path / "m" / "model.json").write_text(json.dumps(meta))
-    old = PartAnalyzer.load(tmp_path / "m")
+    old = load_as_saved_before(tmp_path / "m", "height", plain)
     assert old.height_split is None and old.height_splits_ is None
 
 

@@ -23,7 +23,7 @@ from partminer.analysis.siblings import (
 from partminer.errors import ValidationError
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _analysis_toy import PrototypeRepository, fit_toy, random_labeled_forest
+from _analysis_toy import PrototypeRepository, fit_toy, load_as_saved_before, random_labeled_forest
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2, 3])
@@ -203,13 +203,7 @@ def test_analyzer_splits_the_headstocks_off_and_predicts_them(guitar_data, tmp_p
     with pytest.raises(ValidationError, match="diameter"):
         b._node_labels(np.where(p2 >= 0, 0, -1), p2)
     # a model saved before session 24 loads with the split off and no splits
-    import json
-
-    meta = json.loads((tmp_path / "m" / "model.json").read_text())
-    del meta["config"]["sibling_split"], meta["sibling_splits"]
-    meta["hierarchy"] = plain.hierarchy_.to_dict()
-    (tmp_path / "m" / "model.json").write_text(json.dumps(meta))
-    old = PartAnalyzer.load(tmp_path / "m")
+    old = load_as_saved_before(tmp_path / "m", "sibling", plain)
     assert old.sibling_split is None and old.sibling_splits_ is None
 
 

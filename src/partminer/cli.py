@@ -375,21 +375,18 @@ def rule_lines(model) -> list[str]:
     h = model.hierarchy_
     out = [f"folded {a} into {b} (group labels of one role)"
            for a, b in (getattr(model, "folded_labels_", None) or {}).items()]
-    hs = getattr(model, "height_splits_", None)
-    n_hgt = 0 if hs is None else len(hs["split"])
-    ss = getattr(model, "sibling_splits_", None)
-    n_sib = 0 if ss is None else len(ss["split"])
-    ps = getattr(model, "position_splits_", None)
+    start = model.split_label_starts()
+    ps, ss, hs = (getattr(model, f"{k}_splits_", None) for k in ("position", "sibling", "height"))
     for i, st in enumerate([] if ps is None else ps["stats"]):
-        twin = h.labels[h.n_labels - n_hgt - n_sib - len(ps["split"]) + i]
+        twin = h.labels[start["position"] + i]
         out.append(f"split {twin} off {h.labels[st['label']]} by position ({st['twin_nodes']} of "
                    f"{st['nodes']} nodes, {st['twin_tagged']} of {st['tagged'] + st['twin_tagged']} tags)")
     for i, st in enumerate([] if ss is None else ss["stats"]):
-        new = h.labels[h.n_labels - n_hgt - n_sib + i]
+        new = h.labels[start["sibling"] + i]
         out.append(f"split {new} off {h.labels[st['label']]} by size ({st['split_nodes']} of "
                    f"{st['nodes']} nodes; {st['pair_rate']:.0%} of {st['pairs']} sibling pairs apart)")
     for i, st in enumerate([] if hs is None else hs["stats"]):
-        new = h.labels[h.n_labels - n_hgt + i]
+        new = h.labels[start["height"] + i]
         out.append(f"split {new} off {h.labels[st['label']]} by height ({st['split_nodes']} of "
                    f"{st['nodes']} nodes; {st['pair_rate']:.0%} of {st['pairs']} parents' two "
                    "children apart)")

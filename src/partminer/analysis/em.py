@@ -59,6 +59,7 @@ from .fragments import (
     FRAGMENT_MIN_CHILDREN, FRAGMENT_MIN_OVERLAP, ROOT_SOUP_MIN_CHILDREN, fragment_nodes, fragment_proba,
     root_soup_leaves,
 )
+from .heights import HEIGHT_MIN_GAP, apply_height_splits, node_heights
 from .hierarchy import MATCH_MIN_SHARE, MERGE_MIN_RATE, ROOT
 from .inputs import check_part_inputs  # noqa: F401  (re-exported)
 from .inputs import column_mean_std as _column_mean_std  # noqa: F401
@@ -69,7 +70,6 @@ from .pairs import (  # noqa: F401  (re-exported)
     sample_s_pairs, sibling_leaf_pairs,
 )
 from .persist import load_analyzer, save_analyzer
-from .heights import HEIGHT_MIN_GAP, apply_height_splits, node_heights
 from .placement import TWIN_RATIO, apply_position_splits
 from .siblings import SIBLING_MIN_RATE, apply_sibling_splits
 from .siblings import feature_sizes as _size
@@ -909,13 +909,18 @@ class PartAnalyzer:
         lab = self._with_siblings(self._with_twins(lab, com), size, par, frag)
         return self._with_heights(lab, com, size, par, frag)
 
-    def _n_sibling_labels(self) -> int:
-        ss = getattr(self, "sibling_splits_", None)  # absent from models pickled before session 24
-        return 0 if ss is None else len(ss["split"])
-
-    def _n_height_labels(self) -> int:
-        hs = getattr(self, "height_splits_", None)  # absent from models pickled before session 25
-        return 0 if hs is None else len(hs["split"])
+    def split_label_starts(self) -> dict[str, int]:
+        """The first hierarchy label of each post-fit split's new labels: they come last in the
+        hierarchy, the position split's twins, then the sibling split's, then the height
+        split's (``{"position": i, "sibling": j, "height": k}``; a split with no labels starts
+        where the next one does)."""
+        L, out = self.hierarchy_.n_labels, {}
+        # records absent from models pickled before sessions 16, 24 and 25
+        for name in ("height", "sibling", "position"):
+            rec = getattr(self, f"{name}_splits_", None)
+            L -= 0 if rec is None else len(rec["split"])
+            out[name] = L
+        return out
 
     def _with_twins(self, lab, com) -> np.ndarray:
         """``lab`` with the twins of the position split applied (unchanged without twins)."""
@@ -925,33 +930,29 @@ class PartAnalyzer:
         if com is None:
             raise ValidationError("part data", [("the model splits labels by position and needs "
                                                  "the 'com' feature group")])
-        # the twins come after the labels of the fit and before those of the sibling and height splits
-        return apply_position_splits(lab, com, ps["split"], ps["centres"], self.hierarchy_.n_labels
-                                     - len(ps["split"]) - self._n_sibling_labels() - self._n_height_labels())
+        return apply_position_splits(lab, com, ps["split"], ps["centres"], self.split_label_starts()["position"])
 
     def _with_siblings(self, lab, size, par, frag=None) -> np.ndarray:
         """``lab`` with the labels of the sibling split applied (unchanged without them)."""
-        k = self._n_sibling_labels()
-        if not k:
+        ss = getattr(self, "sibling_splits_", None)
+        if ss is None or not len(ss["split"]):
             return lab
         if size is None:
             raise ValidationError("part data", [("the model splits labels by size and needs "
                                                  "the 'diameter' feature group")])
-        ss = self.sibling_splits_
         return apply_sibling_splits(lab, size, par, ss["split"], ss["threshold"], ss["large"],
-                                    self.hierarchy_.n_labels - k - self._n_height_labels(), follow=frag)
+                                    self.split_label_starts()["sibling"], follow=frag)
 
     def _with_heights(self, lab, com, size, par, frag=None) -> np.ndarray:
         """``lab`` with the labels of the height split applied (unchanged without them)."""
-        k = self._n_height_labels()
-        if not k:
+        hs = getattr(self, "height_splits_", None)
+        if hs is None or not len(hs["split"]):
             return lab
         if com is None or size is None:
             raise ValidationError("part data", [("the model splits labels by height and needs "
                                                  "the 'com' and 'diameter' feature groups")])
-        hs = self.height_splits_
         return apply_height_splits(lab, node_heights(com), size, par, hs["split"], hs["lower"],
-                                   self.hierarchy_.n_labels - k, hs["tau"], follow=frag)
+                                   self.split_label_starts()["height"], hs["tau"], follow=frag)
 
     def label_tags(self) -> list[str | None]:
         """The input tag every hierarchy label stands for, None for a discovered ``cluster_N``

@@ -415,13 +415,19 @@ def take_hierarchy(model, tg, par, si, com=None, size=None) -> None:
     model.labels_ = model._with_heights(lab, com, size, par)
 
 
+def _tagged(model, lab, tg) -> np.ndarray:
+    """(N,) bool: the nodes whose input tag ``tg`` is the tag their hard label ``lab`` stands
+    for in the model's current hierarchy (what the post-fit splits weigh)."""
+    return tagged_nodes(lab, tg, model.tag_names_, label_tags(
+        model.hierarchy_.labels, model.tag_names_, model.nest_outer_))
+
+
 def split_by_position(model, lab, tg, par, si, com, exclude=None) -> None:
     """The position split (:mod:`~.placement`, ``model.position_split`` the ratio) of a model
     whose hierarchy, nest split and fold are taken: judged on the hard labels ``lab`` (``-1``:
     left out) with the input tags ``tg``; sets ``hierarchy_`` and ``position_splits_``.
     ``exclude``: nodes left out of the decision and the tree's counts (the soups)."""
-    tagged = tagged_nodes(lab, tg, model.tag_names_, label_tags(
-        model.hierarchy_.labels, model.tag_names_, model.nest_outer_))
+    tagged = _tagged(model, lab, tg)
     h, split, centres, stats = split_hierarchy(
         model.hierarchy_, lab, com, tagged, par, si, root_weight=model.root_weight,
         exclude=exclude, ratio=float(model.position_split), families=nest_pairs(model.nest_outer_))
@@ -435,8 +441,7 @@ def split_by_size(model, lab, tg, par, si, size, exclude=None) -> None:
     labels ``lab`` (twins applied; ``-1``: left out) with the input tags ``tg`` and the log
     diameters ``size``; sets ``hierarchy_`` and ``sibling_splits_``. ``exclude``: nodes left
     out of the decision and the tree's counts (the soups)."""
-    tagged = tagged_nodes(lab, tg, model.tag_names_, label_tags(
-        model.hierarchy_.labels, model.tag_names_, model.nest_outer_))
+    tagged = _tagged(model, lab, tg)
     model.hierarchy_, model.sibling_splits_ = split_siblings(
         model.hierarchy_, lab, size, tagged, par, si, root_weight=model.root_weight,
         exclude=exclude, rate=float(model.sibling_split))
@@ -449,8 +454,7 @@ def split_by_height(model, lab, tg, par, si, com, size, exclude=None) -> None:
     ``tg``, the centres of mass ``com`` and the log diameters ``size``; sets ``hierarchy_``
     and ``height_splits_``. ``exclude``: nodes left out of the decision and the tree's counts
     (the soups)."""
-    tagged = tagged_nodes(lab, tg, model.tag_names_, label_tags(
-        model.hierarchy_.labels, model.tag_names_, model.nest_outer_))
+    tagged = _tagged(model, lab, tg)
     model.hierarchy_, model.height_splits_ = split_heights(
         model.hierarchy_, lab, node_heights(com), size, tagged, par, si, root_weight=model.root_weight,
         exclude=exclude, tau=float(model.height_split))
