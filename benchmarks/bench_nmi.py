@@ -23,7 +23,11 @@ Step 2 scores dump directories against each other:
 For every fold: the NMI against the test tags of k-means (k = the fold's number of test tags,
 ``n_init=10``, ``random_state`` = seed, as ``nmi_experiment``) on ``x``, ``lfd`` and f
 (``ours``), the same k-means against the ground truth (``*_gt``), the NMI of the fit's own
-clusters (``clusters``: D of them, not k, so not a row of the paper's table), and how
+clusters (``clusters``: D of them, not k, so not a row of the paper's table), two ceilings
+from the ground truth (``oracle_parts``: the true parts as the clusters, a node with no true
+part, 0, in one cluster of its own; ``oracle_majority``: each true part named by its most
+frequent test tag, at most k clusters: what a clustering that found every part exactly
+would score against the authors' tags; session 26), and how
 compact the test tags are (``spread_x``, ``spread_f``: the median over tags of the mean L1
 distance of a tag's parts to the tag's median, over the median L1 distance between tag
 medians). ``score --tails 2 4 8`` adds k-means on f with its tails pressed in, to test
@@ -45,7 +49,8 @@ from pathlib import Path
 import numpy as np
 
 HERE = Path(__file__).resolve().parent
-SCORES = ("x", "lfd", "ours", "x_gt", "ours_gt", "clusters", "spread_x", "spread_f")
+SCORES = ("x", "lfd", "ours", "x_gt", "ours_gt", "clusters", "spread_x", "spread_f",
+          "oracle_parts", "oracle_majority")
 
 
 def dump_cell(ws_path: str, synth: str, n: int, epochs: int, seed: int, out_dir: str,
@@ -108,6 +113,18 @@ def tail_keys(tails) -> tuple:
     return tuple(f"ours_tanh{c:g}" for c in tails) + (("ours_rank",) if tails else ())
 
 
+def majority_tags(gt, tag) -> np.ndarray:
+    """Every part's clustering by the ground truth, each true part named by the test tag most
+    of its parts carry (ties: the smallest tag): a part classifier without error, with at most
+    k clusters, scored against the tags it can still disagree with."""
+    gt, tag = np.asarray(gt, np.int64), np.asarray(tag, np.int64)
+    _, g = np.unique(gt, return_inverse=True)
+    _, t = np.unique(tag, return_inverse=True)
+    nt = t.max() + 1
+    counts = np.bincount(g * nt + t, minlength=(g.max() + 1) * nt).reshape(-1, nt)
+    return np.unique(tag)[counts.argmax(1)][g]
+
+
 def score_fold(z, tails=()) -> dict:
     from sklearn.cluster import KMeans
 
@@ -125,6 +142,7 @@ def score_fold(z, tails=()) -> dict:
             "ours_gt": nmi(zf[ok], gt[ok]) if ok.any() else float("nan"),
             "clusters": nmi(z["cluster"], t), "spread_x": _spread(z["x"], t),
             "spread_f": _spread(z["f"], t), "n_parts": len(t), "k": k,
+            "oracle_parts": nmi(gt, t), "oracle_majority": nmi(majority_tags(gt, t), t),
             **{f"ours_tanh{c:g}": nmi(km(pressed_tails(z["f"], c)), t) for c in tails},
             **({"ours_rank": nmi(km(ranks(z["f"])), t)} if tails else {})}
 

@@ -157,3 +157,24 @@ def test_nmi_tails_pressed_in_and_ranks():
     np.testing.assert_array_equal(bench_nmi.ranks(f), np.array([[0, 0], [1, 1], [2, 2], [3, 3]]) / 4)
     assert bench_nmi.tail_keys([2, 4]) == ("ours_tanh2", "ours_tanh4", "ours_rank")
     assert bench_nmi.tail_keys([]) == ()
+
+
+def test_nmi_oracle_majority_tags():
+    import bench_nmi
+
+    gt = np.array([3, 3, 3, 5, 5, 0, 0, 7])
+    tag = np.array([1, 1, 2, 2, 2, 9, 1, 9])
+    # part 3 -> tag 1 (2 of 3), part 5 -> 2, part 0 -> a tie of 1 and 9 -> the smaller, 1; part 7 -> 9
+    np.testing.assert_array_equal(bench_nmi.majority_tags(gt, tag), [1, 1, 1, 2, 2, 1, 1, 9])
+
+    def naive(gt, tag):
+        out = np.empty_like(tag)
+        for g in np.unique(gt):
+            vals, cnt = np.unique(tag[gt == g], return_counts=True)
+            out[gt == g] = vals[np.argmax(cnt)]
+        return out
+
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        gt, tag = rng.integers(0, 6, 50), rng.integers(10, 14, 50)
+        np.testing.assert_array_equal(bench_nmi.majority_tags(gt, tag), naive(gt, tag))
