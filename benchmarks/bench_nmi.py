@@ -33,7 +33,9 @@ distance of a tag's parts to the tag's median, over the median L1 distance betwe
 medians). ``score --tails 2 4 8`` adds k-means on f with its tails pressed in, to test
 whether a few far-out parts decide the NMI (session 25): every coordinate of f centred on
 its median and put through ``c·MAD·tanh(·/(c·MAD))`` (``ours_tanh<c>``), and f's
-coordinates replaced by their ranks (``ours_rank``). A category's figure is the mean over its folds, as ``nmi_experiment``'s; the
+coordinates replaced by their ranks (``ours_rank``). ``near --dumps D --deltas 0.1 2``
+gives, per δ, the share of the test parts' same-part pairs that the δ rule of S would pair
+and the share of its pairs that are of one part (session 26). A category's figure is the mean over its folds, as ``nmi_experiment``'s; the
 summary gives, per name, the mean over categories at every seed and the mean over seeds.
 """
 
@@ -147,6 +149,52 @@ def score_fold(z, tails=()) -> dict:
             **({"ours_rank": nmi(km(ranks(z["f"])), t)} if tails else {})}
 
 
+def near_shares(xn, gt, deltas) -> dict:
+    """How the δ rule of S sees a fold's test parts: over every pair of parts that both have a
+    true part (``gt > 0``), for each δ, ``recall<δ>`` (the share of same-part pairs with
+    ``||x − x'||² ≤ δ``) and ``precision<δ>`` (the share of such near pairs that are of one
+    part; NaN without any). ``xn``: the rule's features (x without the centre of mass)."""
+    xn = np.asarray(xn, np.float64)
+    gt = np.asarray(gt, np.int64)
+    ok = np.flatnonzero(gt > 0)
+    sq = (xn[ok] ** 2).sum(1)
+    d2 = sq[:, None] + sq[None, :] - 2 * xn[ok] @ xn[ok].T
+    iu = np.triu_indices(len(ok), 1)
+    d2, same = d2[iu], (gt[ok][:, None] == gt[ok][None, :])[iu]
+    out = {}
+    for d in deltas:
+        near = d2 <= d
+        out[f"recall{d:g}"] = float(near[same].mean()) if same.any() else float("nan")
+        out[f"precision{d:g}"] = float(same[near].mean()) if near.any() else float("nan")
+    return out
+
+
+def near_features(z) -> np.ndarray:
+    """The δ rule's features of a dump (``PartAnalyzer.near_groups``' default: x of
+    ``protocols._x``, lfd | pca | com | diameter | area, without the centre of mass)."""
+    x, L = np.asarray(z["x"]), z["lfd"].shape[1]
+    return np.concatenate([x[:, :L + 9], x[:, L + 12:]], 1)
+
+
+def near(dumps: dict[str, Path], deltas) -> dict:
+    """:func:`near_shares` of every fold, a category's figure the mean over its folds, then the
+    mean over categories per seed and over seeds."""
+    out = {}
+    for name, d in dumps.items():
+        cells = {}
+        for p in sorted(Path(d).glob("*_f*.npz")):
+            if p.name.endswith(".tmp.npz"):
+                continue
+            cat, seed, _ = p.stem.rsplit("_", 2)
+            with np.load(p) as z:
+                cells.setdefault(f"{cat}_{seed}", []).append(near_shares(near_features(z), z["gt"], deltas))
+        cells = {c: {k: float(np.nanmean([f[k] for f in v])) for k in v[0]} for c, v in cells.items()}
+        keys = next(iter(cells.values())).keys() if cells else []
+        out[name] = {"dump": str(d), "mean": {k: float(np.nanmean([c[k] for c in cells.values()])) for k in keys},
+                     "cells": cells}
+    return out
+
+
 def score(dumps: dict[str, Path], tails=()) -> dict:
     keys = SCORES + tail_keys(tails)
     out = {}
@@ -188,6 +236,10 @@ def main(argv=None) -> int:
     s.add_argument("--out", type=Path, required=True)
     s.add_argument("--tails", type=float, nargs="*", default=[],
                    help="also score k-means on f with its tails pressed in at these multiples of the MAD, and on ranks")
+    n = sub.add_parser("near", help="how many same-part pairs of the test parts the δ rule of S finds")
+    n.add_argument("--dumps", nargs="+", required=True, help="NAME=DIR")
+    n.add_argument("--deltas", type=float, nargs="+", default=[0.1, 0.4, 1.0, 2.0, 4.0])
+    n.add_argument("--out", type=Path, required=True)
     a = ap.parse_args(argv)
     if a.step == "dump":
         cats = cell_workspaces(a)
@@ -203,13 +255,16 @@ def main(argv=None) -> int:
 
     t0 = time.perf_counter()
     dumps = dict(x.split("=", 1) for x in a.dumps)
-    res = score({k: Path(v) for k, v in dumps.items()}, a.tails)
+    if a.step == "near":
+        res = near({k: Path(v) for k, v in dumps.items()}, a.deltas)
+    else:
+        res = score({k: Path(v) for k, v in dumps.items()}, a.tails)
     atomic_write_json(a.out, {"command": " ".join(["benchmarks/bench_nmi.py", *sys.argv[1:]]),
                               "version": __version__, "seconds": time.perf_counter() - t0,
                               "results": res})
     for name, r in res.items():
         line = " ".join(f"{k}={v:.3f}" for k, v in r["mean"].items())
-        print(f"{name}: seeds {list(r['per_seed'])}: {line}")
+        print(f"{name}: seeds {list(r['per_seed'])}: {line}" if "per_seed" in r else f"{name}: {line}")
     return 0
 
 

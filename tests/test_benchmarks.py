@@ -178,3 +178,30 @@ def test_nmi_oracle_majority_tags():
     for _ in range(5):
         gt, tag = rng.integers(0, 6, 50), rng.integers(10, 14, 50)
         np.testing.assert_array_equal(bench_nmi.majority_tags(gt, tag), naive(gt, tag))
+
+
+def test_nmi_near_shares_against_a_loop():
+    import bench_nmi
+
+    rng = np.random.default_rng(1)
+    xn = rng.normal(size=(30, 4))
+    gt = rng.integers(0, 4, 30)  # 0: no true part, left out
+    deltas = [0.5, 2.0, 8.0]
+    got = bench_nmi.near_shares(xn, gt, deltas)
+    for d in deltas:
+        same = near = both = 0
+        for i in range(30):
+            for j in range(i + 1, 30):
+                if gt[i] == 0 or gt[j] == 0:
+                    continue
+                n = ((xn[i] - xn[j]) ** 2).sum() <= d
+                s = gt[i] == gt[j]
+                same += s
+                near += n
+                both += s and n
+        assert got[f"recall{d:g}"] == pytest.approx(both / same)
+        assert got[f"precision{d:g}"] == pytest.approx(both / near)
+    z = {"x": np.arange(2 * 14 + 2 * 5, dtype=float).reshape(2, 19), "lfd": np.zeros((2, 5))}
+    # lfd 5 | pca 9 | com 3 | diameter | area: the centre of mass (columns 14-16) left out
+    np.testing.assert_array_equal(bench_nmi.near_features(z),
+                                  np.delete(z["x"], [14, 15, 16], axis=1))
