@@ -118,7 +118,10 @@ class PartAnalyzer:
     lambda_c, lambda_s, lambda_d, lambda_m : float
         Weights of Ec, Es, Ed, Em (Eq. ``eq:EMobj``): 0.1, 1, 1, 0.05.
     delta : float
-        S contains pairs with ``||x − x'||² ≤ δ`` (0.1).
+        S contains pairs with ``||x − x'||² ≤ δ`` (0.1, the paper's "near-perfect repetitions":
+        5% of a held-out tag's same-part pairs). 2.0 (19%) raised the NMI 0.391 -> 0.428 and
+        lowered tag accuracy, labeling and right parents by about 0.02 each (session 26,
+        docs/analysis.md); it also multiplies the near pairs (memory).
     margin : float
         σd, the L1 margin of Ed. The paper leaves it open. It sets the embedding's scale and so,
         against the fixed E-step temperature 1/λc, how sharp p is: 200 (``λc·σd = 20``) was the
