@@ -176,19 +176,26 @@ def near_features(z) -> np.ndarray:
     return np.concatenate([x[:, :L + 9], x[:, L + 12:]], 1)
 
 
+def fold_results(d: Path, fn) -> dict:
+    """``{(category, seed): [fn(fold) for each whole fold dump]}`` of a dump directory."""
+    folds = {}
+    for p in sorted(Path(d).glob("*_f*.npz")):
+        if p.name.endswith(".tmp.npz"):
+            continue
+        cat, seed, _ = p.stem.rsplit("_", 2)
+        with np.load(p) as z:
+            folds.setdefault((cat, int(seed)), []).append(fn(z))
+    return folds
+
+
 def near(dumps: dict[str, Path], deltas) -> dict:
-    """:func:`near_shares` of every fold, a category's figure the mean over its folds, then the
-    mean over categories per seed and over seeds."""
+    """:func:`near_shares` of every fold; a (category, seed) cell's figure is the mean over its
+    folds, and ``mean`` the mean over the cells."""
     out = {}
     for name, d in dumps.items():
-        cells = {}
-        for p in sorted(Path(d).glob("*_f*.npz")):
-            if p.name.endswith(".tmp.npz"):
-                continue
-            cat, seed, _ = p.stem.rsplit("_", 2)
-            with np.load(p) as z:
-                cells.setdefault(f"{cat}_{seed}", []).append(near_shares(near_features(z), z["gt"], deltas))
-        cells = {c: {k: float(np.nanmean([f[k] for f in v])) for k in v[0]} for c, v in cells.items()}
+        folds = fold_results(d, lambda z: near_shares(near_features(z), z["gt"], deltas))
+        cells = {f"{c}_{s}": {k: float(np.nanmean([f[k] for f in v])) for k in v[0]}
+                 for (c, s), v in sorted(folds.items())}
         keys = next(iter(cells.values())).keys() if cells else []
         out[name] = {"dump": str(d), "mean": {k: float(np.nanmean([c[k] for c in cells.values()])) for k in keys},
                      "cells": cells}
@@ -199,13 +206,7 @@ def score(dumps: dict[str, Path], tails=()) -> dict:
     keys = SCORES + tail_keys(tails)
     out = {}
     for name, d in dumps.items():
-        folds = {}
-        for p in sorted(Path(d).glob("*_f*.npz")):
-            if p.name.endswith(".tmp.npz"):
-                continue
-            cat, seed, _ = p.stem.rsplit("_", 2)
-            with np.load(p) as z:
-                folds.setdefault((cat, int(seed)), []).append(score_fold(z, tails))
+        folds = fold_results(d, lambda z: score_fold(z, tails))
         cells = {f"{c}_{s}": {k: float(np.nanmean([f[k] for f in v])) for k in keys}
                  | {"n_parts": [f["n_parts"] for f in v]} for (c, s), v in sorted(folds.items())}
         seeds = sorted({s for _, s in folds})
