@@ -80,8 +80,12 @@ def run_cell(ws_path: str, synth: str, n: int, epochs: int, seed: int, overrides
     truth, names = data.tags[held], list(data.tag_names)
     # "fit_seed": the fit's random_state, when it is to differ from the split's seed (restarts)
     fit_seed = int(overrides.pop("fit_seed", seed))
+    # "delta_within": bench_nmi.within_shape_delta's experiment (δ within a shape, session 26)
+    from bench_nmi import within_shape_delta
+
+    within = overrides.pop("delta_within", None)
     t0 = time.perf_counter()
-    with warnings.catch_warnings():
+    with warnings.catch_warnings(), within_shape_delta(within):
         warnings.simplefilter("ignore")
         model = P._fit(data, tags, names, AnalysisConfig(n_epochs=epochs).replace(**overrides), fit_seed)
     fit_s = time.perf_counter() - t0

@@ -42,6 +42,7 @@ summary gives, per name, the mean over categories at every seed and the mean ove
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
 import time
@@ -55,6 +56,44 @@ SCORES = ("x", "lfd", "ours", "x_gt", "ours_gt", "clusters", "spread_x", "spread
           "oracle_parts", "oracle_majority")
 
 
+@contextlib.contextmanager
+def within_shape_delta(delta_within):
+    """An experiment (session 26), not an option of the library: while active, the fit's δ
+    rule pairs two nodes of *different* shapes at ``||x − x'||² ≤ delta`` (the model's δ) and
+    two nodes of *one* shape only at ``≤ delta_within``. Only pairs within a shape enter Ed
+    (as its exclusions), so Es gains the wider δ's pulls between shapes while Ed still
+    pushes apart the look-alike parts of one shape. It wraps ``training.NearRelation`` (and
+    lifts the cache's cap, so that every fit takes the cached path); ``None``: no change."""
+    import partminer.analysis.training as T
+    from partminer.analysis.pairs import NearRelation
+
+    if delta_within is None:
+        yield
+        return
+
+    class Within(NearRelation):
+        def __init__(self, groups, delta, exclude, shape_of, basis=None, **kw):
+            super().__init__(groups, delta, exclude, shape_of, basis, **kw)
+            shape_of = np.asarray(shape_of, np.int64)
+            i, j = self._i.astype(np.int64), self._j.astype(np.int64)
+            one = np.flatnonzero(shape_of[i] == shape_of[j])
+            d2 = np.zeros(len(one), np.float64)
+            for g in groups:
+                g = np.asarray(g, np.float64)
+                d2 += ((g[i[one]] - g[j[one]]) ** 2).sum(1)
+            keep = np.ones(len(i), bool)
+            keep[one[d2 > delta_within]] = False
+            self._i, self._j = self._i[keep], self._j[keep]  # still sorted by shape of i
+            self._ptr = np.searchsorted(shape_of[self._i], np.arange(int(shape_of.max(initial=-1)) + 2))
+
+    old, old_cap = T.NearRelation, T.NEAR_CACHE_MAX_CANDIDATES
+    T.NearRelation, T.NEAR_CACHE_MAX_CANDIDATES = Within, float("inf")
+    try:
+        yield
+    finally:
+        T.NearRelation, T.NEAR_CACHE_MAX_CANDIDATES = old, old_cap
+
+
 def dump_cell(ws_path: str, synth: str, n: int, epochs: int, seed: int, out_dir: str,
               config: dict) -> str:
     from partminer.analysis import collect_part_data
@@ -66,6 +105,8 @@ def dump_cell(ws_path: str, synth: str, n: int, epochs: int, seed: int, out_dir:
     data = collect_part_data(ws, shape_ids=ws.shape_ids()[:n])
     gt = P.ground_truth_labels(ws, data, synth)[0]
     names = list(data.tag_names)
+    config = dict(config)
+    within = config.pop("delta_within", None)  # the within_shape_delta experiment
     cfg = AnalysisConfig(n_epochs=epochs).replace(**config)
     cat, done = Path(ws_path).name, []
     for fi, test in enumerate(P.tag_folds(len(names), 3, seed)):
@@ -75,7 +116,8 @@ def dump_cell(ws_path: str, synth: str, n: int, epochs: int, seed: int, out_dir:
             continue
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            m = P._fit(data, tags, tnames, cfg, seed)
+            with within_shape_delta(within):
+                m = P._fit(data, tags, tnames, cfg, seed)
         fx = m.transform({g: v[idx] for g, v in data.features.items()})
         tmp = path.with_name(path.stem + ".tmp.npz")
         np.savez_compressed(tmp, seed=seed, fold=fi, f=fx, x=P._x(data)[idx],

@@ -205,3 +205,34 @@ def test_nmi_near_shares_against_a_loop():
     # lfd 5 | pca 9 | com 3 | diameter | area: the centre of mass (columns 14-16) left out
     np.testing.assert_array_equal(bench_nmi.near_features(z),
                                   np.delete(z["x"], [14, 15, 16], axis=1))
+
+
+def test_within_shape_delta_pairs_against_a_loop():
+    import bench_nmi
+
+    import partminer.analysis.training as T
+
+    rng = np.random.default_rng(3)
+    g1, g2 = rng.normal(size=(40, 3)).astype(np.float32), rng.normal(size=(40, 2)).astype(np.float32)
+    shape_of = np.sort(rng.integers(0, 5, 40))
+    exclude = np.zeros(40, bool)
+    exclude[[0, 7]] = True
+    before = T.NearRelation
+    with bench_nmi.within_shape_delta(1.0):
+        rel = T.NearRelation([g1, g2], 6.0, exclude, shape_of)
+    assert T.NearRelation is before
+    got = {(int(a), int(b)) for a, b in zip(rel._i, rel._j)}
+    want = set()
+    for i in range(40):
+        for j in range(i + 1, 40):
+            if exclude[i] or exclude[j]:
+                continue
+            d2 = ((g1[i] - g1[j]) ** 2).sum() + ((g2[i] - g2[j]) ** 2).sum()
+            if d2 <= (1.0 if shape_of[i] == shape_of[j] else 6.0):
+                want.add((i, j))
+    assert got == want and len(want) > 20
+    # each shape's slice of the pairs is still where restrict looks for it
+    for s in range(5):
+        idx = np.flatnonzero(shape_of == s)
+        local = rel.restrict(np.array([s]), idx)
+        assert {(int(idx[a]), int(idx[b])) for a, b in local} == {p for p in want if shape_of[p[0]] == s == shape_of[p[1]]}
