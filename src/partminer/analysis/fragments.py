@@ -83,6 +83,20 @@ def fragment_nodes(parent, min_children: int = FRAGMENT_MIN_CHILDREN,
     return out
 
 
+def follow_containers(out, label, parent, follow) -> np.ndarray:
+    """``out`` (a post-fit split's new labels) with every node of ``follow`` (the fragments)
+    given its parent's new label, when the parent had the node's label before the split
+    (``label``) and is not in ``follow`` itself; in place, and returned. The sibling and
+    height splits share it: a fragment goes wherever its container goes."""
+    follow = np.asarray(follow, bool)
+    parent = np.asarray(parent, np.int64)
+    rows = np.flatnonzero(follow & (parent >= 0))
+    p = parent[rows]
+    ok = (label[p] == label[rows]) & ~follow[p]
+    out[rows[ok]] = out[p[ok]]
+    return out
+
+
 def root_soup_leaves(parent, min_children: int = ROOT_SOUP_MIN_CHILDREN) -> np.ndarray:
     """(n,) bool: the leaf children of every root with ``min_children`` or more leaf
     children (a polygon soup exported flat)."""

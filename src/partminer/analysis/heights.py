@@ -156,11 +156,9 @@ def apply_height_splits(label, height, size, parent, split, lower, n_labels: int
         lo, hi, apart = extreme_pairs(label, parent, height, size, v, tau, follow)
         out[(lo if lw else hi)[apart]] = int(n_labels) + i
     if follow is not None:
-        follow = np.asarray(follow, bool)
-        rows = np.flatnonzero(follow & (parent >= 0))
-        p = parent[rows]
-        ok = (label[p] == label[rows]) & ~follow[p] & (out[p] != label[p])
-        out[rows[ok]] = out[p[ok]]
+        from .fragments import follow_containers
+
+        follow_containers(out, label, parent, follow)
     return out
 
 

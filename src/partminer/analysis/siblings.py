@@ -255,14 +255,11 @@ def apply_sibling_splits(label, size, parent, split, threshold, large, n_labels:
     t, lg = np.asarray(threshold, np.float64)[i[rows]], np.asarray(large, bool)[i[rows]]
     off = np.zeros(len(label), bool)
     off[rows] = np.where(lg, size[rows] > t, size[rows] < t)
-    if follow is not None:
-        follow = np.asarray(follow, bool)
-        p = parent[rows]
-        ok = follow[rows] & (p >= 0)
-        pp = np.maximum(p, 0)
-        ok &= (label[pp] == label[rows]) & ~follow[pp]
-        off[rows[ok]] = off[pp[ok]]
     out[off] = int(n_labels) + i[off]
+    if follow is not None:
+        from .fragments import follow_containers
+
+        follow_containers(out, label, parent, follow)
     return out
 
 
