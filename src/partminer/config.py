@@ -388,6 +388,9 @@ class AnalysisConfig(StageConfig):
     #: beyond the paper (session 22): with standardize, clip the standardised inputs to
     #: [-input_clip, input_clip] (None = off)
     input_clip: Any = None
+    #: beyond the paper (session 27): Ec's weight in the M-step is ec_scale·λc (the E-step
+    #: keeps λc); 1 = the paper
+    ec_scale: float = 1.0
     #: weight of "parent = whole object" evidence in the hierarchy (1 = the paper; 0.1 measured
     #: worse with learned labels in session 4, docs/analysis.md)
     root_weight: float = 1.0

@@ -290,6 +290,11 @@ class PartAnalyzer:
         standardised input to [-input_clip, input_clip], so that a few far-out parts (wheels
         3.5 standard deviations wide) do not get embeddings far from the rest of their part
         (docs/analysis.md, "What session 22 measured").
+    ec_scale : float
+        Beyond the paper (session 27, default 1 = the paper): Ec enters the M-step's loss with
+        weight ``ec_scale·λc``; the E-step keeps λc as its temperature. The losses are sums,
+        so at a node Ed's hinges (tens of D pairs, weight 1 each) outweigh Ec's pull to the
+        centre (0.1) many times over (docs/analysis.md, "What session 27 measured").
     root_weight : float
         The weight of "parent = whole object" evidence when the canonical hierarchy is taken
         from M (:func:`~partminer.analysis.hierarchy.hierarchy_parent_from_m`; default 1 = the
@@ -455,6 +460,7 @@ class PartAnalyzer:
         skip_init: str = "gaussian",
         standardize: bool = True,
         input_clip: float | None = None,
+        ec_scale: float = 1.0,
         root_weight: float = 1.0,
         hierarchy_rule: str = "conditional",
         nest_share: float | None = NEST_SHARE,
@@ -514,6 +520,7 @@ class PartAnalyzer:
         self.skip_init = skip_init
         self.standardize = standardize
         self.input_clip = input_clip
+        self.ec_scale = ec_scale
         self.root_weight = root_weight
         self.edge_weight = edge_weight
         self.hierarchy_rule = hierarchy_rule
@@ -543,7 +550,7 @@ class PartAnalyzer:
         "learning_rate", "center_learning_rate", "m_steps", "warmup_steps", "init_centers",
         "near_groups", "seed_power", "seed_inner_share", "tag_clamp", "d_weight", "center_update", "s_balance", "s_mix", "d_lineage",
         "d_sibling_leaves", "d_sampling", "d_margin", "merge_tagged", "merge_min_rate", "match_min_share", "embedding_norm",
-        "linear_skip", "skip_trainable", "skip_init", "standardize", "input_clip", "root_weight", "hierarchy_rule", "nest_share",
+        "linear_skip", "skip_trainable", "skip_init", "standardize", "input_clip", "ec_scale", "root_weight", "hierarchy_rule", "nest_share",
         "alike_overlap", "position_split", "sibling_split", "height_split", "edge_weight",
         "fragments", "fragment_min_children", "fragment_min_overlap", "root_soup", "root_soup_min_children",
         "tol", "n_threads", "random_state",
@@ -566,7 +573,7 @@ class PartAnalyzer:
     def _check_params(self):
         if not (isinstance(self.root_weight, (int, float)) and 0 < self.root_weight <= 1):
             raise ConfigError(f"root_weight must be in (0, 1], got {self.root_weight!r}")
-        for k in ("lambda_c", "lambda_s", "lambda_d", "lambda_m", "delta", "margin", "eps"):
+        for k in ("lambda_c", "lambda_s", "lambda_d", "lambda_m", "delta", "margin", "eps", "ec_scale"):
             v = getattr(self, k)
             if not (isinstance(v, (int, float)) and v >= 0 and math.isfinite(v)):
                 raise ConfigError(f"{k} must be a finite number >= 0, got {v!r}")

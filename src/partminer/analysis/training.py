@@ -246,6 +246,7 @@ def fit_em(model, feats, si, par, tg, depth, tag_names, D, category):
         {"params": [model.centers_param_], "lr": model.center_learning_rate},
     ])
     lam_c, lam_s, lam_d, lam_m = model.lambda_c, model.lambda_s, model.lambda_d, model.lambda_m
+    ec_scale = float(getattr(model, "ec_scale", 1.0))
     model.history_: list[dict] = []
     converged = False
     prev = None
@@ -308,7 +309,7 @@ def fit_em(model, feats, si, par, tg, depth, tag_names, D, category):
                     ed = (hinge * dw).sum() if dw is not None else hinge.sum()
                 else:
                     ed = f.sum() * 0
-                loss = lam_c * ec + lam_s * es + lam_d * ed
+                loss = lam_c * ec_scale * ec + lam_s * es + lam_d * ed
                 if step == 0:
                     acc["Ec"] += float(ec.detach())
                     acc["Es"] += float(es.detach())
