@@ -986,3 +986,57 @@ def test_analysis_config_defaults_are_the_estimators():
     cfg, params = AnalysisConfig().to_dict(), PartAnalyzer().get_params()
     assert set(cfg) == set(params) - {"random_state"}
     assert {k: v for k, v in cfg.items() if params[k] != v} == {}
+
+
+def test_m_step_loss_against_a_loop():
+    """m_step_loss's Ec, Es, Ed and weighted total equal a loop over nodes, clusters and pairs,
+    with per-pair margins and weights and with neither, and the Ec weight (ec_scale·λc) enters
+    the total only."""
+    import torch
+
+    from partminer.analysis.training import m_step_loss
+
+    rng = np.random.default_rng(3)
+    n, F, D = 9, 4, 3
+    f = torch.from_numpy(rng.normal(0, 2, (n, F)).astype(np.float64))
+    C = torch.from_numpy(rng.normal(0, 2, (D, F)))
+    nr = np.array([1, 2, 3, 5, 6, 7, 8])
+    pt = rng.dirichlet(np.ones(D), len(nr))
+    sp = np.array([[1, 2], [3, 5], [6, 8]])
+    sw = np.array([2.0, 1.0, 3.0])
+    dp = np.array([[1, 3], [2, 6], [5, 7], [7, 8]])
+    sig = np.array([4.0, 1.0, 9.0, 20.0])
+    om = np.array([0.5, 1.0, 0.25, 0.75])
+    fn, cn = f.numpy(), C.numpy()
+    ec = sum(pt[r, k] * np.abs(fn[i] - cn[k]).sum() for r, i in enumerate(nr) for k in range(D))
+    es = sum(w * np.abs(fn[a] - fn[b]).sum() for (a, b), w in zip(sp, sw))
+    gap = [np.abs(fn[a] - fn[b]).sum() for a, b in dp]
+    assert any(g < s for g, s in zip(gap, sig)) and any(g > s for g, s in zip(gap, sig))  # both sides
+    assert any(g < 5.0 for g in gap) and any(g > 5.0 for g in gap)
+    ed_w = sum(w * max(0.0, s - g) for g, s, w in zip(gap, sig, om))
+    ed_1 = sum(max(0.0, 5.0 - g) for g in gap)
+    T = torch.from_numpy
+    loss, c, s, d = m_step_loss(f, C, T(pt), T(nr), T(sp), T(sw), T(dp), T(sig), T(om), (0.7, 1.5, 2.0))
+    assert float(c) == pytest.approx(ec, rel=1e-12)
+    assert float(s) == pytest.approx(es, rel=1e-12)
+    assert float(d) == pytest.approx(ed_w, rel=1e-12)
+    assert float(loss) == pytest.approx(0.7 * ec + 1.5 * es + 2.0 * ed_w, rel=1e-12)
+    loss, c, s, d = m_step_loss(f, C, T(pt), T(nr), T(sp), T(sw), T(dp), 5.0, None, (7.0, 1.5, 2.0))
+    assert float(c) == pytest.approx(ec, rel=1e-12) and float(d) == pytest.approx(ed_1, rel=1e-12)
+    assert float(loss) == pytest.approx(7.0 * ec + 1.5 * es + 2.0 * ed_1, rel=1e-12)
+    # no pairs: Es and Ed are zero and the total is Ec's
+    empty = T(np.zeros((0, 2), np.int64))
+    loss, c, s, d = m_step_loss(f, C, T(pt), T(nr), empty, T(np.zeros(0)), empty, 5.0, None, (0.1, 1, 1))
+    assert float(s) == 0 and float(d) == 0 and float(loss) == pytest.approx(0.1 * ec, rel=1e-12)
+
+
+def test_ec_scale_is_validated_and_kept():
+    """ec_scale is a hyperparameter like λc: checked, in get_params and AnalysisConfig."""
+    from partminer.config import AnalysisConfig
+    from partminer.errors import ConfigError
+
+    assert PartAnalyzer().ec_scale == 1.0 and AnalysisConfig().ec_scale == 1.0
+    assert PartAnalyzer(ec_scale=10.0).get_params()["ec_scale"] == 10.0
+    for bad in (-1.0, float("inf")):
+        with pytest.raises(ConfigError, match="ec_scale"):
+            PartAnalyzer(ec_scale=bad)._check_params()

@@ -301,15 +301,8 @@ def fit_em(model, feats, si, par, tg, depth, tag_names, D, category):
                 opt.zero_grad()
                 f = f_first if step == 0 else model.embedding_(xb)
                 f_first = None
-                ec = (pt * torch.cdist(f[nr_idx], model.centers_param_, p=1)).sum()
-                es = ((f[sp[:, 0]] - f[sp[:, 1]]).abs().sum(1) * sw).sum() if len(sp) else f.sum() * 0
-                if len(dpt):
-                    dd = (f[dpt[:, 0]] - f[dpt[:, 1]]).abs().sum(1)
-                    hinge = torch.relu(margin - dd)
-                    ed = (hinge * dw).sum() if dw is not None else hinge.sum()
-                else:
-                    ed = f.sum() * 0
-                loss = lam_c * ec_scale * ec + lam_s * es + lam_d * ed
+                loss, ec, es, ed = m_step_loss(f, model.centers_param_, pt, nr_idx, sp, sw, dpt,
+                                               margin, dw, (lam_c * ec_scale, lam_s, lam_d))
                 if step == 0:
                     acc["Ec"] += float(ec.detach())
                     acc["Es"] += float(es.detach())
@@ -459,6 +452,30 @@ def split_by_height(model, lab, tg, par, si, com, size, exclude=None) -> None:
     model.hierarchy_, model.height_splits_ = split_heights(
         model.hierarchy_, lab, node_heights(com), size, tagged, par, si, root_weight=model.root_weight,
         exclude=exclude, tau=float(model.height_split))
+
+
+def m_step_loss(f, centers, pt, nr_idx, sp, sw, dp, margin, dw, weights):
+    """The M-step's loss (Eq. ``eqn:embedding``) on one batch: ``(loss, Ec, Es, Ed)`` with
+    ``loss = wc·Ec + ws·Es + wd·Ed`` for ``weights = (wc, ws, wd)``.
+
+    * Ec = Σ_i Σ_k p_ik ‖f_i − c_k‖₁ over the non-root rows ``nr_idx`` of ``f``, whose
+      probabilities (root column dropped) are the rows of ``pt``;
+    * Es = Σ w_ab ‖f_a − f_b‖₁ over the unique S pairs ``sp`` with multiplicities ``sw``;
+    * Ed = Σ ω_ab max(0, σ_ab − ‖f_a − f_b‖₁) over the D pairs ``dp``, ``margin`` a number
+      or one σ per pair, ``dw`` the pair weights ω (None: 1).
+
+    Sums, as the paper writes them, not means: so at a node Ed's hinges (tens of D pairs)
+    outweigh Ec's ``wc`` pull (session 27's ``ec_scale``)."""
+    wc, ws, wd = weights
+    ec = (pt * torch.cdist(f[nr_idx], centers, p=1)).sum()
+    es = ((f[sp[:, 0]] - f[sp[:, 1]]).abs().sum(1) * sw).sum() if len(sp) else f.sum() * 0
+    if len(dp):
+        dd = (f[dp[:, 0]] - f[dp[:, 1]]).abs().sum(1)
+        hinge = torch.relu(margin - dd)
+        ed = (hinge * dw).sum() if dw is not None else hinge.sum()
+    else:
+        ed = f.sum() * 0
+    return wc * ec + ws * es + wd * ed, ec, es, ed
 
 
 def warmup(model, feats, tg, par, shape_local, shape_nodes, N, rng):
