@@ -1040,3 +1040,16 @@ def test_ec_scale_is_validated_and_kept():
     for bad in (-1.0, float("inf")):
         with pytest.raises(ConfigError, match="ec_scale"):
             PartAnalyzer(ec_scale=bad)._check_params()
+
+
+def test_m_loss_weights_by_hand():
+    """"sum" keeps the weights; "mean" divides each by its term's count (0 counts as 1)."""
+    from partminer.analysis.training import m_loss_weights
+    from partminer.errors import ConfigError
+
+    assert m_loss_weights("sum", (0.1, 1.0, 2.0), 50, 20000, 400) == (0.1, 1.0, 2.0)
+    assert m_loss_weights("mean", (0.1, 1.0, 2.0), 50, 20000, 400) == (0.1 / 50, 1.0 / 20000, 2.0 / 400)
+    assert m_loss_weights("mean", (0.1, 1.0, 2.0), 50, 0, 0) == (0.1 / 50, 1.0, 2.0)
+    assert PartAnalyzer().m_loss == "sum"
+    with pytest.raises(ConfigError, match="m_loss"):
+        PartAnalyzer(m_loss="max")._check_params()

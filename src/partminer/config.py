@@ -391,6 +391,9 @@ class AnalysisConfig(StageConfig):
     #: beyond the paper (session 27): Ec's weight in the M-step is ec_scale·λc (the E-step
     #: keeps λc); 1 = the paper
     ec_scale: float = 1.0
+    #: beyond the paper (session 27): the M-step's terms as sums ("sum", the paper's equation)
+    #: or as means over their nodes / pairs ("mean")
+    m_loss: str = "sum"
     #: weight of "parent = whole object" evidence in the hierarchy (1 = the paper; 0.1 measured
     #: worse with learned labels in session 4, docs/analysis.md)
     root_weight: float = 1.0

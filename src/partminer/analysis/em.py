@@ -295,6 +295,13 @@ class PartAnalyzer:
         weight ``ec_scale·λc``; the E-step keeps λc as its temperature. The losses are sums,
         so at a node Ed's hinges (tens of D pairs, weight 1 each) outweigh Ec's pull to the
         centre (0.1) many times over (docs/analysis.md, "What session 27 measured").
+    m_loss : "sum" or "mean"
+        Beyond the paper (session 27): the M-step's Ec, Es and Ed as the sums of Eq.
+        ``eqn:embedding`` (``"sum"``, default) or each divided by its count (non-root nodes,
+        sampled S pairs, D pairs; ``"mean"``), so that λc, λs, λd weigh the terms' averages,
+        as a framework's mean-reduced losses would. Adam is blind to a common factor, so only
+        the ratios matter: at 50 shapes "mean" weighs Ec about 10 times more against Es
+        than "sum" does.
     root_weight : float
         The weight of "parent = whole object" evidence when the canonical hierarchy is taken
         from M (:func:`~partminer.analysis.hierarchy.hierarchy_parent_from_m`; default 1 = the
@@ -461,6 +468,7 @@ class PartAnalyzer:
         standardize: bool = True,
         input_clip: float | None = None,
         ec_scale: float = 1.0,
+        m_loss: str = "sum",
         root_weight: float = 1.0,
         hierarchy_rule: str = "conditional",
         nest_share: float | None = NEST_SHARE,
@@ -521,6 +529,7 @@ class PartAnalyzer:
         self.standardize = standardize
         self.input_clip = input_clip
         self.ec_scale = ec_scale
+        self.m_loss = m_loss
         self.root_weight = root_weight
         self.edge_weight = edge_weight
         self.hierarchy_rule = hierarchy_rule
@@ -550,7 +559,7 @@ class PartAnalyzer:
         "learning_rate", "center_learning_rate", "m_steps", "warmup_steps", "init_centers",
         "near_groups", "seed_power", "seed_inner_share", "tag_clamp", "d_weight", "center_update", "s_balance", "s_mix", "d_lineage",
         "d_sibling_leaves", "d_sampling", "d_margin", "merge_tagged", "merge_min_rate", "match_min_share", "embedding_norm",
-        "linear_skip", "skip_trainable", "skip_init", "standardize", "input_clip", "ec_scale", "root_weight", "hierarchy_rule", "nest_share",
+        "linear_skip", "skip_trainable", "skip_init", "standardize", "input_clip", "ec_scale", "m_loss", "root_weight", "hierarchy_rule", "nest_share",
         "alike_overlap", "position_split", "sibling_split", "height_split", "edge_weight",
         "fragments", "fragment_min_children", "fragment_min_overlap", "root_soup", "root_soup_min_children",
         "tol", "n_threads", "random_state",
@@ -602,6 +611,8 @@ class PartAnalyzer:
                                                  and not isinstance(self.linear_skip, bool)
                                                  and self.linear_skip > 0):
             raise ConfigError(f"linear_skip must be None or > 0, got {self.linear_skip!r}")
+        if self.m_loss not in ("sum", "mean"):
+            raise ConfigError(f"m_loss must be 'sum' or 'mean', got {self.m_loss!r}")
         if self.skip_init not in ("pca", "gaussian"):
             raise ConfigError(f"skip_init must be 'pca' or 'gaussian', got {self.skip_init!r}")
         if self.fragments not in ("fit", "inherit"):

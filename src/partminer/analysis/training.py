@@ -297,12 +297,14 @@ def fit_em(model, feats, si, par, tg, depth, tag_names, D, category):
             elif model.d_weight == "tagged" and len(dp):
                 tb = tg[idx]
                 dw = torch.from_numpy(((tb[dp[:, 0]] >= 0) & (tb[dp[:, 1]] >= 0)).astype(np.float32))
+            weights = m_loss_weights(model.m_loss, (lam_c * ec_scale, lam_s, lam_d),
+                                     len(nr_idx), float(sw.sum()) if len(sp) else 0.0, len(dpt))
             for step in range(model.m_steps):
                 opt.zero_grad()
                 f = f_first if step == 0 else model.embedding_(xb)
                 f_first = None
                 loss, ec, es, ed = m_step_loss(f, model.centers_param_, pt, nr_idx, sp, sw, dpt,
-                                               margin, dw, (lam_c * ec_scale, lam_s, lam_d))
+                                               margin, dw, weights)
                 if step == 0:
                     acc["Ec"] += float(ec.detach())
                     acc["Es"] += float(es.detach())
@@ -476,6 +478,16 @@ def m_step_loss(f, centers, pt, nr_idx, sp, sw, dp, margin, dw, weights):
     else:
         ed = f.sum() * 0
     return wc * ec + ws * es + wd * ed, ec, es, ed
+
+
+def m_loss_weights(how, weights, n_nodes, n_s, n_d):
+    """The weights ``(wc, ws, wd)`` of :func:`m_step_loss` for ``PartAnalyzer.m_loss``:
+    ``weights`` as they are (``"sum"``), or each divided by its term's count (``"mean"``:
+    non-root nodes, sampled S pairs with their multiplicities, D pairs; a count of 0 as 1)."""
+    if how == "sum":
+        return tuple(weights)
+    wc, ws, wd = weights
+    return wc / max(n_nodes, 1), ws / max(n_s, 1), wd / max(n_d, 1)
 
 
 def warmup(model, feats, tg, par, shape_local, shape_nodes, N, rng):
