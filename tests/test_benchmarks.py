@@ -236,3 +236,37 @@ def test_within_shape_delta_pairs_against_a_loop():
         idx = np.flatnonzero(shape_of == s)
         local = rel.restrict(np.array([s]), idx)
         assert {(int(idx[a]), int(idx[b])) for a, b in local} == {p for p in want if shape_of[p[0]] == s == shape_of[p[1]]}
+
+
+def test_term_balance_ec_gradient_against_a_loop():
+    """bench_term_balance's Ec column: a node's gradient of λc·ec_scale·Σ_k p_k‖f − c_k‖₁ is
+    λc·ec_scale·Σ_k p_k·sign(f − c_k) per coordinate; its L1 norm, averaged per kind, equals
+    that loop over the fitted model's nodes, and every kind is counted."""
+    import warnings
+
+    import bench_term_balance as tb
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from _analysis_toy import TOY_TAGS, toy_repository
+
+    from partminer.analysis.em import PartAnalyzer, check_part_inputs
+
+    feats, si, par, tg, _ = toy_repository(12, seed=0)
+    a = PartAnalyzer(n_clusters=4, random_state=0, n_epochs=2, n_pairs=500, ec_scale=3.0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        a.fit(feats, si, par, tg, TOY_TAGS, category="toy")
+    f_, si_, par_, tg_, _ = check_part_inputs(feats, si, par, tg)
+    hidden = np.zeros(len(par_), bool)
+    hidden[np.flatnonzero((tg_ < 0) & (par_ >= 0))[:3]] = True
+    got = tb.term_gradients(a, f_, si_, par_, tg_, hidden, n_batches=1)
+    fx = a.transform(feats).astype(np.float64)
+    C = np.asarray(a.cluster_centers_, np.float64)
+    P = np.asarray(a.proba_)
+    nodes = np.flatnonzero(par_ >= 0)  # 12 shapes: one batch of 50 holds them all
+    norm = {i: np.abs(0.1 * 3.0 * (P[i][:, None] * np.sign(fx[i] - C)).sum(0)).sum() for i in nodes}
+    for kind, m in (("hidden", hidden), ("untagged", (tg_ < 0) & ~hidden), ("tagged", tg_ >= 0)):
+        sel = [i for i in nodes if m[i]]
+        assert got[kind]["n"] == len(sel) > 0
+        assert got[kind]["c"] == pytest.approx(np.mean([norm[i] for i in sel]), rel=1e-4)
+    assert got["tagged"]["s"] > 0 and got["tagged"]["d"] >= 0
