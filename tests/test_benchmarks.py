@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # _analysis_toy
 import bench_analysis_sweep as sweep
 
 
@@ -246,9 +247,7 @@ def test_term_balance_ec_gradient_against_a_loop():
 
     import bench_term_balance as tb
 
-    sys.path.insert(0, str(Path(__file__).resolve().parent))
     from _analysis_toy import TOY_TAGS, toy_repository
-
     from partminer.analysis.em import PartAnalyzer, check_part_inputs
 
     feats, si, par, tg, _ = toy_repository(12, seed=0)
