@@ -293,8 +293,11 @@ class PartAnalyzer:
     ec_scale : float
         Beyond the paper (session 27, default 1 = the paper): Ec enters the M-step's loss with
         weight ``ec_scale·λc``; the E-step keeps λc as its temperature. The losses are sums,
-        so at a node Ed's hinges (tens of D pairs, weight 1 each) outweigh Ec's pull to the
-        centre (0.1) many times over (docs/analysis.md, "What session 27 measured").
+        so at a node Ec's pull (at most λc per dimension) is 7–70 times weaker than Ed's
+        hinges and 20–1,350 times weaker than Es (``benchmarks/bench_term_balance.py``). 10
+        raised the NMI 0.391 -> 0.425 (three seeds) and lowered right parents 0.921 -> 0.901
+        and labeling 0.789 -> 0.777 on the 27 cells; not the default (docs/analysis.md,
+        "What session 27 measured").
     m_loss : "sum" or "mean"
         Beyond the paper (session 27): the M-step's Ec, Es and Ed as the sums of Eq.
         ``eqn:embedding`` (``"sum"``, default) or each divided by its count (non-root nodes,
