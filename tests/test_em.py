@@ -1024,6 +1024,12 @@ def test_m_step_loss_against_a_loop():
     loss, c, s, d = m_step_loss(f, C, T(pt), T(nr), T(sp), T(sw), T(dp), 5.0, None, (7.0, 1.5, 2.0))
     assert float(c) == pytest.approx(ec, rel=1e-12) and float(d) == pytest.approx(ed_1, rel=1e-12)
     assert float(loss) == pytest.approx(7.0 * ec + 1.5 * es + 2.0 * ed_1, rel=1e-12)
+    # per-cluster factors weigh Ec in the total only; the Ec returned is unweighted
+    cw = np.array([1.0, 4.0, 0.5])
+    ec_cw = sum(cw[k] * pt[r, k] * np.abs(fn[i] - cn[k]).sum() for r, i in enumerate(nr) for k in range(D))
+    loss, c, s, d = m_step_loss(f, C, T(pt), T(nr), T(sp), T(sw), T(dp), 5.0, None, (0.7, 1.5, 2.0), T(cw))
+    assert float(c) == pytest.approx(ec, rel=1e-12)
+    assert float(loss) == pytest.approx(0.7 * ec_cw + 1.5 * es + 2.0 * ed_1, rel=1e-12)
     # no pairs: Es and Ed are zero and the total is Ec's
     empty = T(np.zeros((0, 2), np.int64))
     loss, c, s, d = m_step_loss(f, C, T(pt), T(nr), empty, T(np.zeros(0)), empty, 5.0, None, (0.1, 1, 1))
@@ -1040,6 +1046,9 @@ def test_ec_scale_is_validated_and_kept():
     for bad in (-1.0, float("inf")):
         with pytest.raises(ConfigError, match="ec_scale"):
             PartAnalyzer(ec_scale=bad)._check_params()
+    assert PartAnalyzer().ec_free_scale is None and AnalysisConfig().ec_free_scale is None
+    with pytest.raises(ConfigError, match="ec_free_scale"):
+        PartAnalyzer(ec_free_scale=0.0)._check_params()
 
 
 def test_m_loss_weights_by_hand():

@@ -394,6 +394,9 @@ class AnalysisConfig(StageConfig):
     #: beyond the paper (session 27): the M-step's terms as sums ("sum", the paper's equation)
     #: or as means over their nodes / pairs ("mean")
     m_loss: str = "sum"
+    #: beyond the paper (session 27): a further factor on Ec's M-step weight at the clusters
+    #: no tag started (None = 1)
+    ec_free_scale: Any = None
     #: weight of "parent = whole object" evidence in the hierarchy (1 = the paper; 0.1 measured
     #: worse with learned labels in session 4, docs/analysis.md)
     root_weight: float = 1.0

@@ -298,6 +298,11 @@ class PartAnalyzer:
         raised the NMI 0.391 -> 0.425 (three seeds) and lowered right parents 0.921 -> 0.901
         and labeling 0.789 -> 0.777 on the 27 cells; not the default (docs/analysis.md,
         "What session 27 measured").
+    ec_free_scale : float or None
+        Beyond the paper (session 27, default None = 1): Ec's M-step weight at the clusters
+        that no tag started (the (T+1)-th onward; Sec. 4.2) is multiplied by this, on top of
+        ``ec_scale``, so that the untagged parts are pulled to the discovered clusters while
+        the tags' clusters, and most of M and the tree, are weighed as before.
     m_loss : "sum" or "mean"
         Beyond the paper (session 27): the M-step's Ec, Es and Ed as the sums of Eq.
         ``eqn:embedding`` (``"sum"``, default) or each divided by its count (non-root nodes,
@@ -472,6 +477,7 @@ class PartAnalyzer:
         input_clip: float | None = None,
         ec_scale: float = 1.0,
         m_loss: str = "sum",
+        ec_free_scale: float | None = None,
         root_weight: float = 1.0,
         hierarchy_rule: str = "conditional",
         nest_share: float | None = NEST_SHARE,
@@ -533,6 +539,7 @@ class PartAnalyzer:
         self.input_clip = input_clip
         self.ec_scale = ec_scale
         self.m_loss = m_loss
+        self.ec_free_scale = ec_free_scale
         self.root_weight = root_weight
         self.edge_weight = edge_weight
         self.hierarchy_rule = hierarchy_rule
@@ -562,7 +569,7 @@ class PartAnalyzer:
         "learning_rate", "center_learning_rate", "m_steps", "warmup_steps", "init_centers",
         "near_groups", "seed_power", "seed_inner_share", "tag_clamp", "d_weight", "center_update", "s_balance", "s_mix", "d_lineage",
         "d_sibling_leaves", "d_sampling", "d_margin", "merge_tagged", "merge_min_rate", "match_min_share", "embedding_norm",
-        "linear_skip", "skip_trainable", "skip_init", "standardize", "input_clip", "ec_scale", "m_loss", "root_weight", "hierarchy_rule", "nest_share",
+        "linear_skip", "skip_trainable", "skip_init", "standardize", "input_clip", "ec_scale", "m_loss", "ec_free_scale", "root_weight", "hierarchy_rule", "nest_share",
         "alike_overlap", "position_split", "sibling_split", "height_split", "edge_weight",
         "fragments", "fragment_min_children", "fragment_min_overlap", "root_soup", "root_soup_min_children",
         "tol", "n_threads", "random_state",
@@ -606,7 +613,7 @@ class PartAnalyzer:
         if self.center_update not in ("adam", "median", "median_batch"):
             raise ConfigError(f"center_update must be 'adam', 'median' or 'median_batch', "
                               f"got {self.center_update!r}")
-        for k in ("input_clip", "embedding_norm"):
+        for k in ("input_clip", "embedding_norm", "ec_free_scale"):
             v = getattr(self, k)
             if v is not None and not (isinstance(v, (int, float)) and v > 0):
                 raise ConfigError(f"{k} must be None or > 0, got {v!r}")

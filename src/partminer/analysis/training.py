@@ -247,6 +247,12 @@ def fit_em(model, feats, si, par, tg, depth, tag_names, D, category):
     ])
     lam_c, lam_s, lam_d, lam_m = model.lambda_c, model.lambda_s, model.lambda_d, model.lambda_m
     ec_scale = float(getattr(model, "ec_scale", 1.0))
+    free = getattr(model, "ec_free_scale", None)  # Ec's factor at the clusters no tag started
+    cluster_w = None
+    if free is not None and float(free) != 1.0:
+        cw = np.ones(D, np.float32)
+        cw[min(len(tag_names), D):] = float(free)
+        cluster_w = torch.from_numpy(cw)
     model.history_: list[dict] = []
     converged = False
     prev = None
@@ -304,7 +310,7 @@ def fit_em(model, feats, si, par, tg, depth, tag_names, D, category):
                 f = f_first if step == 0 else model.embedding_(xb)
                 f_first = None
                 loss, ec, es, ed = m_step_loss(f, model.centers_param_, pt, nr_idx, sp, sw, dpt,
-                                               margin, dw, weights)
+                                               margin, dw, weights, cluster_w)
                 if step == 0:
                     acc["Ec"] += float(ec.detach())
                     acc["Es"] += float(es.detach())
@@ -456,12 +462,14 @@ def split_by_height(model, lab, tg, par, si, com, size, exclude=None) -> None:
         exclude=exclude, tau=float(model.height_split))
 
 
-def m_step_loss(f, centers, pt, nr_idx, sp, sw, dp, margin, dw, weights):
+def m_step_loss(f, centers, pt, nr_idx, sp, sw, dp, margin, dw, weights, cluster_w=None):
     """The M-step's loss (Eq. ``eqn:embedding``) on one batch: ``(loss, Ec, Es, Ed)`` with
     ``loss = wc·Ec + ws·Es + wd·Ed`` for ``weights = (wc, ws, wd)``.
 
     * Ec = Σ_i Σ_k p_ik ‖f_i − c_k‖₁ over the non-root rows ``nr_idx`` of ``f``, whose
-      probabilities (root column dropped) are the rows of ``pt``;
+      probabilities (root column dropped) are the rows of ``pt``; with ``cluster_w`` (one
+      factor per cluster) the loss takes Σ_i Σ_k w_k p_ik ‖f_i − c_k‖₁ instead (the Ec
+      returned stays unweighted);
     * Es = Σ w_ab ‖f_a − f_b‖₁ over the unique S pairs ``sp`` with multiplicities ``sw``;
     * Ed = Σ ω_ab max(0, σ_ab − ‖f_a − f_b‖₁) over the D pairs ``dp``, ``margin`` a number
       or one σ per pair, ``dw`` the pair weights ω (None: 1).
@@ -469,7 +477,9 @@ def m_step_loss(f, centers, pt, nr_idx, sp, sw, dp, margin, dw, weights):
     Sums, as the paper writes them, not means: so at a node Ed's hinges (tens of D pairs)
     outweigh Ec's ``wc`` pull (session 27's ``ec_scale``)."""
     wc, ws, wd = weights
-    ec = (pt * torch.cdist(f[nr_idx], centers, p=1)).sum()
+    dist = torch.cdist(f[nr_idx], centers, p=1)
+    ec = (pt * dist).sum()
+    ec_w = ec if cluster_w is None else (pt * cluster_w * dist).sum()
     es = ((f[sp[:, 0]] - f[sp[:, 1]]).abs().sum(1) * sw).sum() if len(sp) else f.sum() * 0
     if len(dp):
         dd = (f[dp[:, 0]] - f[dp[:, 1]]).abs().sum(1)
@@ -477,7 +487,7 @@ def m_step_loss(f, centers, pt, nr_idx, sp, sw, dp, margin, dw, weights):
         ed = (hinge * dw).sum() if dw is not None else hinge.sum()
     else:
         ed = f.sum() * 0
-    return wc * ec + ws * es + wd * ed, ec, es, ed
+    return wc * ec_w + ws * es + wd * ed, ec, es, ed
 
 
 def m_loss_weights(how, weights, n_nodes, n_s, n_d):
