@@ -302,7 +302,9 @@ class PartAnalyzer:
         Beyond the paper (session 27, default None = 1): Ec's M-step weight at the clusters
         that no tag started (the (T+1)-th onward; Sec. 4.2) is multiplied by this, on top of
         ``ec_scale``, so that the untagged parts are pulled to the discovered clusters while
-        the tags' clusters, and most of M and the tree, are weighed as before.
+        the tags' clusters are weighed as before. 10 lowered right parents 0.921 -> 0.898
+        and labeling 0.789 -> 0.769 on the 27 cells (the NMI at seed 0: 0.384 -> 0.404);
+        not the default (docs/analysis.md, "What session 27 measured").
     m_loss : "sum" or "mean"
         Beyond the paper (session 27): the M-step's Ec, Es and Ed as the sums of Eq.
         ``eqn:embedding`` (``"sum"``, default) or each divided by its count (non-root nodes,
