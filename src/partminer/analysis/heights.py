@@ -37,6 +37,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..geometry import UP_AXIS
+from .fragments import follow_containers
 
 #: the share of parents with two children of a label whose lower and higher are apart
 HEIGHT_MIN_RATE = 0.9
@@ -156,8 +157,6 @@ def apply_height_splits(label, height, size, parent, split, lower, n_labels: int
         lo, hi, apart = extreme_pairs(label, parent, height, size, v, tau, follow)
         out[(lo if lw else hi)[apart]] = int(n_labels) + i
     if follow is not None:
-        from .fragments import follow_containers
-
         follow_containers(out, label, parent, follow)
     return out
 

@@ -35,6 +35,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .fragments import follow_containers
+
 #: a label needs at least this many sibling pairs to be judged
 SIBLING_MIN_PAIRS = 20
 #: the share of sibling pairs with one node on each side, at least (``sibling_split``'s default)
@@ -257,8 +259,6 @@ def apply_sibling_splits(label, size, parent, split, threshold, large, n_labels:
     off[rows] = np.where(lg, size[rows] > t, size[rows] < t)
     out[off] = int(n_labels) + i[off]
     if follow is not None:
-        from .fragments import follow_containers
-
         follow_containers(out, label, parent, follow)
     return out
 

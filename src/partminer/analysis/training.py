@@ -246,13 +246,11 @@ def fit_em(model, feats, si, par, tg, depth, tag_names, D, category):
         {"params": [model.centers_param_], "lr": model.center_learning_rate},
     ])
     lam_c, lam_s, lam_d, lam_m = model.lambda_c, model.lambda_s, model.lambda_d, model.lambda_m
-    ec_scale = float(getattr(model, "ec_scale", 1.0))
-    free = getattr(model, "ec_free_scale", None)  # Ec's factor at the clusters no tag started
-    cluster_w = None
-    if free is not None and float(free) != 1.0:
-        cw = np.ones(D, np.float32)
-        cw[min(len(tag_names), D):] = float(free)
-        cluster_w = torch.from_numpy(cw)
+    ec_scale = float(model.ec_scale)
+    cluster_w = None  # Ec's factor at the clusters no tag started (ec_free_scale)
+    if model.ec_free_scale is not None and float(model.ec_free_scale) != 1.0:
+        cluster_w = torch.ones(D)
+        cluster_w[min(len(tag_names), D):] = float(model.ec_free_scale)
     model.history_: list[dict] = []
     converged = False
     prev = None
@@ -304,7 +302,7 @@ def fit_em(model, feats, si, par, tg, depth, tag_names, D, category):
                 tb = tg[idx]
                 dw = torch.from_numpy(((tb[dp[:, 0]] >= 0) & (tb[dp[:, 1]] >= 0)).astype(np.float32))
             weights = m_loss_weights(model.m_loss, (lam_c * ec_scale, lam_s, lam_d),
-                                     len(nr_idx), float(sw.sum()) if len(sp) else 0.0, len(dpt))
+                                     len(nr_idx), float(sw.sum()), len(dpt))
             for step in range(model.m_steps):
                 opt.zero_grad()
                 f = f_first if step == 0 else model.embedding_(xb)
