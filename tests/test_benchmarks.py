@@ -269,3 +269,79 @@ def test_term_balance_ec_gradient_against_a_loop():
         assert got[kind]["n"] == len(sel) > 0
         assert got[kind]["c"] == pytest.approx(np.mean([norm[i] for i in sel]), rel=1e-4)
     assert got["tagged"]["s"] > 0 and got["tagged"]["d"] >= 0
+
+
+def test_polish_moves_only_f_towards_the_frozen_centres_and_paired_restores_it():
+    """bench_polish: with Ec alone (no pairs) and p, centres frozen, a pass lowers the fit's
+    Ec = Σ_i Σ_k p_ik‖f_i − c_k‖₁ on the captured rows; it changes f and nothing the fit took
+    (p, labels, centres, the tree); zero epochs change nothing; ``paired`` scores every
+    variant from the fitted network and leaves the model as the fit made it."""
+    import warnings
+
+    import bench_polish as bp
+
+    from _analysis_toy import TOY_TAGS, toy_repository
+    from partminer.analysis.em import PartAnalyzer
+
+    feats, si, par, tg, _ = toy_repository(12, seed=0)
+    a = PartAnalyzer(n_clusters=4, random_state=0, n_epochs=2, n_pairs=500)
+    cap: dict = {}
+    with warnings.catch_warnings(), bp.capture_fit(cap):
+        warnings.simplefilter("ignore")
+        a.fit(feats, si, par, tg, TOY_TAGS, category="toy")
+    from partminer.analysis import em
+    from partminer.analysis.training import fit_em
+
+    assert em.fit_em is fit_em  # the capture is undone
+    assert np.array_equal(cap["proba"], a.proba_) and len(cap["si"]) == len(si)
+    C = np.asarray(a.cluster_centers_, np.float64)
+    nonroot = cap["par"] >= 0
+
+    def ec():
+        fx = a.transform(cap["feats"]).astype(np.float64)
+        d = np.abs(fx[:, None, :] - C[None]).sum(2)
+        return float((cap["proba"][nonroot] * d[nonroot]).sum())
+
+    f0, ec0 = a.transform(feats), ec()
+    before = (a.proba_.copy(), a.labels_.copy(), C.copy(), a.hierarchy_.parent.copy())
+    bp.polish(a, cap, ec_scale=1.0, epochs=0)
+    assert np.array_equal(a.transform(feats), f0)
+    ecs = []
+    for _ in range(3):  # at a small step every pass lowers Ec
+        bp.polish(a, cap, ec_scale=100.0, epochs=1, pairs=False, lr=1e-5)
+        ecs.append(ec())
+    assert ec0 > ecs[0] > ecs[1] > ecs[2]
+    assert not np.allclose(a.transform(feats), f0)
+    after = (a.proba_, a.labels_, np.asarray(a.cluster_centers_, np.float64), a.hierarchy_.parent)
+    assert all(np.array_equal(x, y) for x, y in zip(before, after))
+    a2 = PartAnalyzer(n_clusters=4, random_state=0, n_epochs=2, n_pairs=500)
+    cap2: dict = {}
+    with warnings.catch_warnings(), bp.capture_fit(cap2):
+        warnings.simplefilter("ignore")
+        a2.fit(feats, si, par, tg, TOY_TAGS, category="toy")
+    g0 = a2.transform(feats)
+    got = bp.paired(a2, cap2, lambda m: float(np.abs(m.transform(feats) - g0).sum()),
+                    {"none": {"ec_scale": 1.0, "epochs": 0}, "one": {"ec_scale": 10.0, "epochs": 1}})
+    assert got["base"] == 0.0 and got["none"] == 0.0 and got["one"] > 0.0
+    assert np.array_equal(a2.transform(feats), g0)
+
+
+@pytest.mark.parametrize("cap", [np.inf, 60.0])
+def test_cross_pairs_mutual_neighbours_against_brute_force(cap):
+    """bench_cross_pairs: with complete neighbour lists the vectorised mutual nearest
+    neighbours across shapes are exactly the brute-force ones; the same-part pair count of
+    different shapes equals a loop over pairs."""
+    import bench_cross_pairs as cp
+
+    rng = np.random.default_rng(3)
+    x = rng.normal(size=(36, 40))
+    shape = np.repeat(np.arange(6), 6)
+    rng.shuffle(shape)
+    nb, d2 = cp.knn_other_shapes(x, shape, k=35)
+    got = cp.mutual_pairs(nb, d2, shape, cap)
+    want = cp.mutual_pairs_naive(x, shape, cap)
+    assert len(want) > 0
+    assert np.array_equal(got[np.lexsort((got[:, 1], got[:, 0]))], want)
+    gt = rng.integers(1, 4, 36)
+    loop = sum(1 for i in range(36) for j in range(i + 1, 36) if shape[i] != shape[j] and gt[i] == gt[j])
+    assert cp.cross_shape_same_pairs(gt, shape) == loop
