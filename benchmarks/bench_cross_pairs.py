@@ -147,6 +147,7 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path, required=True)
     a = ap.parse_args(argv)
     from partminer import __version__
+    from partminer.runinfo import atomic_write_json
 
     cats = categories(a.work)
     t0 = time.perf_counter()
@@ -157,10 +158,7 @@ def main(argv=None) -> int:
                              if isinstance(v, dict)}), flush=True)
     out = {"command": " ".join(["benchmarks/bench_cross_pairs.py", *(argv or sys.argv[1:])]),
            "version": __version__, "n": a.n, "seconds": round(time.perf_counter() - t0, 1), "results": res}
-    a.out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = a.out.with_suffix(".tmp")
-    tmp.write_text(json.dumps(out, indent=1))
-    tmp.replace(a.out)
+    atomic_write_json(a.out, out)  # a killed run leaves the last whole file
     return 0
 
 

@@ -219,6 +219,7 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path, required=True, help="summary JSON; cells go to OUT.jsonl (resumable)")
     a = ap.parse_args(argv)
     from partminer import __version__
+    from partminer.runinfo import atomic_write_json
 
     cats = categories(a.work)
     variants = json.loads(a.variants) if a.variants else VARIANTS
@@ -243,10 +244,7 @@ def main(argv=None) -> int:
     out = {"command": " ".join(["benchmarks/bench_polish.py", *(argv or sys.argv[1:])]),
            "version": __version__, "seeds": a.seeds, "n": a.n, "epochs": a.epochs, "variants": variants,
            "seconds": round(time.perf_counter() - t0, 1), "summary": summarise(rows, names), "cells": rows}
-    a.out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = a.out.with_suffix(".tmp")
-    tmp.write_text(json.dumps(out, indent=1))
-    tmp.replace(a.out)
+    atomic_write_json(a.out, out)  # a killed run leaves the last whole file
     print(json.dumps(out["summary"], indent=1))
     return 0
 

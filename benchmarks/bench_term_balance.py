@@ -107,6 +107,7 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path, required=True)
     a = ap.parse_args(argv)
     from partminer import __version__
+    from partminer.runinfo import atomic_write_json
 
     cats = categories(a.work)
     configs = json.loads(a.configs)
@@ -120,10 +121,7 @@ def main(argv=None) -> int:
     out = {"command": " ".join(["benchmarks/bench_term_balance.py", *(argv or sys.argv[1:])]),
            "version": __version__, "seed": a.seed, "n": a.n, "epochs": a.epochs,
            "configs": configs, "seconds": round(time.perf_counter() - t0, 1), "results": res}
-    a.out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = a.out.with_suffix(".tmp")
-    tmp.write_text(json.dumps(out, indent=1))
-    tmp.replace(a.out)
+    atomic_write_json(a.out, out)  # a killed run leaves the last whole file
     return 0
 
 
