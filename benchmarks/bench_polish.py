@@ -83,17 +83,9 @@ def polish(model, cap: dict, ec_scale: float, epochs: int, pairs: bool = True, s
     nonroot = par >= 0
     rows = np.sort(np.random.default_rng(seed).choice(n, min(5000, n), replace=False))
     model._basis = projection_basis(model._near_x(feats, rows), seed=seed)
-    _, shape_local = np.unique(si, return_inverse=True)
-    groups = [feats[k] for k in model._near_group_names()]  # the δ rule's cache, as the fit has it
-    est = 0.0 if int(nonroot.sum()) <= T.NEAR_ESTIMATE_SAMPLE else T.NearRelation.estimate_candidates(
-        groups, model.delta, ~nonroot, model._basis, sample=T.NEAR_ESTIMATE_SAMPLE, seed=seed)
-    model._near = T.NearRelation(groups, model.delta, ~nonroot, shape_local, model._basis) \
-        if est <= T.NEAR_CACHE_MAX_CANDIDATES else None
-    del groups
+    shape_local, shape_nodes = T.shape_node_lists(si)
+    model._near = T.near_cache(model, feats, nonroot, shape_local, seed)  # as the fit has it
     pfull = np.concatenate([(~nonroot)[:, None].astype(float), proba * nonroot[:, None]], 1)
-    order = np.argsort(shape_local, kind="stable")
-    st = np.searchsorted(shape_local[order], np.arange(shape_local.max() + 2))
-    shape_nodes = [order[st[i]:st[i + 1]] for i in range(len(st) - 1)]
     centers = torch.from_numpy(np.asarray(model.cluster_centers_, np.float32))
     opt = torch.optim.Adam(model.embedding_.parameters(), lr=model.learning_rate if lr is None else lr)
     empty = np.zeros((0, 2), np.int64)
@@ -115,9 +107,7 @@ def polish(model, cap: dict, ec_scale: float, epochs: int, pairs: bool = True, s
                     if pairs else (empty, empty)
                 spu, sw = _unique_pairs(sp)
                 dpt = torch.from_numpy(dp)
-                dw = None
-                if model.d_weight == "label" and len(dp):
-                    dw = torch.from_numpy((1.0 - (pb[dp[:, 0]] * pb[dp[:, 1]]).sum(1)).astype(np.float32))
+                dw = T.d_pair_weights(model.d_weight, pb, dp, tg[idx])
                 w = m_loss_weights(model.m_loss, (model.lambda_c * ec_scale, model.lambda_s, model.lambda_d),
                                    len(nr_idx), float(sw.sum()), len(dpt))
                 for _step in range(model.m_steps):

@@ -33,7 +33,13 @@ def term_gradients(model, feats, si, par, tg, hidden, n_batches=3, seed=0) -> di
     first ``n_batches`` batches of the fitted ``model`` (its final p, centres and f)."""
     import torch
 
-    from partminer.analysis.training import _unique_pairs, local_parent, m_loss_weights, m_step_loss
+    from partminer.analysis.training import (
+        _unique_pairs,
+        d_pair_weights,
+        local_parent,
+        m_loss_weights,
+        m_step_loss,
+    )
 
     us, sl = np.unique(si, return_inverse=True)
     rng = np.random.default_rng(seed)
@@ -53,7 +59,7 @@ def term_gradients(model, feats, si, par, tg, hidden, n_batches=3, seed=0) -> di
         nr_idx = torch.from_numpy(np.flatnonzero(nr))
         spu, sw = _unique_pairs(sp)
         dpt = torch.from_numpy(dp)
-        dw = torch.from_numpy((1.0 - (pb[dp[:, 0]] * pb[dp[:, 1]]).sum(1)).astype(np.float32))
+        dw = d_pair_weights(model.d_weight, pb, dp, tg[idx])
         wc, ws, wd = m_loss_weights(model.m_loss, (model.lambda_c * model.ec_scale, model.lambda_s,
                                                    model.lambda_d), len(nr_idx), float(sw.sum()), len(dpt))
         with torch.no_grad():

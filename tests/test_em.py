@@ -1062,3 +1062,23 @@ def test_m_loss_weights_by_hand():
     assert PartAnalyzer().m_loss == "sum"
     with pytest.raises(ConfigError, match="m_loss"):
         PartAnalyzer(m_loss="max")._check_params()
+
+
+def test_shape_node_lists_and_d_pair_weights_against_loops():
+    """training.shape_node_lists: shapes numbered 0 .. S − 1 in sorted order, each with its
+    node rows; training.d_pair_weights: ω of every D pair by a loop, for each d_weight."""
+    from partminer.analysis.training import d_pair_weights, shape_node_lists
+
+    si = np.array([7, 3, 7, 9, 3, 3, 9])
+    local, nodes = shape_node_lists(si)
+    assert local.tolist() == [1, 0, 1, 2, 0, 0, 2]
+    assert [n.tolist() for n in nodes] == [[1, 4, 5], [0, 2], [3, 6]]
+    rng = np.random.default_rng(0)
+    pb = rng.dirichlet(np.ones(4), 6)
+    tb = np.array([0, -1, 2, 1, -1, 0])
+    dp = np.array([[0, 1], [0, 2], [3, 5], [1, 4]])
+    lab = d_pair_weights("label", pb, dp, tb).numpy()
+    assert lab == pytest.approx([1 - sum(pb[a, k] * pb[b, k] for k in range(4)) for a, b in dp], rel=1e-6)
+    assert d_pair_weights("tagged", pb, dp, tb).numpy().tolist() == [0.0, 1.0, 1.0, 0.0]
+    assert d_pair_weights("all", pb, dp, tb) is None
+    assert d_pair_weights("label", pb, dp[:0], tb) is None

@@ -193,26 +193,8 @@ def fit_em(model, feats, si, par, tg, depth, tag_names, D, category):
     rows = np.random.default_rng(seed_b).choice(N, min(5000, N), replace=False)
     model._basis = projection_basis(model._near_x(feats, np.sort(rows)), seed=seed_b)
 
-    # shapes -> node lists (nodes of one shape stay together in every batch)
-    uniq_shapes, shape_local = np.unique(si, return_inverse=True)
-    order = np.argsort(shape_local, kind="stable")
-    starts = np.searchsorted(shape_local[order], np.arange(len(uniq_shapes) + 1))
-    shape_nodes = [order[starts[i]:starts[i + 1]] for i in range(len(uniq_shapes))]
-    # the δ-rule near pairs of all nodes, once (each batch takes its own from them)
-    tn = time.perf_counter()
-    near_groups = [feats[k] for k in model._near_group_names()]
-    est = 0.0 if int(nonroot.sum()) <= NEAR_ESTIMATE_SAMPLE else \
-        NearRelation.estimate_candidates(near_groups, model.delta, ~nonroot, model._basis,
-                                         sample=NEAR_ESTIMATE_SAMPLE, seed=seed_b)
-    if est <= NEAR_CACHE_MAX_CANDIDATES:
-        model._near = NearRelation(near_groups, model.delta, ~nonroot, shape_local, model._basis)
-        logger.info("near pairs (delta=%g): %d in %.1fs", model.delta, len(model._near),
-                    time.perf_counter() - tn)
-    else:
-        model._near = None
-        logger.info("near pairs: about %.3g candidates, above NEAR_CACHE_MAX_CANDIDATES; "
-                    "found batch by batch", est)
-    del near_groups
+    shape_local, shape_nodes = shape_node_lists(si)
+    model._near = near_cache(model, feats, nonroot, shape_local, seed_b)
 
     # ---- initialisation (Sec. 4.2)
     model.embedding_ = new_embedding(model)  # Glorot
@@ -290,17 +272,12 @@ def fit_em(model, feats, si, par, tg, depth, tag_names, D, category):
             nr_idx = torch.from_numpy(np.flatnonzero(nr))
             sp, sw = _unique_pairs(s_pairs)
             dpt = torch.from_numpy(dp)
-            dw = None
             margin = model.margin
             if model.d_margin == "scaled" and len(dp):
                 dx = np.sqrt(((nx[dp[:, 0]].astype(np.float64) - nx[dp[:, 1]]) ** 2).sum(1))
                 tau = max(float(np.median(dx)), 1e-12)
                 margin = torch.from_numpy((model.margin * np.minimum(1.0, dx / tau)).astype(np.float32))
-            if model.d_weight == "label" and len(dp):
-                dw = torch.from_numpy((1.0 - (pb[dp[:, 0]] * pb[dp[:, 1]]).sum(1)).astype(np.float32))
-            elif model.d_weight == "tagged" and len(dp):
-                tb = tg[idx]
-                dw = torch.from_numpy(((tb[dp[:, 0]] >= 0) & (tb[dp[:, 1]] >= 0)).astype(np.float32))
+            dw = d_pair_weights(model.d_weight, pb, dp, tg[idx])
             weights = m_loss_weights(model.m_loss, (lam_c * ec_scale, lam_s, lam_d),
                                      len(nr_idx), float(sw.sum()), len(dpt))
             for step in range(model.m_steps):
@@ -361,6 +338,46 @@ def fit_em(model, feats, si, par, tg, depth, tag_names, D, category):
         warnings.warn(
             f"PartAnalyzer did not converge in {model.n_epochs} epochs (relative change of the "
             f"objective above tol={model.tol}); increase n_epochs", ConvergenceWarning, stacklevel=3)
+
+
+def shape_node_lists(si):
+    """``(shape_local, shape_nodes)``: every node's shape numbered 0 .. S − 1, and the node
+    rows of each shape (a batch is a set of whole shapes, so its children counts are the
+    global ones)."""
+    uniq, shape_local = np.unique(si, return_inverse=True)
+    order = np.argsort(shape_local, kind="stable")
+    starts = np.searchsorted(shape_local[order], np.arange(len(uniq) + 1))
+    return shape_local, [order[starts[i]:starts[i + 1]] for i in range(len(uniq))]
+
+
+def near_cache(model, feats, nonroot, shape_local, seed):
+    """The δ-rule near pairs of all nodes, found once for a fit (:class:`~.pairs.NearRelation`
+    on ``model._basis``; each batch takes its own from them), or None where the estimated k-d
+    tree candidates exceed :data:`NEAR_CACHE_MAX_CANDIDATES` (each batch then finds its own)."""
+    tn = time.perf_counter()
+    groups = [feats[k] for k in model._near_group_names()]
+    est = 0.0 if int(nonroot.sum()) <= NEAR_ESTIMATE_SAMPLE else \
+        NearRelation.estimate_candidates(groups, model.delta, ~nonroot, model._basis,
+                                         sample=NEAR_ESTIMATE_SAMPLE, seed=seed)
+    if est > NEAR_CACHE_MAX_CANDIDATES:
+        logger.info("near pairs: about %.3g candidates, above NEAR_CACHE_MAX_CANDIDATES; "
+                    "found batch by batch", est)
+        return None
+    near = NearRelation(groups, model.delta, ~nonroot, shape_local, model._basis)
+    logger.info("near pairs (delta=%g): %d in %.1fs", model.delta, len(near), time.perf_counter() - tn)
+    return near
+
+
+def d_pair_weights(d_weight, pb, dp, tb):
+    """Ed's pair weights ω of the D pairs ``dp`` (batch rows) for ``PartAnalyzer.d_weight``,
+    or None (all 1): ``"label"``, 1 − p_a·p_b (the batch's probabilities ``pb``, root column
+    included); ``"tagged"``, 1 where both nodes carry a tag (``tb``); ``"all"``, None."""
+    if not len(dp) or d_weight == "all":
+        return None
+    a, b = dp[:, 0], dp[:, 1]
+    if d_weight == "label":
+        return torch.from_numpy((1.0 - (pb[a] * pb[b]).sum(1)).astype(np.float32))
+    return torch.from_numpy(((tb[a] >= 0) & (tb[b] >= 0)).astype(np.float32))
 
 
 def take_hierarchy(model, tg, par, si, com=None, size=None) -> None:
