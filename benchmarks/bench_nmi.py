@@ -170,15 +170,14 @@ def majority_tags(gt, tag) -> np.ndarray:
 
 
 def score_fold(z, tails=()) -> dict:
-    from sklearn.cluster import KMeans
-
     from partminer.evaluation.metrics import nmi
+    from partminer.evaluation.protocols import nmi_kmeans
 
     t, gt, seed = z["tag"], z["gt"], int(z["seed"])
     k, ok = len(np.unique(t)), gt > 0
 
     def km(feat):
-        return KMeans(n_clusters=k, n_init=10, random_state=seed).fit_predict(np.asarray(feat, np.float64))
+        return nmi_kmeans(feat, k, seed)
 
     zx, zf = km(z["x"]), km(z["f"])
     return {"x": nmi(zx, t), "lfd": nmi(km(z["lfd"]), t), "ours": nmi(zf, t),

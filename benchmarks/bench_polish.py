@@ -138,13 +138,11 @@ def paired(model, cap: dict, score, variants: dict) -> dict:
 
 
 def kmeans_nmi(feat, tags, seed: int) -> float:
-    """The NMI protocol of ``nmi_experiment``: k-means (k = the tags present, 10 starts)."""
-    from sklearn.cluster import KMeans
-
+    """The NMI of ``nmi_experiment``: its k-means (k = the tags present) against the tags."""
     from partminer.evaluation.metrics import nmi
+    from partminer.evaluation.protocols import nmi_kmeans
 
-    k = len(np.unique(tags))
-    return nmi(KMeans(n_clusters=k, n_init=10, random_state=seed).fit_predict(np.asarray(feat, np.float64)), tags)
+    return nmi(nmi_kmeans(feat, len(np.unique(tags)), seed), tags)
 
 
 def run_cell(ws_path: str, n: int, epochs: int, seed: int, variants: dict) -> dict:

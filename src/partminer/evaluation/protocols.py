@@ -227,6 +227,14 @@ def nmi_fold(data, test):
     return idx, tags, [names[t] for t in train_tags]
 
 
+def nmi_kmeans(feat, k: int, seed: int) -> np.ndarray:
+    """The NMI experiment's clustering of a fold's test parts: k-means with ``k`` clusters
+    (the fold's test tags), 10 starts, seeded by ``seed``; one cluster index per row."""
+    from sklearn.cluster import KMeans
+
+    return KMeans(n_clusters=k, n_init=10, random_state=seed).fit_predict(np.asarray(feat, np.float64))
+
+
 def nmi_experiment(data, config=None, seed: int = 0, n_folds: int = 3, rows=ROWS,
                    gt_label=None) -> dict:
     """NMI of k-means on the parts with test tags (Table ``tab:embedeva``), mean over folds.
@@ -235,8 +243,6 @@ def nmi_experiment(data, config=None, seed: int = 0, n_folds: int = 3, rows=ROWS
     (beyond the paper, synthetic data: the ground-truth label of every node, -1 where
     undefined), ``"ground_truth"`` holds the NMI of the same k-means clusterings against the
     ground-truth labels of those parts instead of their (noisy) tags."""
-    from sklearn.cluster import KMeans
-
     cfg = _config(config)
     names = list(data.tag_names)
     folds = tag_folds(len(names), n_folds, seed)
@@ -258,8 +264,7 @@ def nmi_experiment(data, config=None, seed: int = 0, n_folds: int = 3, rows=ROWS
                 gt_scores[row].append(metrics.nmi(z[gt_ok], gt[gt_ok]))
 
         def km(feat, k=k):
-            return KMeans(n_clusters=k, n_init=10, random_state=seed).fit_predict(
-                np.asarray(feat, np.float64))
+            return nmi_kmeans(feat, k, seed)
 
         rng = np.random.default_rng(seed + fi)
         if "chance" in scores:
